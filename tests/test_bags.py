@@ -17,6 +17,7 @@ from wire import wire_occupancy
 
 from fusion_mapper.bag_replay import TYPESTORE
 from fusion_mapper.bag_to_map import replay
+from fusion_mapper.extent import window
 from fusion_mapper.sensor_model import SonarModel
 from sonar_sim.bag_record import ODOM, odom_message, write_bag
 from sonar_sim.simulate import simulate
@@ -76,10 +77,16 @@ def test_bundled_bags_equal_a_fresh_recording(tmp_path):
 def test_bag_to_map_equals_the_in_memory_pipeline(recorded, rule):
     world, scans, path = recorded
     model = SonarModel(clear_on_max_reading=False)
-    live = replay(path, rule=rule, model=model)
+    live = replay(path, rule=rule, model=model, map_extent='fixed')
     assert live.counters.summary()['fused'] == POINTS * 8
     assert live.geometry == world.geometry                       # taken from /ground_truth_map
     assert np.array_equal(live.occupancy(), wire_occupancy(world, scans, rule, model))
+    # the default auto extent grows past the walls (cones reach beyond them): the true map's
+    # window of the grown map is bitwise the fixed map
+    grown = replay(path, rule=rule, model=model)
+    assert grown.counters.grown >= 1 and grown.geometry.width > world.geometry.width
+    assert np.array_equal(window(grown.occupancy(), grown.geometry, world.geometry), live.occupancy())
+    assert live.counters.clipped > 0 and grown.counters.clipped == 0
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
@@ -93,7 +100,7 @@ def test_cli_writes_map_and_evidence(recorded, tmp_path):
     assert res.returncode == 0, res.stderr
     assert (tmp_path / 'm' / 'lab_ds.yaml').exists() and (tmp_path / 'm' / 'lab_ds.pgm').exists()
     ev = np.load(tmp_path / 'm' / 'lab_ds.npz')
-    assert ev['state'].shape == (3, 150, 200) and ev['count'].sum() > 0
+    assert ev['state'].shape[0] == 3 and ev['state'].shape[1:] == ev['occupancy'].shape and ev['count'].sum() > 0
     assert f'{POINTS * 8} readings fused' in res.stdout
 
 

@@ -36,6 +36,7 @@ class BagStream:
     warnings: list[str] = field(default_factory=list)
     messages_read: int = 0
     reader: AnyReader | None = None            # open while the bag is read through rosbags
+    cdr: bool = True                           # messages are CDR (rosbag2, MCAP); False for ROS 1 bags
 
     def close(self) -> None:
         """Close the bag."""
@@ -63,7 +64,7 @@ def inspect_bag(path: str | Path) -> BagStream:
     try:
         reader = AnyReader([path], default_typestore=TYPESTORE)
         reader.open()
-        return BagStream(path, {c.topic: c.msgtype for c in reader.connections}, reader=reader)
+        return BagStream(path, {c.topic: c.msgtype for c in reader.connections}, reader=reader, cdr=reader.is2)
     except Exception as exc:  # rosbags raises several types; all mean "cannot open"
         mcap = _mcap_file(path)
         if mcap is None:

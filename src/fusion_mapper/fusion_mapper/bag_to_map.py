@@ -3,12 +3,19 @@
 Streams the bag (constant memory), feeds its Range and pose messages to the same live mapper the
 node uses (so a bag gives the same map offline and through fusion_mapper_node), and writes
 map_server YAML + PGM plus the evidence layers (.npz). Reads rosbag2 MCAP / sqlite3 and ROS 1
-bags. Topic names and the sensor ring are options; the defaults are the suite's.
+bags. Topic names, the sensor ring, the pose source (a topic, TF or a fixed rig) and the map's
+extent are options; the defaults are the suite's. Readings are handed to the grid in batches
+bounded by count and by bag time, and wait for their pose as long as the bag goes on: a reading
+is only dropped for a reason in the data (no pose ever came for it, an invalid value, a frame
+no ring or TF knows), and every drop is counted.
 """
 from __future__ import annotations
 
 import argparse
+import math
+import sys
 import time
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -23,43 +30,70 @@ from .bag_replay import (
     RANGE,
     TYPESTORE,
     BagError,
+    BagStream,
     inspect_bag,
     messages,
     parse_range,
     stamp_ns,
     warn,
 )
+from .extent import DEFAULT_MAX_CELLS
 from .grids import DEFAULT_DOMBI_LAMBDA
-from .live import LiveMapper
+from .live import EXTENTS, LiveMapper
 from .readings import Readings
 from .rules import RULES
 from .sensor_model import SonarModel
-from .sensor_ring import load_ring
+from .sensor_ring import Mount, load_ring
+from .tf_tree import DynamicPoses, StaticTree
 
-BATCH = 4096
+TF, TF_STATIC = '/tf', '/tf_static'
+TF_TYPE = 'tf2_msgs/msg/TFMessage'
+POSE_SOURCES = ('topic', 'tf', 'fixed')
+BATCH = 4096                    # readings handed to the grid at once at most ...
+BATCH_SPAN_NS = 1_000_000_000   # ... and at most this much bag time apart
+MAX_PENDING = 1_000_000         # readings waiting for a pose at once (memory bound)
 
 
-def replay(bag: str | Path, *, rule: str = 'bayes', model: SonarModel | None = None,
-           dombi_lambda: float = DEFAULT_DOMBI_LAMBDA, ring: str = 'sim_ring8', range_topics: list[str] | None = None,
-           pose_topic: str = '/odom', geometry: GridGeometry | None = None, progress: bool = False,
-           keep_evidence: bool = False) -> LiveMapper:
+@dataclass(frozen=True)
+class ReplayOptions:
+    """How a bag is mapped (the command-line flags of bag_to_map)."""
+
+    rule: str = 'bayes'
+    model: SonarModel | None = None
+    dombi_lambda: float = DEFAULT_DOMBI_LAMBDA
+    ring: str = 'sim_ring8'
+    range_topics: list[str] | None = None
+    pose_topic: str = '/odom'
+    pose_source: str = 'topic'
+    fixed_pose: tuple[float, float, float] | None = None
+    base_frame: str = 'base_link'
+    tf_map_frame: str = 'odom'
+    geometry: GridGeometry | None = None
+    resolution: float | None = None
+    map_extent: str = 'auto'
+    max_cells: int = DEFAULT_MAX_CELLS
+
+
+def replay(bag: str | Path, *, progress: bool = False, keep_evidence: bool = False, **options) -> LiveMapper:
     """Fuse a bag; returns the LiveMapper holding the map and the counters. BagError on bad input.
 
-    Memory stays flat whatever the bag's size unless ``keep_evidence`` keeps every reading.
+    Options are the fields of :class:`ReplayOptions`. Memory stays flat whatever the bag's size
+    unless ``keep_evidence`` keeps every reading.
     """
+    opts = ReplayOptions(**options)
+    if opts.pose_source not in POSE_SOURCES:
+        raise ValueError(f'pose_source must be one of {", ".join(POSE_SOURCES)}, got "{opts.pose_source}"')
+    if opts.pose_source == 'fixed' and opts.fixed_pose is None:
+        raise ValueError('pose_source "fixed" needs fixed_pose (x, y, yaw)')
     stream = inspect_bag(bag)
     try:
-        return _replay(stream, rule, model, dombi_lambda, ring, range_topics, pose_topic, geometry, progress,
-                       keep_evidence)
+        return _replay(stream, opts, progress, keep_evidence)
     finally:
         stream.close()
 
 
-def _replay(stream, rule, model, dombi_lambda, ring, range_topics, pose_topic, geometry, progress,
-            keep_evidence) -> LiveMapper:
-    for w in stream.warnings:
-        warn(w)
-    shown = len(stream.warnings)
+def _check_topics(stream: BagStream, opts: ReplayOptions) -> tuple[list[str], str | None]:
+    range_topics = opts.range_topics
     if range_topics is None:
         range_topics = sorted(t for t, ty in stream.topics.items() if ty == RANGE)
         if not range_topics:
@@ -69,49 +103,151 @@ def _replay(stream, rule, model, dombi_lambda, ring, range_topics, pose_topic, g
             raise BagError(f'{stream.path}: no topic {topic}')
         if stream.topics[topic] != RANGE:
             raise BagError(f'{stream.path}: topic {topic} is {stream.topics[topic]}, not {RANGE}')
-    pose_type = stream.topics.get(pose_topic)
-    if pose_type not in (ODOMETRY, POSE_COV):
-        raise BagError(f'{stream.path}: pose topic {pose_topic} is {pose_type or "missing"}, '
-                       f'expected {ODOMETRY} or {POSE_COV}')
+    pose_topic = None
+    if opts.pose_source == 'topic':
+        pose_type = stream.topics.get(opts.pose_topic)
+        if pose_type not in (ODOMETRY, POSE_COV):
+            hint = ' (a stationary rig: --fixed-pose X,Y,YAW; poses from TF: --pose-source tf)' \
+                if pose_type is None else ''
+            raise BagError(f'{stream.path}: pose topic {opts.pose_topic} is {pose_type or "missing"}, '
+                           f'expected {ODOMETRY} or {POSE_COV}{hint}')
+        pose_topic = opts.pose_topic
+    elif opts.pose_source == 'tf' and stream.topics.get(TF) != TF_TYPE:
+        raise BagError(f'{stream.path}: --pose-source tf needs a {TF} topic of {TF_TYPE}')
+    return range_topics, pose_topic
+
+
+def _start_geometry(stream: BagStream, opts: ReplayOptions) -> GridGeometry:
+    """The grid to start from: --extent, else the bag's OccupancyGrid, else 20 x 15 m at the origin."""
+    if opts.geometry is not None:
+        return opts.geometry
     grid_topic = next((t for t, ty in stream.topics.items() if ty == GRID), None)
-    wanted = set(range_topics) | {pose_topic}
-    if geometry is None and grid_topic:
+    if grid_topic:
         for _, _, msg in messages(stream, {grid_topic}):
-            geometry = GridGeometry(width=int(msg.info.width), height=int(msg.info.height),
-                                    resolution=from_float32(msg.info.resolution),
-                                    origin_x=float(msg.info.origin.position.x),
-                                    origin_y=float(msg.info.origin.position.y))
+            g = GridGeometry(width=int(msg.info.width), height=int(msg.info.height),
+                             resolution=from_float32(msg.info.resolution), origin_x=float(msg.info.origin.position.x),
+                             origin_y=float(msg.info.origin.position.y))
+            if opts.resolution is None or opts.resolution == g.resolution:
+                return g
             break
-    geometry = geometry or GridGeometry(width=200, height=150, resolution=0.1)
-    live = LiveMapper(geometry, load_ring(ring), rule=rule, model=model, dombi_lambda=dombi_lambda,
-                      pose_timeout_ns=2_000_000_000, scan_hold_ns=0, keep_evidence=keep_evidence)
-    pending = 0
-    t0 = time.perf_counter()
-    last_t = 0
-    stream.messages_read = 0
-    for topic, t, msg in messages(stream, wanted, frozenset(range_topics)):
-        last_t = t
-        if topic != pose_topic:
-            fields = parse_range(msg)
-            if fields is None:                 # not the usual layout: let rosbags decode it
-                m = TYPESTORE.deserialize_cdr(msg, RANGE)
-                fields = (stamp_ns(m.header), m.header.frame_id, m.field_of_view, m.min_range, m.max_range, m.range)
-            stamp, frame, fov, lo, hi, value = fields
-            live.add_range(topic, frame, stamp, value, fov, lo, hi, t)
-            pending += 1
-            if pending >= BATCH:
-                live.process(t)
-                pending = 0
-                if progress:
-                    print(f'\r  {stream.messages_read} messages, {time.perf_counter() - t0:.1f} s', end='', flush=True)
+    res = opts.resolution or 0.1
+    return GridGeometry(width=max(1, round(20.0 / res)), height=max(1, round(15.0 / res)), resolution=res)
+
+
+def _tf(stream: BagStream, opts: ReplayOptions) -> tuple[StaticTree, DynamicPoses | None]:
+    """The bag's static transforms (read first) and, for --pose-source tf, the pose extractor."""
+    static = StaticTree()
+    if stream.topics.get(TF_STATIC) == TF_TYPE:
+        for _, _, msg in messages(stream, {TF_STATIC}):
+            static.add(msg.transforms)
+    dynamic = DynamicPoses(static, opts.tf_map_frame, opts.base_frame) if opts.pose_source == 'tf' else None
+    return static, dynamic
+
+
+def _mount_from_tf(live: LiveMapper, static: StaticTree, base_frame: str, frame: str) -> None:
+    """A Range frame with a static chain from the base frame gets its TF mount (the ring's beam
+    overrides for that frame are kept)."""
+    pose = static.chain(base_frame.lstrip('/'), frame.lstrip('/'))
+    if pose is not None:
+        old = live.ring.mounts.get(frame)
+        live.set_mount(frame, Mount(*pose) if old is None else replace(old, x=pose[0], y=pose[1], yaw=pose[2]))
+
+
+class _StampSpan:
+    """The first and last stamps of readings and of poses (to explain a bag where nothing fused)."""
+
+    def __init__(self) -> None:
+        self.spans: dict[str, list[int]] = {'readings': [], 'poses': []}
+
+    def add(self, kind: str, stamp: int) -> None:
+        """Note a stamp of ``kind`` (readings or poses)."""
+        span = self.spans[kind]
+        if not span:
+            span += [stamp, stamp]
         else:
-            live.add_pose(stamp_ns(msg.header), pose_2d(msg.pose.pose))   # Odometry and PoseWithCovarianceStamped
+            span[0], span[1] = min(span[0], stamp), max(span[1], stamp)
+
+    def describe(self, kind: str) -> str:
+        """'a .. b s' or 'none'."""
+        s = self.spans[kind]
+        return f'{s[0] / 1e9:.3f} .. {s[1] / 1e9:.3f} s' if s else 'none'
+
+
+def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidence: bool) -> LiveMapper:
+    for w in stream.warnings:
+        warn(w)
+    shown = len(stream.warnings)
+    range_topics, pose_topic = _check_topics(stream, opts)
+    static, dynamic = _tf(stream, opts)
+    live = LiveMapper(_start_geometry(stream, opts), load_ring(opts.ring), rule=opts.rule, model=opts.model,
+                      dombi_lambda=opts.dombi_lambda, pose_timeout_ns=None, scan_hold_ns=0,
+                      keep_evidence=keep_evidence, extent=opts.map_extent, max_cells=opts.max_cells,
+                      fixed_pose=opts.fixed_pose if opts.pose_source == 'fixed' else None)
+    wanted = set(range_topics) | ({pose_topic} if pose_topic else set()) | ({TF} if dynamic else set())
+    raw = frozenset(range_topics) if stream.cdr else frozenset()
+    frames: set[str] = set()          # Range frames already looked up in the static tree
+    stamps = _StampSpan()
+    pending, first_t, last_t = 0, 0, 0
+    t0 = time.perf_counter()
+    stream.messages_read = 0
+    for topic, t, msg in messages(stream, wanted, raw):
+        last_t = t
+        if topic == TF:
+            for stamp, pose in dynamic.poses(msg.transforms):
+                stamps.add('poses', stamp)
+                live.add_pose(stamp, pose)
+            continue
+        if topic == pose_topic:
+            stamp = stamp_ns(msg.header)
+            stamps.add('poses', stamp)
+            live.add_pose(stamp, pose_2d(msg.pose.pose))   # Odometry and PoseWithCovarianceStamped
+            continue
+        fields = parse_range(msg) if topic in raw else None
+        if fields is None:                 # not the usual layout, or a ROS 1 bag: a decoded message
+            m = TYPESTORE.deserialize_cdr(msg, RANGE) if topic in raw else msg
+            fields = (stamp_ns(m.header), m.header.frame_id, m.field_of_view, m.min_range, m.max_range, m.range)
+        stamp, frame, fov, lo, hi, value = fields
+        if frame not in frames:
+            frames.add(frame)
+            _mount_from_tf(live, static, opts.base_frame, frame)
+        stamps.add('readings', stamp)
+        live.add_range(topic, frame, stamp, value, fov, lo, hi, t)
+        if pending == 0:
+            first_t = t
+        pending += 1
+        if pending >= BATCH or t - first_t >= BATCH_SPAN_NS:
+            live.process(t)
+            live.limit_pending(MAX_PENDING)
+            pending = 0
+            if progress:
+                print(f'\r  {stream.messages_read} messages, {time.perf_counter() - t0:.1f} s', end='', flush=True,
+                      file=sys.stderr)
     live.process(last_t, flush=True)
+    if progress:
+        print(f'\r  {stream.messages_read} messages, {time.perf_counter() - t0:.1f} s', file=sys.stderr)
     for w in stream.warnings[shown:]:
         warn(w)
-    if progress:
-        print(f'\r  {stream.messages_read} messages, {time.perf_counter() - t0:.1f} s')
+    _check_result(stream, live, opts, stamps)
     return live
+
+
+def _check_result(stream: BagStream, live: LiveMapper, opts: ReplayOptions, stamps: _StampSpan) -> None:
+    """Refuse what would be an empty or silently wrong map; warn about partial ones."""
+    c = live.counters.summary()
+    if live.unknown_frames:
+        text = (f'{stream.path}: the sensor ring "{opts.ring}" has no mount for frame_id '
+                f'{", ".join(sorted(live.unknown_frames))} ({c["dropped_unknown_frame"]} readings dropped; '
+                f'ring frames: {", ".join(live.ring.mounts)})')
+        if c['fused'] == 0:
+            raise BagError(text)
+        warn(text)
+    if c['received'] and c['fused'] == 0 and (c['dropped_no_pose'] or c['dropped_stale_pose']):
+        raise BagError(f'{stream.path}: no reading got a pose: readings are stamped {stamps.describe("readings")}, '
+                       f'poses {stamps.describe("poses")} (no_pose {c["dropped_no_pose"]}, '
+                       f'stale_pose {c["dropped_stale_pose"]})')
+    if live.limit_reached:
+        warn(f'the map reached max_cells = {live.max_cells} ({live.geometry.width} x {live.geometry.height} cells); '
+             f'{c["clipped"]} readings reaching beyond it were clipped (raise --max-cells or coarsen --resolution)')
 
 
 def bag_readings(bag: str | Path, **kwargs) -> Readings:
@@ -129,25 +265,82 @@ def write_outputs(live: LiveMapper, out: Path) -> tuple[Path, Path]:
     return yaml_path, npz
 
 
+def _positive(name: str):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and value > 0):
+            raise argparse.ArgumentTypeError(f'{name} must be a positive finite number, got "{text}"')
+        return value
+    return parse
+
+
+def _numbers(name: str, count: int):
+    def parse(text: str) -> tuple[float, ...]:
+        try:
+            values = tuple(float(v) for v in text.split(','))
+        except ValueError:
+            values = ()
+        if len(values) != count or not all(math.isfinite(v) for v in values):
+            raise argparse.ArgumentTypeError(f'{name} needs {count} comma-separated finite numbers, got "{text}"')
+        return values
+    return parse
+
+
+def _extent_geometry(extent: tuple[float, ...], resolution: float | None) -> GridGeometry:
+    xmin, ymin, xmax, ymax = extent
+    if not (xmax > xmin and ymax > ymin):
+        raise ValueError(f'--extent xmin,ymin,xmax,ymax needs xmax > xmin and ymax > ymin, got {extent}')
+    res = resolution or 0.1
+    return GridGeometry(width=max(1, math.ceil((xmax - xmin) / res - 1e-9)),
+                        height=max(1, math.ceil((ymax - ymin) / res - 1e-9)), resolution=res, origin_x=xmin,
+                        origin_y=ymin)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point (``ros2 run fusion_mapper bag_to_map``)."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0].strip('`'))
+    parser = argparse.ArgumentParser(prog='bag_to_map', description=__doc__.splitlines()[0].strip('`'))
     parser.add_argument('--bag', required=True, help='rosbag2 directory, .mcap/.db3 file or ROS 1 .bag')
     parser.add_argument('--rule', default='bayes', choices=RULES)
     parser.add_argument('--out', type=Path, required=True, help='output path without suffix (e.g. maps/lab_bayes)')
     parser.add_argument('--dombi-lambda', type=float, default=DEFAULT_DOMBI_LAMBDA)
-    parser.add_argument('--ring', default='sim_ring8', help='sensor ring preset or YAML')
+    parser.add_argument('--ring', default='sim_ring8', help='sensor ring preset or YAML (TF mounts, where the bag '
+                        'has /tf_static, take precedence)')
     parser.add_argument('--range-topics', default=None, help='comma-separated (default: every Range topic)')
-    parser.add_argument('--pose-topic', default='/odom')
+    parser.add_argument('--pose-topic', default='/odom', help='nav_msgs/Odometry or PoseWithCovarianceStamped')
+    parser.add_argument('--pose-source', choices=POSE_SOURCES, default=None,
+                        help='topic (default), tf (/tf: --tf-map-frame -> --base-frame) or fixed (--fixed-pose)')
+    parser.add_argument('--fixed-pose', type=_numbers('--fixed-pose', 3), default=None, metavar='X,Y,YAW',
+                        help='a stationary rig: the sensors\' base pose (m, m, rad); no pose topic needed')
+    parser.add_argument('--base-frame', default='base_link', help='robot frame of the mounts (TF)')
+    parser.add_argument('--tf-map-frame', default='odom', help='frame of robot poses from TF')
+    parser.add_argument('--resolution', type=_positive('--resolution'), default=None,
+                        help='cell size in metres (default: the bag\'s map, else 0.1)')
+    parser.add_argument('--extent', type=_numbers('--extent', 4), default=None, metavar='XMIN,YMIN,XMAX,YMAX',
+                        help='the starting map in metres (default: the bag\'s map, else 0,0,20,15)')
+    parser.add_argument('--map-extent', choices=EXTENTS, default='auto',
+                        help='auto: grow the map wherever readings reach; fixed: keep it, clip the readings')
+    parser.add_argument('--max-cells', type=int, default=DEFAULT_MAX_CELLS, help='largest map an auto extent grows to')
     parser.add_argument('--clear-on-max', choices=('on', 'off'), default='on',
                         help="clear the cone on no-echo readings (off for the simulator's axis echoes)")
     args = parser.parse_args(argv)
+    pose_source = args.pose_source or ('fixed' if args.fixed_pose else 'topic')
+    if pose_source == 'fixed' and args.fixed_pose is None:
+        parser.exit(2, 'bag_to_map: --pose-source fixed needs --fixed-pose X,Y,YAW\n')
+    if args.max_cells <= 0:
+        parser.exit(2, f'bag_to_map: --max-cells must be positive, got {args.max_cells}\n')
     model = SonarModel(clear_on_max_reading=args.clear_on_max == 'on')
     t0 = time.perf_counter()
     try:
+        geometry = _extent_geometry(args.extent, args.resolution) if args.extent else None
         live = replay(args.bag, rule=args.rule, model=model, dombi_lambda=args.dombi_lambda, ring=args.ring,
                       range_topics=args.range_topics.split(',') if args.range_topics else None,
-                      pose_topic=args.pose_topic, progress=True)
+                      pose_topic=args.pose_topic, pose_source=pose_source, fixed_pose=args.fixed_pose,
+                      base_frame=args.base_frame, tf_map_frame=args.tf_map_frame, geometry=geometry,
+                      resolution=args.resolution, map_extent=args.map_extent, max_cells=args.max_cells,
+                      progress=True)
         yaml_path, npz = write_outputs(live, args.out)
     except BagError as exc:
         parser.exit(2, f'bag_to_map: {exc}\n')
@@ -156,8 +349,11 @@ def main(argv: list[str] | None = None) -> int:
     c = live.counters.summary()
     dt = time.perf_counter() - t0
     dropped = ', '.join(f'{k[8:]} {v}' for k, v in c.items() if k.startswith('dropped_') and v) or 'none'
+    g = live.geometry
     print(f'{c["fused"]} readings fused of {c["received"]} ({c["received"] / dt:.0f} readings/s '
           f'including start-up), dropped: {dropped}')
+    print(f'map {g.width} x {g.height} cells at {g.resolution} m, origin ({g.origin_x:.6g}, {g.origin_y:.6g}), '
+          f'grew {c["grown"]} times, {c["clipped"]} readings clipped at its edge')
     print(f'wrote {yaml_path}, {npz}')
     return 0
 

@@ -29,6 +29,7 @@ from numba import get_num_threads, njit, prange
 from sonar_sim.geometry import GridGeometry
 from sonar_sim.raytrace import annulus_bounds
 
+from .extent import lattice, offset_in
 from .readings import Kind, Readings
 from .rules import RULES, fuzzy_map, sigmoid
 from .sensor_model import SonarModel
@@ -45,13 +46,16 @@ DEFAULT_DOMBI_LAMBDA = 4.0     # the best of a lambda sweep on the lab world (RE
 
 
 @njit(cache=True, inline='always')
-def _beam_box(ox, oy, res, rows, cols, sx, sy, yaw, half_fov, inner, reach):
+def _beam_box(ox, oy, res, col0, row0, rows, cols, sx, sy, yaw, half_fov, inner, reach):
+    """Local (r0, r1, c0, c1) of the cells whose centres may lie in the beam, clipped to the grid
+    in floating point first (no integer overflow whatever the beam)."""
     xmin, xmax, ymin, ymax = annulus_bounds(sx, sy, yaw, half_fov, inner, reach)
-    c0 = max(0, int(math.ceil((xmin - ox) / res - 0.5)))
-    c1 = min(cols - 1, int(math.floor((xmax - ox) / res - 0.5)))
-    r0 = max(0, int(math.ceil((ymin - oy) / res - 0.5)))
-    r1 = min(rows - 1, int(math.floor((ymax - oy) / res - 0.5)))
-    return r0, r1, c0, c1
+    # global lattice indices, clamped in floating point to one cell beyond the grid
+    c0 = int(math.ceil(min(max((xmin - ox) / res - 0.5, col0 - 1.0), col0 + float(cols)))) - col0
+    c1 = int(math.floor(min(max((xmax - ox) / res - 0.5, col0 - 1.0), col0 + float(cols)))) - col0
+    r0 = int(math.ceil(min(max((ymin - oy) / res - 0.5, row0 - 1.0), row0 + float(rows)))) - row0
+    r1 = int(math.floor(min(max((ymax - oy) / res - 0.5, row0 - 1.0), row0 + float(rows)))) - row0
+    return max(r0, 0), min(r1, rows - 1), max(c0, 0), min(c1, cols - 1)
 
 
 _FAST = {'contract', 'arcp'}   # fused multiply-add and reciprocals; IEEE infinities are kept
@@ -74,9 +78,13 @@ _SMALL_ATAN_LIMIT = math.radians(20.0)
 
 
 @njit(cache=True, fastmath=_FAST)
-def _row_evidence(buf_o, buf_e, buf_t, n, x_first, dy, res, c, s, hf, tan_hf, wide, reach2, inner2,
+def _row_evidence(buf_o, buf_e, buf_t, n, gx, bx, dy, res, c, s, hf, tan_hf, wide, reach2, inner2,
                   r, echo, k_e, k_o, dr, profile, rho_v):
     """m_O, m_E of n consecutive cells of one row into buf_o/buf_e (0 outside the beam).
+
+    Cell k's centre is at x offset (gx + k) * res + bx from the sensor (gx: the first cell's
+    global column + 0.5; bx: grid anchor minus sensor x), the same numbers in any grid that
+    holds the cell.
 
     Mirrors sensor_model.cell_evidence. The main loop is branch-free so that the compiler
     vectorises it; the off-axis angle comes from a short series (cones up to 40 degrees) or,
@@ -84,7 +92,7 @@ def _row_evidence(buf_o, buf_e, buf_t, n, x_first, dy, res, c, s, hf, tan_hf, wi
     """
     inv_dr = 1.0 / dr
     for k in range(n):
-        dx = x_first + k * res
+        dx = (gx + k) * res + bx
         along = dx * c + dy * s
         across = dy * c - dx * s
         z = across / along if along > 0.0 else 0.0
@@ -92,11 +100,11 @@ def _row_evidence(buf_o, buf_e, buf_t, n, x_first, dy, res, c, s, hf, tan_hf, wi
         buf_e[k] = 1.0 if (along > 0.0) & (abs(across) <= along * tan_hf) else 0.0
     if wide:
         for k in range(n):
-            dx = x_first + k * res
+            dx = (gx + k) * res + bx
             buf_t[k] = math.atan2(dy * c - dx * s, dx * c + dy * s)
             buf_e[k] = 1.0 if abs(buf_t[k]) <= hf else 0.0
     for k in range(n):
-        dx = x_first + k * res
+        dx = (gx + k) * res + bx
         rho2 = dx * dx + dy * dy
         inside = (buf_e[k] > 0.0) & (rho2 <= reach2) & (rho2 >= inner2)
         rho = math.sqrt(rho2)
@@ -115,7 +123,7 @@ def _row_evidence(buf_o, buf_e, buf_t, n, x_first, dy, res, c, s, hf, tan_hf, wi
         buf_e[k] = k_e * h * g_e if inside else 0.0
     if rho_v > 0.0:
         for k in range(n):
-            dx = x_first + k * res
+            dx = (gx + k) * res + bx
             att = 0.5 * (1.0 + math.tanh(2.0 * (rho_v - math.sqrt(dx * dx + dy * dy))))
             buf_o[k] *= att
             buf_e[k] *= att
@@ -188,7 +196,7 @@ def _row_update(state, count, rule, lam, iy, c0, n, buf_o, buf_e):
 
 
 @njit(cache=True)
-def _beam(state, count, rule, lam, j, sx, sy, syaw, r, echo, half_fov, ox, oy, res,
+def _beam(state, count, rule, lam, j, sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0,
           k_e, k_o, dr, profile, rho_v, mode, scan_id, mark_scan, mark_owner, buf_o, buf_e, buf_t,
           row_lo, row_hi):
     """Visit the cells of beam j in rows [row_lo, row_hi).
@@ -216,16 +224,19 @@ def _beam(state, count, rule, lam, j, sx, sy, syaw, r, echo, half_fov, ox, oy, r
     s = math.sin(yaw)
     wide = hf > _SMALL_ATAN_LIMIT
     tan_hf = math.tan(min(hf, _SMALL_ATAN_LIMIT))
-    r0, r1, c0, c1 = _beam_box(ox, oy, res, rows, cols, x0, y0, yaw, hf, inner, reach)
+    r0, r1, c0, c1 = _beam_box(ox, oy, res, col0, row0, rows, cols, x0, y0, yaw, hf, inner, reach)
     r0 = max(r0, row_lo)
     r1 = min(r1, row_hi - 1)
     n = c1 - c0 + 1
     if n <= 0:
         return
-    x_first = ox + (c0 + 0.5) * res - x0
+    # cell centres from global lattice indices: a grown grid computes bitwise what a pre-sized one does
+    gx = col0 + c0 + 0.5
+    bx = ox - x0
+    by = oy - y0
     for iy in range(r0, r1 + 1):
-        dy = oy + (iy + 0.5) * res - y0
-        _row_evidence(buf_o, buf_e, buf_t, n, x_first, dy, res, c, s, hf, tan_hf, wide, reach * reach, inner2,
+        dy = (row0 + iy + 0.5) * res + by
+        _row_evidence(buf_o, buf_e, buf_t, n, gx, bx, dy, res, c, s, hf, tan_hf, wide, reach * reach, inner2,
                       rj, ej, k_e, k_o, dr, profile, rho_v)
         if mode == 1:
             for k in range(n):
@@ -246,7 +257,7 @@ def _beam(state, count, rule, lam, j, sx, sy, syaw, r, echo, half_fov, ox, oy, r
 
 
 @njit(cache=True)
-def _fuse_band(state, count, rule, lam, sx, sy, syaw, r, echo, half_fov, scan, ox, oy, res,
+def _fuse_band(state, count, rule, lam, sx, sy, syaw, r, echo, half_fov, scan, ox, oy, res, col0, row0,
                k_e, k_o, dr, profile, rho_v, neighbour_safe, scan_base, mark_scan, mark_owner, row_lo, row_hi):
     """Fuse every reading, in order, into the cells of rows [row_lo, row_hi)."""
     n = sx.shape[0]
@@ -263,18 +274,18 @@ def _fuse_band(state, count, rule, lam, sx, sy, syaw, r, echo, half_fov, scan, o
         if neighbour_safe and end - i > 1:
             mode = 2
             for j in range(i, end):
-                _beam(state, count, rule, lam, j, sx, sy, syaw, r, echo, half_fov, ox, oy, res,
+                _beam(state, count, rule, lam, j, sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0,
                       k_e, k_o, dr, profile, rho_v, 1, scan_id, mark_scan, mark_owner, buf_o, buf_e, buf_t,
                       row_lo, row_hi)
         for j in range(i, end):
-            _beam(state, count, rule, lam, j, sx, sy, syaw, r, echo, half_fov, ox, oy, res,
+            _beam(state, count, rule, lam, j, sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0,
                   k_e, k_o, dr, profile, rho_v, mode, scan_id, mark_scan, mark_owner, buf_o, buf_e, buf_t,
                   row_lo, row_hi)
         i = end
 
 
 @njit(cache=True, parallel=True)
-def _fuse_kernel(state, count, rule, lam, sx, sy, syaw, r, echo, half_fov, scan, ox, oy, res,
+def _fuse_kernel(state, count, rule, lam, sx, sy, syaw, r, echo, half_fov, scan, ox, oy, res, col0, row0,
                  k_e, k_o, dr, profile, rho_v, neighbour_safe, scan_base, mark_scan, mark_owner, bands):
     """Split the grid into ``bands`` bands of rows, one per thread.
 
@@ -283,7 +294,7 @@ def _fuse_kernel(state, count, rule, lam, sx, sy, syaw, r, echo, half_fov, scan,
     """
     rows = count.shape[0]
     for b in prange(bands):
-        _fuse_band(state, count, rule, lam, sx, sy, syaw, r, echo, half_fov, scan, ox, oy, res,
+        _fuse_band(state, count, rule, lam, sx, sy, syaw, r, echo, half_fov, scan, ox, oy, res, col0, row0,
                    k_e, k_o, dr, profile, rho_v, neighbour_safe, scan_base, mark_scan, mark_owner,
                    rows * b // bands, rows * (b + 1) // bands)
 
@@ -357,21 +368,53 @@ class FusionGrid:
                           no_echo_skipped=int((no_echo & ~use).sum()))
         if stats.fused:
             sel = readings if stats.fused == len(readings) else readings.subset(np.flatnonzero(use))
-            r = np.where(echo[use], sel.range, sel.max_range)
-            yaw = (sel.yaw + np.pi) % (2.0 * np.pi) - np.pi
-            scan = sel.scan - sel.scan[0]
             g = self.geometry
             m = self.model
+            r = self._clamped_range(sel, echo[use])
+            yaw = (sel.yaw + np.pi) % (2.0 * np.pi) - np.pi
+            scan = sel.scan - sel.scan[0]
+            ax, ay, col0, row0 = lattice(g)
             _fuse_kernel(self._state, self.count, self._RULE_ID, float(self.lam), sel.x, sel.y,
                          np.ascontiguousarray(yaw), np.ascontiguousarray(r), np.ascontiguousarray(echo[use]),
                          np.ascontiguousarray(sel.fov / 2.0), np.ascontiguousarray(scan),
-                         float(g.origin_x), float(g.origin_y), float(g.resolution),
+                         ax, ay, float(g.resolution), col0, row0,
                          float(m.k_e), float(m.k_o), float(m.delta_r), m.profile_id, m.rho_v,
                          bool(self.neighbour_safe), self._scan_base, self._mark_scan, self._mark_owner,
                          self._bands(stats.fused))
             self._scan_base += int(scan[-1]) + 1
         self.stats.add(stats)
         return stats
+
+    def _clamped_range(self, sel: Readings, echo: np.ndarray) -> np.ndarray:
+        """Each beam's range (max_range for no-echo beams), cut where it cannot matter: no cell of
+        the grid lies farther from the sensor than its farthest corner, so a beam reaching beyond
+        that changes nothing by being shortened to it (an echo stays an echo, its band beyond
+        every cell). Keeps the kernel's numbers finite and small whatever the message said."""
+        g = self.geometry
+        x0, y0 = g.origin_x, g.origin_y
+        x1, y1 = x0 + g.width * g.resolution, y0 + g.height * g.resolution
+        far = np.hypot(np.maximum(np.abs(sel.x - x0), np.abs(sel.x - x1)),
+                       np.maximum(np.abs(sel.y - y0), np.abs(sel.y - y1))) + g.resolution
+        r = np.where(echo, sel.range, sel.max_range)
+        return np.minimum(r, far + np.where(echo, 2.0 * self.model.delta_r, 0.0))
+
+    def grow(self, geometry: GridGeometry) -> None:
+        """Enlarge the grid to ``geometry`` (a lattice grid holding this one): every cell keeps
+        its evidence exactly, new cells start as never seen."""
+        if geometry == self.geometry:
+            return
+        dr, dc = offset_in(self.geometry, geometry)
+        h, w = self.geometry.shape
+        if geometry.resolution != self.geometry.resolution or dr < 0 or dc < 0 or \
+                dr + h > geometry.height or dc + w > geometry.width or lattice(geometry)[:2] != (0.0, 0.0):
+            raise ValueError(f'cannot grow grid {self.geometry} to {geometry}: not a lattice grid holding it')
+        old = (self._state, self.count, self._mark_scan, self._mark_owner)
+        scan_base, stats = self._scan_base, self.stats
+        self.geometry = geometry
+        self.reset()
+        self._scan_base, self.stats = scan_base, stats
+        for new, prev in zip((self._state, self.count, self._mark_scan, self._mark_owner), old, strict=True):
+            new[..., dr:dr + h, dc:dc + w] = prev
 
     def _bands(self, n_readings: int) -> int:
         """Threads for a batch: one for small batches (thread start-up would dominate)."""

@@ -16,13 +16,15 @@ from sonar_sim.geometry import GridGeometry, compose_pairs
 from sonar_sim.mapio import UNKNOWN, probability_to_occupancy
 from sonar_sim.ring import POLAROID_FOV, POLAROID_MAX_RANGE, POLAROID_MIN_RANGE
 
+from .extent import DEFAULT_MAX_CELLS, cells, cone_bounds, grown, snap_to_lattice
 from .grids import FusionGrid, make_grid
-from .pose_buffer import Lookup, PoseBuffer
-from .readings import Readings
+from .pose_buffer import FixedPose, Lookup, PoseBuffer
+from .readings import Kind, Readings
 from .sensor_model import SonarModel
 from .sensor_ring import Mount, SensorRing
 
 DROP_REASONS = ('unknown_frame', 'no_pose', 'stale_pose', 'invalid', 'out_of_order_pose')
+EXTENTS = ('auto', 'fixed')
 
 
 @dataclass
@@ -50,41 +52,65 @@ class Counters:
     no_echo: int = 0
     too_close: int = 0
     poses: int = 0
+    clipped: int = 0            # fused, but the cone reaches off the map (fixed extent or max_cells)
+    grown: int = 0              # times the map grew
 
     def summary(self) -> dict[str, int]:
         """Flat totals for logs and diagnostics."""
         out = {'received': sum(self.received.values()), 'fused': sum(self.fused.values()),
-               'no_echo': self.no_echo, 'too_close': self.too_close, 'poses': self.poses}
+               'no_echo': self.no_echo, 'too_close': self.too_close, 'poses': self.poses,
+               'clipped': self.clipped, 'grown': self.grown}
         out.update({f'dropped_{r}': self.dropped[r] for r in DROP_REASONS})
         return out
 
 
 class LiveMapper:
-    """Readings in, map out."""
+    """Readings in, map out.
+
+    ``extent``: ``auto`` grows the grid in whole chunks whenever a reading's cone reaches beyond
+    it (evidence kept exactly, origin on the resolution's lattice), up to ``max_cells``;
+    ``fixed`` keeps ``geometry``. Beams reaching off the map are clipped and counted.
+    ``pose_timeout_ns``: how long (by ``now_ns``) a reading waits for a pose at or after its
+    stamp; None waits until the end of the stream (``process(flush=True)``), as offline replay
+    does. ``fixed_pose``: a stationary rig's (x, y, yaw); pose messages are then ignored.
+    """
 
     def __init__(self, geometry: GridGeometry, ring: SensorRing, *, rule: str = 'bayes',
                  model: SonarModel | None = None, dombi_lambda: float = 4.0, neighbour_safe: bool = True,
-                 pose_timeout_ns: int = 500_000_000, scan_hold_ns: int = 50_000_000,
-                 pose_horizon_ns: int = 10_000_000_000, keep_evidence: bool = True):
-        self.geometry = geometry
+                 pose_timeout_ns: int | None = 500_000_000, scan_hold_ns: int = 50_000_000,
+                 pose_horizon_ns: int = 10_000_000_000, keep_evidence: bool = True, extent: str = 'auto',
+                 max_cells: int = DEFAULT_MAX_CELLS, fixed_pose: tuple[float, float, float] | None = None):
+        if extent not in EXTENTS:
+            raise ValueError(f'map_extent must be one of {", ".join(EXTENTS)}, got "{extent}"')
+        if extent == 'auto':
+            geometry = snap_to_lattice(geometry)
+        if cells(geometry) > max_cells:
+            raise ValueError(f'a {geometry.width} x {geometry.height} grid has more than max_cells = {max_cells} cells')
         self.ring = ring
         self.model = model if model is not None else SonarModel()
         self.neighbour_safe = neighbour_safe
         self.pose_timeout_ns = pose_timeout_ns
         self.scan_hold_ns = scan_hold_ns
         self.keep_evidence = keep_evidence
-        self.poses = PoseBuffer(pose_horizon_ns)
+        self.extent = extent
+        self.max_cells = int(max_cells)
+        self.poses: PoseBuffer | FixedPose = PoseBuffer(pose_horizon_ns) if fixed_pose is None else FixedPose(
+            fixed_pose)
         self.counters = Counters()
         self._index = ring.index()
         self._mounts = ring.mount_array()
         self._pending: list[Pending] = []
         self._kept: list[Readings] = []
-        self._scan_of_stamp: dict[int, int] = {}
-        self._next_scan = 0
         self.unknown_frames: set[str] = set()
+        self.limit_reached = False          # max_cells stopped the growth at least once
         self.grid: FusionGrid = make_grid(rule, geometry, self.model, dombi_lambda=dombi_lambda,
                                           neighbour_safe=neighbour_safe)
         self.version = 0
+
+    @property
+    def geometry(self) -> GridGeometry:
+        """The grid's current geometry (it changes as an ``auto`` map grows)."""
+        return self.grid.geometry
 
     def set_mount(self, frame_id: str, mount: Mount) -> None:
         """Add or move a sensor (e.g. from TF); readings already queued keep their old mount."""
@@ -132,9 +158,15 @@ class LiveMapper:
             # echo just inside max_range, so the sensor model marks the band at that distance
             # (+inf, no object within it, clears the cone as any no-echo reading)
             value, min_range = math.nextafter(max_range, 0.0), 0.0
-        self._pending.append(Pending(topic, sensor, int(stamp_ns), int(now_ns), float(value), float(fov),
-                                     float(min_range), float(max_range)))
+        self._wait(Pending(topic, sensor, int(stamp_ns), int(now_ns), float(value), float(fov),
+                           float(min_range), float(max_range)))
         return None
+
+    def _wait(self, pending: Pending) -> None:
+        """Queue a reading; the pose buffer keeps every pose it may need until it is fused."""
+        self._pending.append(pending)
+        hold = self.poses.hold_ns
+        self.poses.hold_ns = pending.stamp_ns if hold is None else min(hold, pending.stamp_ns)
 
     def add_cloud(self, topic: str, stamp_ns: int, points: np.ndarray, now_ns: int) -> int:
         """Queue the echoes of a RosAria-style sonar cloud: end points (n, 2+) in the base frame.
@@ -164,8 +196,7 @@ class LiveMapper:
             fov = mount.fov if mount.fov is not None else POLAROID_FOV
             lo = mount.min_range if mount.min_range is not None else POLAROID_MIN_RANGE
             hi = mount.max_range if mount.max_range is not None else POLAROID_MAX_RANGE
-            self._pending.append(Pending(topic, s_idx, int(stamp_ns), int(now_ns), math.inf if r >= hi else r,
-                                         fov, lo, hi))
+            self._wait(Pending(topic, s_idx, int(stamp_ns), int(now_ns), math.inf if r >= hi else r, fov, lo, hi))
         return len(pts)
 
     def _drop(self, topic: str, reason: str, n: int = 1) -> str:
@@ -176,13 +207,15 @@ class LiveMapper:
     def process(self, now_ns: int, flush: bool = False) -> int:
         """Fuse every pending reading whose pose is known; drop those that waited too long.
 
-        ``flush`` fuses held-back scans at once (end of a stream). Returns the number fused.
+        ``flush`` fuses held-back scans at once and gives up on readings still without a pose
+        (end of a stream). Returns the number fused.
         """
         if not self._pending:
             return 0
         newest = max(p.stamp_ns for p in self._pending)
         ready: list[tuple[Pending, tuple[float, float, float]]] = []
         keep: list[Pending] = []
+        timeout = self.pose_timeout_ns
         for p in self._pending:
             status, pose = self.poses.lookup(p.stamp_ns)
             if status is Lookup.OK:
@@ -192,15 +225,17 @@ class LiveMapper:
                     ready.append((p, pose))
             elif status is Lookup.TOO_OLD:
                 self._drop(p.topic, 'stale_pose')
-            elif now_ns - p.arrival_ns >= self.pose_timeout_ns or flush:
+            elif flush or (timeout is not None and now_ns - p.arrival_ns >= timeout):
                 self._drop(p.topic, 'no_pose')
             else:
                 keep.append(p)
         self._pending = keep
+        self.poses.hold_ns = min((p.stamp_ns for p in keep), default=None)
         if not ready:
             return 0
         ready.sort(key=lambda item: (item[0].stamp_ns, item[0].sensor))
         readings = self._to_readings(ready)
+        self._fit(readings)
         stats = self.grid.fuse(readings)
         self.counters.no_echo += stats.no_echo
         self.counters.too_close += stats.too_close
@@ -211,19 +246,66 @@ class LiveMapper:
         self.version += 1
         return len(ready)
 
+    def limit_pending(self, most: int) -> int:
+        """Give up the oldest readings still waiting for a pose beyond ``most`` (counted as
+        no_pose): a stream whose poses stopped must not grow memory without bound."""
+        extra = len(self._pending) - most
+        if extra <= 0:
+            return 0
+        self._pending.sort(key=lambda p: p.stamp_ns)
+        for p in self._pending[:extra]:
+            self._drop(p.topic, 'no_pose')
+        del self._pending[:extra]
+        self.poses.hold_ns = self._pending[0].stamp_ns if self._pending else None
+        return extra
+
+    def _reach(self, readings: Readings) -> np.ndarray:
+        """How far each reading's cone reaches (0 for readings that change no cell)."""
+        kinds = readings.kinds()
+        echo = kinds == Kind.ECHO
+        clears = (kinds == Kind.NO_ECHO) & self.model.clear_on_max_reading
+        with np.errstate(invalid='ignore'):
+            return np.where(echo, readings.range + self.model.delta_r, np.where(clears, readings.max_range, 0.0))
+
+    def _fit(self, readings: Readings) -> None:
+        """Grow an ``auto`` grid to hold the batch's cones (in whole chunks, up to max_cells);
+        count the readings whose cones still reach off the map."""
+        reach = self._reach(readings)
+        use = reach > 0
+        if not use.any():
+            return
+        res = self.geometry.resolution
+        xmin, xmax, ymin, ymax = cone_bounds(readings.x[use], readings.y[use], readings.yaw[use],
+                                             readings.fov[use] / 2.0, reach[use])
+        # one cell of margin: the kernel's own bounds may differ from these in the last bit
+        xmin, xmax, ymin, ymax = xmin - res, xmax + res, ymin - res, ymax + res
+        g = self.geometry
+        inside = (xmin >= g.origin_x) & (ymin >= g.origin_y) & (xmax <= g.origin_x + g.width * res) & \
+            (ymax <= g.origin_y + g.height * res)
+        if inside.all():
+            return
+        if self.extent == 'auto':
+            out = np.flatnonzero(~inside)
+            # a cone that alone would need more than max_cells is clipped, never grown for
+            alone = np.array([all(map(math.isfinite, box)) and cells(grown(g, *box)) <= self.max_cells
+                              for box in zip(xmin[out], xmax[out], ymin[out], ymax[out], strict=True)], dtype=bool)
+            fits = out[alone]
+            if len(fits):
+                target = grown(g, xmin[fits].min(), xmax[fits].max(), ymin[fits].min(), ymax[fits].max())
+                if cells(target) <= self.max_cells:
+                    self.grid.grow(target)
+                    self.counters.grown += 1
+                    inside[fits] = True
+            if not inside.all():
+                self.limit_reached = True
+        self.counters.clipped += int((~inside).sum())
+
     def _to_readings(self, ready: list[tuple[Pending, tuple[float, float, float]]]) -> Readings:
         poses = np.array([pose for _, pose in ready], dtype=np.float64)
         mounts = self._mounts[[p.sensor for p, _ in ready]]
         world = compose_pairs(poses, mounts)   # the simulator's own composition
-
-        scans = []
-        for p, _ in ready:
-            if p.stamp_ns not in self._scan_of_stamp:
-                self._scan_of_stamp[p.stamp_ns] = self._next_scan
-                self._next_scan += 1
-            scans.append(self._scan_of_stamp[p.stamp_ns])
-        if len(self._scan_of_stamp) > 4096:
-            self._scan_of_stamp = {s: i for s, i in self._scan_of_stamp.items() if i >= self._next_scan - 64}
+        # readings with one stamp are one scan; ready is sorted by stamp, so ids never decrease
+        _, scans = np.unique(np.array([p.stamp_ns for p, _ in ready], dtype=np.int64), return_inverse=True)
         return Readings.build(world[:, 0], world[:, 1], world[:, 2], [p.range for p, _ in ready],
                               [p.fov for p, _ in ready], [p.min_range for p, _ in ready],
                               [p.max_range for p, _ in ready], scans)

@@ -15,13 +15,24 @@ class Lookup(enum.Enum):
 
 
 class PoseBuffer:
-    """Poses (x, y, yaw) by stamp (integer ns), kept for ``horizon_ns`` behind the newest one."""
+    """Poses (x, y, yaw) by stamp (integer ns), kept for ``horizon_ns`` behind the newest one.
+
+    ``hold_ns`` (set by the owner) is the stamp of the oldest reading still waiting: poses it
+    needs are kept whatever the horizon, so waiting never turns a reading stale. The pose just
+    before the cut is kept too, so a stamp after it can still be interpolated.
+    """
 
     def __init__(self, horizon_ns: int = 10_000_000_000):
         self.horizon_ns = int(horizon_ns)
         self._stamps: list[int] = []
         self._poses: list[tuple[float, float, float]] = []
         self.frame_id = ''
+        self.hold_ns: int | None = None
+
+    @property
+    def span(self) -> tuple[int, int] | None:
+        """(oldest, newest) stamp held, None when empty."""
+        return (self._stamps[0], self._stamps[-1]) if self._stamps else None
 
     def __len__(self) -> int:
         return len(self._stamps)
@@ -37,7 +48,10 @@ class PoseBuffer:
             return True
         self._stamps.append(int(stamp_ns))
         self._poses.append(pose)
-        cut = bisect.bisect_left(self._stamps, self._stamps[-1] - self.horizon_ns)
+        floor = self._stamps[-1] - self.horizon_ns
+        if self.hold_ns is not None:
+            floor = min(floor, self.hold_ns)
+        cut = bisect.bisect_left(self._stamps, floor) - 1     # keep the pose just before the floor
         if cut > 0:
             del self._stamps[:cut]
             del self._poses[:cut]
@@ -47,13 +61,36 @@ class PoseBuffer:
         """The pose at ``stamp_ns``: exact at a stored stamp, linear in between (yaw the short way)."""
         if not self._stamps or stamp_ns > self._stamps[-1]:
             return Lookup.WAIT, None
+        if stamp_ns < self._stamps[0]:
+            return Lookup.TOO_OLD, None
         i = bisect.bisect_left(self._stamps, stamp_ns)
         if self._stamps[i] == stamp_ns:
             return Lookup.OK, self._poses[i]
-        if i == 0:
-            return Lookup.TOO_OLD, None
         t0, t1 = self._stamps[i - 1], self._stamps[i]
         w = (stamp_ns - t0) / (t1 - t0)
         (x0, y0, a0), (x1, y1, a1) = self._poses[i - 1], self._poses[i]
         da = math.remainder(a1 - a0, 2.0 * math.pi)
         return Lookup.OK, (x0 + w * (x1 - x0), y0 + w * (y1 - y0), math.remainder(a0 + w * da, 2.0 * math.pi))
+
+
+class FixedPose:
+    """The pose of a stationary rig: the same (x, y, yaw) at every stamp."""
+
+    def __init__(self, pose: tuple[float, float, float]):
+        if len(pose) != 3 or not all(math.isfinite(v) for v in pose):
+            raise ValueError(f'fixed_pose must be three finite numbers [x, y, yaw], got {list(pose)}')
+        self.pose = (float(pose[0]), float(pose[1]), float(pose[2]))
+        self.frame_id = ''
+        self.hold_ns: int | None = None
+        self.span = None
+
+    def __len__(self) -> int:
+        return 1
+
+    def add(self, stamp_ns: int, pose: tuple[float, float, float]) -> bool:
+        """Pose messages are ignored: the rig does not move."""
+        return False
+
+    def lookup(self, stamp_ns: int) -> tuple[Lookup, tuple[float, float, float]]:
+        """The fixed pose, whatever the stamp."""
+        return Lookup.OK, self.pose

@@ -31,11 +31,11 @@ def test_sixteen_ring_with_its_own_frames_and_rep117_values():
     assert c['no_echo'] == 4 and c['too_close'] == 4
     occ = live.occupancy()
     # sonar 0 at yaw 0 on a 0.225 m radius: echo at 2 m -> cell at x = 5.225 + 2.0 marked occupied
-    row, col = G.world_to_cell(5.0 + 0.225 + 2.0, 5.0)
+    row, col = live.geometry.world_to_cell(5.0 + 0.225 + 2.0, 5.0)
     assert occ[row, col] > 50
     # sonar 1 (yaw 22.5 deg) read +inf: its cone is cleared far out (clear_on_max_reading default)
     a = math.radians(22.5)
-    row, col = G.world_to_cell(5.0 + 4.0 * math.cos(a), 5.0 + 4.0 * math.sin(a))
+    row, col = live.geometry.world_to_cell(5.0 + 4.0 * math.cos(a), 5.0 + 4.0 * math.sin(a))
     assert 0 <= occ[row, col] < 50
 
 
@@ -46,11 +46,11 @@ def test_fixed_range_sensor():
     live.add_range('/ir', 'ir', 0, -math.inf, math.radians(10), 0.5, 0.5, 0)     # object within 0.5 m
     live.process(0, flush=True)
     occ = live.occupancy()
-    assert occ[G.world_to_cell(5.05 + 0.5, 5.05)] > 50
+    assert occ[live.geometry.world_to_cell(5.05 + 0.5, 5.05)] > 50
     live.add_pose(10, (5.05, 5.05, math.pi))
     live.add_range('/ir', 'ir', 10, math.inf, math.radians(10), 0.5, 0.5, 10)   # nothing within 0.5 m
     live.process(10, flush=True)
-    assert 0 <= live.occupancy()[G.world_to_cell(5.05 - 0.3, 5.05)] < 50
+    assert 0 <= live.occupancy()[live.geometry.world_to_cell(5.05 - 0.3, 5.05)] < 50
     assert live.counters.summary()['too_close'] == 0
 
 
@@ -68,7 +68,7 @@ def test_poses_late_out_of_order_and_interpolated():
     live.process(200)                                                 # ... then times out
     assert live.counters.dropped['no_pose'] == 1
     # the interpolated pose is (5.5, 5, 0): sonar 0 at x 5.75, echo at x 6.75
-    assert live.occupancy()[G.world_to_cell(6.75, 5.0)] > 50
+    assert live.occupancy()[live.geometry.world_to_cell(6.75, 5.0)] > 50
 
 
 def test_rosaria_pointcloud_maps_points_to_sensors():
@@ -85,7 +85,7 @@ def test_rosaria_pointcloud_maps_points_to_sensors():
     c = live.counters.summary()
     assert c['fused'] == 2 and c['no_echo'] == 1 and c['dropped_invalid'] == 1
     x, y = 5.0 + echo[0], 5.0 + echo[1]
-    assert live.occupancy()[G.world_to_cell(x, y)] > 50
+    assert live.occupancy()[live.geometry.world_to_cell(x, y)] > 50
 
 
 @pytest.mark.parametrize('preset,count', [('sim_ring8', 8), ('pioneer_p3dx', 16), ('nomad200', 16)])
@@ -103,7 +103,7 @@ def test_set_mount_adopts_a_frame_the_yaml_does_not_know():
     assert live.knows('extra_link') and 'extra_link' not in live.unknown_frames
     assert live.add_range('/x', 'extra_link', 0, 2.0, FOV, 0.15, 10.0, 0) is None
     live.process(0, flush=True)
-    assert live.occupancy()[G.world_to_cell(5.0, 7.0)] > 50           # 2 m straight up (+y)
+    assert live.occupancy()[live.geometry.world_to_cell(5.0, 7.0)] > 50           # 2 m straight up (+y)
 
 
 def test_tf_source_reads_mounts_and_poses_from_a_buffer():
