@@ -340,7 +340,7 @@ def main(argv: list[str] | None = None) -> int:
                       pose_topic=args.pose_topic, pose_source=pose_source, fixed_pose=args.fixed_pose,
                       base_frame=args.base_frame, tf_map_frame=args.tf_map_frame, geometry=geometry,
                       resolution=args.resolution, map_extent=args.map_extent, max_cells=args.max_cells,
-                      progress=True)
+                      progress=sys.stderr.isatty())
         yaml_path, npz = write_outputs(live, args.out)
     except BagError as exc:
         parser.exit(2, f'bag_to_map: {exc}\n')

@@ -1,0 +1,161 @@
+"""bag_to_map on logs shaped like real robots': every reading used, maps as large as the drive."""
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+from robot_logs import CENTRE_RING, Sensor, line, posts_along, write_log, write_ring
+
+from fusion_mapper.bag_to_map import replay
+from fusion_mapper.extent import window
+from sonar_sim.geometry import GridGeometry, quaternion_to_yaw, yaw_to_quaternion
+
+DRIVE = line((0.0, 0.0), (16.9, -9.0), 93.0)      # the issue's log: (0, 0) to (16.9, -9) m in 93 s
+POSTS = posts_along(DRIVE, 93.0)
+
+
+def fused_all(log, **options):
+    live = replay(log.path, ring=str(log.ring_yaml), **options)
+    c = live.counters.summary()
+    dropped = {k: v for k, v in c.items() if k.startswith('dropped_') and v}
+    assert c['received'] == log.readings and c['fused'] == log.readings and not dropped, c
+    return live
+
+
+def test_slow_scans_for_100_s_all_fuse_and_the_map_follows_the_drive(tmp_path):
+    log = write_log(tmp_path / 'slow', np.arange(0, 100, 0.25), np.arange(0, 100.01, 0.02), DRIVE, posts=POSTS)
+    live = fused_all(log)
+    g = live.geometry
+    # the drive goes to y = -9 m: the map grew below its 20 x 15 m start
+    assert g.origin_y <= -9.0 - 5.0 and g.origin_x <= 0.0 and g.origin_x + g.width * g.resolution >= 16.9
+    assert live.counters.grown >= 1 and live.counters.clipped == 0
+
+
+def test_a_30_s_gap_and_late_poses(tmp_path):
+    scans = np.concatenate([np.arange(0, 40, 0.25), np.arange(70, 110, 0.25)])
+    poses = np.concatenate([np.arange(0, 40.01, 0.1), np.arange(70, 110.01, 0.1)])
+    fused_all(write_log(tmp_path / 'gap', scans, poses, line((0, 0), (20, 5), 110), pose_delay=0.3))
+
+
+def test_poses_at_1_hz_and_ranges_at_20_hz(tmp_path):
+    fused_all(write_log(tmp_path / 'p1', np.arange(0, 60, 0.05), np.arange(0, 61, 1.0), DRIVE, posts=POSTS))
+
+
+def test_poses_arriving_after_their_readings(tmp_path):
+    times = np.arange(0, 30, 0.1)
+    fused_all(write_log(tmp_path / 'late', times, times, DRIVE, posts=POSTS, pose_delay=0.3))
+
+
+def test_a_drive_to_minus_30_25_grows_the_map_bitwise_like_a_presized_one(tmp_path):
+    traj = line((0.0, 0.0), (-30.0, 25.0), 120.0)
+    log = write_log(tmp_path / 'far', np.arange(0, 120, 0.2), np.arange(0, 120.01, 0.05), traj,
+                    posts=posts_along(traj, 120.0, n=80))
+    grown = fused_all(log)
+    g = grown.geometry
+    assert g.origin_x <= -30.0 - 5.0 and g.origin_y <= 0.0 and g.origin_y + g.height * g.resolution >= 25.0 + 5.0
+    assert round(g.origin_x / g.resolution) * g.resolution == g.origin_x     # on the lattice
+    # every point of the drive is on the map and seen
+    t = np.linspace(0, 120, 241)
+    xy = np.array([traj(v)[:2] for v in t])
+    rows, cols = g.world_to_cell(xy[:, 0] + 0.3 * math.cos(traj(0)[2]), xy[:, 1] + 0.3 * math.sin(traj(0)[2]))
+    assert g.contains(rows, cols).all() and grown.grid.seen()[rows, cols].all()
+    presized = fused_all(log, geometry=g, map_extent='fixed')
+    assert presized.geometry == g and presized.counters.grown == 0
+    assert np.array_equal(presized.grid._state, grown.grid._state)
+    assert np.array_equal(presized.grid.count, grown.grid.count)
+    assert np.array_equal(presized.occupancy(), grown.occupancy())
+    # fixed at the start extent: readings reaching off it are clipped and counted, and the window
+    # of the grown map over that extent is the same map
+    fixed = fused_all(log, map_extent='fixed')
+    assert fixed.geometry == GridGeometry(200, 150, 0.1) and fixed.counters.clipped > 0
+    assert np.array_equal(window(grown.occupancy(), g, fixed.geometry), fixed.occupancy())
+
+
+def test_max_cells_stops_growth_with_a_warning(tmp_path, capsys):
+    traj = line((0.0, 0.0), (-30.0, 25.0), 60.0)
+    log = write_log(tmp_path / 'cap', np.arange(0, 60, 0.5), np.arange(0, 60.01, 0.1), traj)
+    live = fused_all(log, max_cells=300 * 300)
+    assert live.geometry.width * live.geometry.height <= 300 * 300 and live.counters.clipped > 0
+    assert 'max_cells' in capsys.readouterr().err
+
+
+def test_a_stationary_rig_of_fixed_rangers_with_a_fixed_pose(tmp_path):
+    rig = (Sensor('ir_a', 0.0, 0.0, 0.0, fov=0.2, min_range=0.5, max_range=0.5),
+           Sensor('ir_b', 0.0, 0.0, math.pi / 2, fov=0.2, min_range=0.5, max_range=0.5),
+           Sensor('ir_c', 0.1, 0.0, math.pi, fov=0.2, min_range=0.8, max_range=0.8))
+    log = write_log(tmp_path / 'rig', np.arange(0, 20, 0.1), [], line((0, 0), (0, 0), 1.0), sensors=rig,
+                    odom=False, values=lambda k, i: -math.inf if i != 1 else math.inf)
+    res = subprocess.run([sys.executable, '-m', 'fusion_mapper.bag_to_map', '--bag', str(log.path), '--ring',
+                          str(log.ring_yaml), '--out', str(tmp_path / 'm')], capture_output=True, text=True)
+    assert res.returncode == 2 and '--fixed-pose' in res.stderr and 'Traceback' not in res.stderr
+    live = fused_all(log, pose_source='fixed', fixed_pose=(3.05, 2.05, 0.0))    # on a cell centre
+    occ, g = live.occupancy(), live.geometry
+    assert occ[g.world_to_cell(3.55, 2.05)] > 50        # ir_a: something within 0.5 m ahead
+    assert occ[g.world_to_cell(3.15 - 0.8, 2.05)] > 50  # ir_c looks back from x = 3.15
+    assert 0 <= occ[g.world_to_cell(3.05, 2.35)] < 50   # ir_b: nothing within 0.5 m
+    assert occ[g.world_to_cell(3.05, 1.75)] == -1       # nothing looks that way
+
+
+def _exact_yaw(a: float) -> float:
+    """The yaw a quaternion carries back (what TF and Odometry deliver)."""
+    return quaternion_to_yaw(*yaw_to_quaternion(a))
+
+
+def test_tf_in_a_bag_gives_mounts_and_poses(tmp_path):
+    ring = tuple(Sensor(f'sonar_front_{i}', 0.15 * math.cos(a), 0.15 * math.sin(a), _exact_yaw(a))
+                 for i, a in enumerate(np.radians([-90, -50, -30, -10, 10, 30, 50, 90])))
+    times = np.arange(0, 40, 0.2)
+    tf_log = write_log(tmp_path / 'tf', times, times, DRIVE, sensors=ring, posts=POSTS, odom=False, tf=True)
+    ref = write_log(tmp_path / 'odom', times, times, DRIVE, sensors=ring, posts=POSTS)
+    no_ring = write_ring(tmp_path / 'wrong_ring.yaml', CENTRE_RING)       # names none of the bag's frames
+    live = replay(tf_log.path, ring=str(no_ring), pose_source='tf', tf_map_frame='odom', base_frame='base_link')
+    assert live.counters.summary()['fused'] == tf_log.readings
+    assert np.array_equal(live.occupancy(), fused_all(ref).occupancy())
+    with pytest.raises(Exception, match='has no mount for frame_id sonar_front_0, sonar_front_1'):
+        replay(ref.path, ring=str(no_ring))        # no TF and a ring that does not match: named
+
+
+def test_ros1_bag_with_fixed_rangers_inf_and_odometry(tmp_path):
+    ring = CENTRE_RING[:4] + (Sensor('ir', 0.0, 0.0, math.pi, fov=0.3, min_range=0.4, max_range=0.4),)
+
+    def values(k, i):
+        if i == 4:
+            return -math.inf if k % 2 else math.inf
+        return math.inf if k % 5 == 0 else 1.0 + 0.01 * (k % 50)
+    times = np.arange(0, 20, 0.25)
+    ros1 = write_log(tmp_path / 'r1', times, times, DRIVE, sensors=ring, values=values, ros1=True)
+    ros2 = write_log(tmp_path / 'r2', times, times, DRIVE, sensors=ring, values=values)
+    assert ros1.path.suffix == '.bag'
+    live1, live2 = fused_all(ros1), fused_all(ros2)
+    assert live1.counters.no_echo == live2.counters.no_echo > 0
+    assert np.array_equal(live1.occupancy(), live2.occupancy())
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, '-m', 'fusion_mapper.bag_to_map', *args], capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_bad_input_is_named(tmp_path):
+    times = np.arange(0, 10, 0.25)
+    log = write_log(tmp_path / 'b', times, times, DRIVE)
+    wrong = tmp_path / 'wrong.yaml'
+    wrong.write_text(yaml.safe_dump({'sensors': [{'frame_id': 'front', 'x': 0, 'y': 0, 'yaw': 0}]}))
+    res = run_cli('--bag', str(log.path), '--ring', str(wrong), '--out', str(tmp_path / 'o'))
+    assert res.returncode == 2 and 'Traceback' not in res.stderr
+    assert 'no mount for frame_id us_0, us_1' in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    # poses an hour away from every reading: said so, no empty map written
+    far = write_log(tmp_path / 'far', times, times + 3600.0, DRIVE)
+    res = run_cli('--bag', str(far.path), '--ring', str(far.ring_yaml), '--out', str(tmp_path / 'far_map'))
+    assert res.returncode == 2 and 'no reading got a pose' in res.stderr and 'poses' in res.stderr
+    assert not (tmp_path / 'far_map.yaml').exists()
+    for flag, value in (('--resolution', '0'), ('--resolution', 'nan'), ('--resolution', '-1'),
+                        ('--extent', '0,0,inf,5'), ('--extent', '1,2,3'), ('--fixed-pose', '1,2')):
+        res = run_cli('--bag', str(log.path), '--out', str(tmp_path / 'x'), flag, value)
+        assert res.returncode == 2 and flag in res.stderr.splitlines()[-1] and 'Traceback' not in res.stderr, res
+    res = run_cli('--bag', str(log.path), '--out', str(tmp_path / 'x'), '--extent', '5,0,1,5')
+    assert res.returncode == 2 and '--extent' in res.stderr
