@@ -92,12 +92,14 @@ class Client:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
 
-    def spin_until(self, predicate: Callable[[], bool], timeout: float, what: str = 'condition') -> None:
-        """Spin until predicate() is true; AssertionError after ``timeout`` seconds."""
+    def spin_until(self, predicate: Callable[[], bool], timeout: float,
+                   what: str | Callable[[], str] = 'condition') -> None:
+        """Spin until predicate() is true; AssertionError after ``timeout`` seconds (``what`` may
+        be a callable, so that the message shows the state at the time out)."""
         deadline = time.monotonic() + timeout
         while not predicate():
             if time.monotonic() > deadline:
-                raise AssertionError(f'timed out after {timeout} s waiting for {what}')
+                raise AssertionError(f'timed out after {timeout} s waiting for {what() if callable(what) else what}')
             self.executor.spin_once(timeout_sec=0.05)
 
     def call(self, client, request, timeout: float = 30.0):

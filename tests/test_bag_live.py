@@ -34,9 +34,10 @@ def test_live_replay_of_a_bundled_bag_equals_bag_to_map(ros):
     client.node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: counters.update(
         {kv.key: kv.value for s in m.status if s.hardware_id == 'fusion_mapper' for kv in s.values}), 10)
     client.spin_until(lambda: client.node.count_subscribers('/sonar/range_7') > 0, 60, 'the mapper')
-    procs.start('sonar_sim', 'bag_player', '--bag', str(bag), '--rate', '8')
+    topics = ','.join(['/odom'] + [f'/sonar/range_{i}' for i in range(8)])
+    procs.start('sonar_sim', 'bag_player', '--bag', str(bag), '--rate', '8', '--wait-for', topics, '--linger', '300')
     client.spin_until(lambda: counters.get('fused') == str(4500 * 8), 120,
-                      f'all readings fused (counters {counters})\n' + procs.logs())
+                      lambda: f'all readings fused (counters {counters})\n' + procs.logs())
     maps: list[OccupancyGrid] = []
     client.node.create_subscription(OccupancyGrid, 'map', maps.append, MAP_QOS)
     client.spin_until(lambda: maps and np.array_equal(grid_values(maps[-1])[0], expected), 30,
@@ -58,7 +59,7 @@ def test_recorder_keeps_every_message_and_finalises_on_sigterm(ros, tmp_path):
     client.node.create_subscription(Odometry, '/odom', lambda m: got.update(['odom']), sensor_qos(True))
     done: list[UInt64] = []
     client.node.create_subscription(UInt64, '/sonar_sim_node/done', done.append, MAP_QOS)
-    client.spin_until(lambda: done and sum(got.values()) == 900, 60, 'the simulation\n' + procs.logs())
+    client.spin_until(lambda: done and sum(got.values()) == 900, 60, lambda: 'the simulation\n' + procs.logs())
     recorded: list[UInt64] = []
     client.node.create_subscription(UInt64, '/bag_recorder/recorded', recorded.append, 10)
     client.spin_until(lambda: recorded and recorded[-1].data == 901, 30, 'the recorder to write all 901 messages')

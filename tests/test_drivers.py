@@ -47,7 +47,7 @@ def test_sixteen_sonar_driver_on_best_effort_with_a_cloud_and_an_unknown_frame(r
                 reports[0] += 1
     client.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
     client.spin_until(lambda: all(p.get_subscription_count() for p in [*pubs, stray, odom, cloud]), 30,
-                      'the mapper to subscribe\n' + procs.logs())
+                      lambda: 'the mapper to subscribe\n' + procs.logs())
     mounts = list(ring.mounts.items())
     sent = [0]
 

@@ -62,7 +62,7 @@ def test_simulator_topics_types_and_frames(ros):
     truth: list[OccupancyGrid] = []
     done: list[UInt64] = []
     client.node.create_subscription(UInt64, '/sonar_sim_node/done', done.append, MAP_QOS)
-    client.spin_until(lambda: len(done) == 1, 60, 'the simulator to finish:\n' + procs.logs())
+    client.spin_until(lambda: len(done) == 1, 60, lambda: 'the simulator to finish:\n' + procs.logs())
     client.node.create_subscription(OccupancyGrid, 'ground_truth_map', truth.append, MAP_QOS)  # late: latched
     client.spin_until(lambda: truth, 20, 'ground_truth_map')
     names = dict(client.node.get_topic_names_and_types())
@@ -86,7 +86,7 @@ def test_mapper_map_equals_offline_core_and_reaches_late_subscribers(ros, tmp_pa
     start_pair(procs, 'bayes', save_dir=str(tmp_path / 'saved'))
     counters = fused_count(client)
     client.spin_until(lambda: counters.get('fused') == str(POINTS * 8), 90,
-                      f'{POINTS * 8} fused readings (last counters {counters})\n' + procs.logs())
+                      lambda: f'{POINTS * 8} fused readings (last counters {counters})\n' + procs.logs())
     expected = offline_map('bayes')
     maps: list[OccupancyGrid] = []
     # a subscriber that starts after the map was published still gets it (transient_local)
@@ -113,7 +113,7 @@ def test_rule_switch_at_run_time(ros):
     procs, client = ros
     start_pair(procs, 'bayes')
     counters = fused_count(client)
-    client.spin_until(lambda: counters.get('fused') == str(POINTS * 8), 90, 'all readings fused\n' + procs.logs())
+    client.spin_until(lambda: counters.get('fused') == str(POINTS * 8), 90, lambda: 'all readings fused\n' + procs.logs())
     ok, reason = set_param(client, 'fusion_rule', 'fuzzy_min')
     assert not ok and 'fuzzy_max' in reason
     ok, reason = set_param(client, 'dombi_lambda', -2.0)

@@ -29,6 +29,15 @@ class TrueMapDistances:
         self.to_perimeter = ndimage.distance_transform_edt(~perim) * res
         self.to_obstacle = ndimage.distance_transform_edt(~world.occupied) * res
         self.occupied = world.occupied
+        self.geometry = world.geometry
+
+    def cells(self, points: np.ndarray) -> np.ndarray:
+        """(n, 2) true-map cells (row, col) under world points, those off the true map left out
+        (a map that grew beyond the true map plans there, where nothing is known to judge)."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        row, col = self.geometry.world_to_cell(points[:, 0], points[:, 1])
+        inside = self.geometry.contains(row, col)
+        return np.stack([row[inside], col[inside]], axis=1)
 
 
 def safety_alpha(cells: np.ndarray, to_perimeter: np.ndarray, gamma: float = GAMMA) -> float:
@@ -56,11 +65,14 @@ class PathMetrics:
 
 
 def path_metrics(plan: Plan, truth: TrueMapDistances, gamma: float = GAMMA) -> PathMetrics:
-    """Length, safety (eq. 20), minimum clearance and cells on true obstacles of a plan."""
-    cells = plan.cells
+    """Length, safety (eq. 20), minimum clearance and cells on true obstacles of a plan.
+
+    The path is judged on the true map by its world points, so the map it was planned on may
+    have any extent; the parts off the true map are not judged (clearance inf if none is on it)."""
+    cells = truth.cells(plan.points)
+    clearance = float(truth.to_obstacle[cells[:, 0], cells[:, 1]].min()) if len(cells) else math.inf
     return PathMetrics(length_m=path_length(plan.points), alpha=safety_alpha(cells, truth.to_perimeter, gamma),
-                       min_clearance_m=float(truth.to_obstacle[cells[:, 0], cells[:, 1]].min()),
-                       collisions=int(truth.occupied[cells[:, 0], cells[:, 1]].sum()))
+                       min_clearance_m=clearance, collisions=int(truth.occupied[cells[:, 0], cells[:, 1]].sum()))
 
 
 @dataclass

@@ -21,10 +21,32 @@ MAP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Relia
 
 
 def sensor_qos(reliable: bool, depth: int = 1000) -> QoSProfile:
-    """Range/odometry QoS: best effort matches any driver; reliable (with a deep queue) loses nothing."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+    """Range/odometry QoS. Best effort (KEEP_LAST ``depth``) matches any driver and loses what the
+    reader cannot take; reliable is KEEP_ALL, so nothing is lost: a slow reader slows the writer
+    (DDS RELIABLE with KEEP_LAST overwrites unacknowledged samples and nobody counts them)."""
+    if reliable:
+        return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT,
                       durability=DurabilityPolicy.VOLATILE)
+
+
+def publish_lossless(publisher, msg, *, stop=lambda: False) -> int:
+    """Publish on a KEEP_ALL reliable publisher, waiting while a reader's queue is full.
+
+    rmw gives up a blocked publish after its blocking time with an error (the sample is then
+    lost); this publishes again until it goes through or ``stop()`` is true. Returns the number
+    of retries."""
+    from rclpy._rclpy_pybind11 import RCLError
+    retries = 0
+    while True:
+        try:
+            publisher.publish(msg)
+            return retries
+        except RCLError:
+            if stop():
+                raise
+            retries += 1
 
 
 def stamp_to_ns(stamp: Time) -> int:

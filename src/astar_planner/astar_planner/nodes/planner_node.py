@@ -19,6 +19,7 @@ from nav_msgs.srv import GetPlan
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
+from fusion_mapper.extent import window
 from sonar_sim.geometry import yaw_to_quaternion
 from sonar_sim.nodes.params import declare, run_node
 from sonar_sim.ros_messages import MAP_QOS, grid_values
@@ -140,10 +141,14 @@ class AstarPlannerNode(Node):
             response.success, response.message = False, json.dumps({'error': 'no map received yet'})
             return response
         values, g = grid_values(self.map_msg)
-        if g.shape != self.world.geometry.shape:
-            response.success = False
-            response.message = json.dumps({'error': f'map {g.shape} and true map {self.world.geometry.shape} differ'})
-            return response
+        if g != self.world.geometry:
+            # a map that grew (or was sized) otherwise: judged on the true map's window of it
+            try:
+                values = window(values, g, self.world.geometry, fill=-1)
+            except ValueError as exc:
+                response.success = False
+                response.message = json.dumps({'error': f'the map cannot be compared with the true map: {exc}'})
+                return response
         prob = map_to_probability(values)
         unknown = np.isnan(prob)
         ev = evaluate_map(np.where(unknown, self.unknown_value, prob), self.world, config=self.config, truth=self.truth,

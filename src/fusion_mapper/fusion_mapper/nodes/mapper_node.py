@@ -29,14 +29,16 @@ from sonar_sim.mapio import save_map
 from sonar_sim.nodes.params import declare, run_node
 from sonar_sim.ros_messages import MAP_QOS, occupancy_grid, odometry_pose, sensor_qos, stamp_to_ns
 
+from ..extent import DEFAULT_MAX_CELLS
 from ..grids import MAX_GRID_LAMBDA
-from ..live import LiveMapper
+from ..live import EXTENTS, LiveMapper
 from ..rules import RULES
 from ..sensor_model import PROFILES, SonarModel
 from ..sensor_ring import load_ring
 from ..tf_source import make_tf_source
 
 DEFAULT_TOPICS = [f'sonar/range_{i}' for i in range(8)]
+POSE_SOURCES = ('odometry', 'pose', 'tf', 'fixed')
 
 
 def cloud2_xy(msg: PointCloud2) -> np.ndarray:
@@ -67,8 +69,11 @@ class FusionMapperNode(Node):
             description='sensor_msgs/PointCloud2 sonar topics (RosAria /RosAria/sonar_pointcloud2)',
             read_only=True)).value or []
         self.pose_source = declare(self, 'pose_source', 'odometry',
-                                   'odometry (nav_msgs/Odometry) | pose (PoseWithCovarianceStamped) | tf',
-                                   choices=('odometry', 'pose', 'tf'), **ro)
+                                   'odometry (nav_msgs/Odometry) | pose (PoseWithCovarianceStamped) | tf | '
+                                   'fixed (a stationary rig at fixed_pose)',
+                                   choices=POSE_SOURCES, **ro)
+        fixed_pose = list(declare(self, 'fixed_pose', [0.0, 0.0, 0.0],
+                                  'pose_source fixed: [x, y, yaw] of the base frame in the map frame (m, rad)', **ro))
         use_tf = declare(self, 'use_tf', True, 'ask TF for sensor mounts (where tf2_ros exists), the ring YAML '
                          'as fallback', **ro)
         base_frame = declare(self, 'base_frame', 'base_link', 'robot frame of the mounts (TF)', **ro)
@@ -83,6 +88,11 @@ class FusionMapperNode(Node):
         resolution = declare(self, 'resolution', 0.1, 'cell size (m)', lo=1e-4, hi=100.0, **ro)
         origin_x = declare(self, 'origin_x', 0.0, 'x of the grid corner in the map frame (m)', **ro)
         origin_y = declare(self, 'origin_y', 0.0, 'y of the grid corner in the map frame (m)', **ro)
+        extent = declare(self, 'map_extent', 'auto', 'auto: the map grows in chunks wherever readings reach (the '
+                         'grid parameters give its start); fixed: it keeps the grid parameters, readings reaching '
+                         'off it are clipped and counted', choices=EXTENTS, **ro)
+        max_cells = declare(self, 'max_cells', DEFAULT_MAX_CELLS, 'largest map (cells) an auto extent grows to',
+                            lo=1, hi=2**40, **ro)
         self.map_frame = declare(self, 'map_frame', '', 'frame of the map (empty: the pose messages\' frame)', **ro)
         ring_spec = declare(self, 'sensor_ring', 'sim_ring8',
                             'ring preset (sim_ring8 | pioneer_p3dx | nomad200) or ring YAML path', **ro)
@@ -100,8 +110,8 @@ class FusionMapperNode(Node):
                        'free space of one sonar never erases an obstacle a sonar of the same scan sees', **ro)
         reliable = declare(self, 'sensor_qos', 'best_effort', 'best_effort (matches any driver) | reliable',
                            choices=('best_effort', 'reliable'), **ro) == 'reliable'
-        timeout = declare(self, 'pose_timeout', 0.5, 'how long a reading waits for its pose (s)', lo=0.0,
-                          hi=60.0, **ro)
+        timeout = declare(self, 'pose_timeout', 2.0, 'how long a reading waits for a pose at or after its stamp '
+                          '(s of steady time; more than the pose period)', lo=0.0, hi=600.0, **ro)
         self.save_dir = Path(declare(self, 'save_dir', 'maps', 'folder ~/save_map writes into', **ro))
         self.map_name = declare(self, 'map_name', 'map', 'file name (no folders) ~/save_map writes', **ro)
         self.ring = load_ring(ring_spec)
@@ -113,7 +123,8 @@ class FusionMapperNode(Node):
         model = SonarModel(k_e=k_e, k_o=k_o, delta_r=delta_r, occupancy_profile=profile,
                            visibility_range=rho_v or None, clear_on_max_reading=clear)
         self.live = LiveMapper(geometry, self.ring, rule=rule, model=model, dombi_lambda=lam, neighbour_safe=safe,
-                               pose_timeout_ns=int(timeout * 1e9))
+                               pose_timeout_ns=int(timeout * 1e9), extent=extent, max_cells=max_cells,
+                               fixed_pose=tuple(fixed_pose) if self.pose_source == 'fixed' else None)
         self.add_on_set_parameters_callback(self._check_parameters)
         qos = sensor_qos(reliable)
         for topic in topics:
@@ -146,8 +157,17 @@ class FusionMapperNode(Node):
         self.get_logger().info(
             f'rule {rule}, {len(topics)} range topics, ring "{ring_spec}" ({len(self.ring.mounts)} sensors), '
             f'mounts from {"TF, the ring YAML as fallback" if self.tf else "the ring YAML (tf2 not in use)"}, '
-            f'poses from {"TF" if self.pose_source == "tf" else f"{self.pose_source} on {odom_topic}"}, '
-            f'grid {width}x{height} at {resolution} m, input QoS {"reliable" if reliable else "best effort"}')
+            f'poses from {self._pose_text(odom_topic, fixed_pose)}, grid {width}x{height} at {resolution} m '
+            f'({extent} extent), input QoS {"reliable" if reliable else "best effort"}')
+        self._geometry = self.live.geometry
+
+    def _pose_text(self, topic: str, fixed_pose: list[float]) -> str:
+        if self.pose_source == 'tf':
+            return 'TF'
+        if self.pose_source == 'fixed':
+            return f'the fixed pose {fixed_pose}'
+        return f'{self.pose_source} on {topic}'
+
 
     # -- inputs -------------------------------------------------------------------------------
     def _now_ns(self) -> int:
@@ -213,6 +233,14 @@ class FusionMapperNode(Node):
         if self.live.version == self._published_version:
             return
         self._published_version = self.live.version
+        g = self.live.geometry
+        if g != self._geometry:
+            self._geometry = g
+            self.get_logger().info(f'map grew to {g.width}x{g.height} cells, origin ({g.origin_x:g}, {g.origin_y:g})')
+        if self.live.limit_reached and 'max_cells' not in self._warned:
+            self._warned.add('max_cells')
+            self.get_logger().warning(f'the map reached max_cells ({self.live.max_cells}): readings reaching beyond '
+                                      f'{g.width}x{g.height} cells are clipped (counted as clipped)')
         frame = self.map_frame or self._frame or 'odom'
         stamp = self.get_clock().now().to_msg()
         self.map_pub.publish(occupancy_grid(self.live.occupancy(), self.live.geometry, frame, stamp))

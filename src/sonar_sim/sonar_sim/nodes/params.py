@@ -23,7 +23,10 @@ def declare(node: Node, name: str, default: Any, description: str, *, lo: float 
             desc.floating_point_range = [FloatingPointRange(from_value=float(lo if lo is not None else -1e300),
                                                             to_value=float(hi if hi is not None else 1e300),
                                                             step=0.0)]
-    return node.declare_parameter(name, default, desc).value
+    value = node.declare_parameter(name, default, desc).value
+    if choices and value not in choices:
+        raise ValueError(f'parameter {name} must be one of {", ".join(choices)}, got "{value}"')
+    return value
 
 
 

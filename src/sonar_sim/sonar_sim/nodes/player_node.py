@@ -20,14 +20,37 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
 
+from ..ros_messages import publish_lossless
 from .bag_common import from_bag_qos, message_class
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 CLOCK_PERIOD_NS = 10_000_000   # /clock at up to 100 Hz of bag time, as ros2 bag play --clock
 
 
-def play(node: Node, bag: Path, rate: float, start_offset: float, loop: bool) -> int:
-    """Publish the bag (forever with ``loop``); returns the number of messages published."""
+def _wait_for_subscribers(node: Node, pubs: dict, wait_for: list[str], seconds: float) -> None:
+    """Give subscribers time to be discovered before the first message (what a publisher sends
+    before it has matched a reader is lost). Topics named in ``wait_for`` are waited for without
+    a deadline; otherwise until every topic is matched or ``seconds`` have passed."""
+    missing = [t for t in wait_for if t not in pubs]
+    if missing:
+        raise ValueError(f'--wait-for: the bag has no topic {", ".join(missing)}')
+    deadline = time.monotonic() + seconds
+    while True:
+        if wait_for:
+            if all(pubs[t].get_subscription_count() for t in wait_for):
+                return
+        elif time.monotonic() >= deadline or all(p.get_subscription_count() for p in pubs.values()):
+            return
+        rclpy.spin_once(node, timeout_sec=0.05)
+
+
+def play(node: Node, bag: Path, rate: float, start_offset: float, loop: bool, wait_for: list[str] | None = None,
+         discovery_wait: float = 2.0) -> int:
+    """Publish the bag (forever with ``loop``); returns the number of messages published.
+
+    Reliable topics are published KEEP_ALL: a reader that falls behind slows the player (the
+    timing then lags the bag's) and loses nothing; before returning, the player waits until its
+    readers have acknowledged every message."""
     clock_pub = node.create_publisher(Clock, '/clock', 10)
     published = 0
     with AnyReader([bag], default_typestore=TYPESTORE) as reader:
@@ -36,10 +59,7 @@ def play(node: Node, bag: Path, rate: float, start_offset: float, loop: bool) ->
             if c.topic not in pubs:
                 qos = from_bag_qos(getattr(c.ext, 'offered_qos_profiles', ()))
                 pubs[c.topic] = node.create_publisher(message_class(c.msgtype), c.topic, qos)
-        # let subscribers discover the publishers before the first message
-        deadline = time.monotonic() + 2.0
-        while time.monotonic() < deadline and not all(p.get_subscription_count() for p in pubs.values()):
-            rclpy.spin_once(node, timeout_sec=0.05)
+        _wait_for_subscribers(node, pubs, wait_for or [], discovery_wait)
         start = reader.start_time + int(start_offset * 1e9)
         while True:
             wall0 = time.monotonic()
@@ -51,9 +71,11 @@ def play(node: Node, bag: Path, rate: float, start_offset: float, loop: bool) ->
                 if t - last_clock >= CLOCK_PERIOD_NS:
                     clock_pub.publish(Clock(clock=_stamp(t)))
                     last_clock = t
-                pubs[conn.topic].publish(bytes(raw))
+                publish_lossless(pubs[conn.topic], bytes(raw))
                 published += 1
             if not loop:
+                for pub in pubs.values():     # a message still queued when the process ends is lost
+                    pub.wait_for_all_acked()
                 return published
 
 
@@ -71,6 +93,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--start-offset', type=float, default=0.0, help='skip this many seconds of the bag')
     parser.add_argument('--loop', action='store_true')
     parser.add_argument('--linger', type=float, default=2.0, help='seconds to keep latched topics up at the end')
+    parser.add_argument('--wait-for', default='', help='comma-separated topics to wait for a subscriber on before '
+                        'playing (no deadline)')
+    parser.add_argument('--discovery-wait', type=float, default=2.0,
+                        help='otherwise, seconds to wait for subscribers to be discovered')
     args, ros_args = parser.parse_known_args(argv)
     if args.rate <= 0:
         parser.exit(2, 'bag_player: --rate must be > 0\n')
@@ -79,7 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init(args=ros_args)
     node = rclpy.create_node('bag_player')
     try:
-        n = play(node, args.bag, args.rate, args.start_offset, args.loop)
+        n = play(node, args.bag, args.rate, args.start_offset, args.loop,
+                 [t for t in args.wait_for.split(',') if t], args.discovery_wait)
         print(f'bag_player: published {n} messages from {args.bag}', flush=True)
         deadline = time.monotonic() + args.linger
         while time.monotonic() < deadline:

@@ -18,7 +18,7 @@ from pathlib import Path
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import UInt64
@@ -59,6 +59,8 @@ class Recorder(Node):
             qos = QoSProfile(depth=1 if latched else 1000,
                              reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+            if reliable and not latched:
+                qos.history = HistoryPolicy.KEEP_ALL        # a reliable stream is recorded whole
             conn = self.writer.add_connection(topic, type_name, typestore=TYPESTORE,
                                               offered_qos_profiles=[to_bag_qos(qos)])
             self.connections[topic] = conn

@@ -22,7 +22,7 @@ from ..errors import SonarSimError
 from ..motion import Clearance, step_safely, wander_command
 from ..raytrace import ECHO_MODELS
 from ..ring import make_ring
-from ..ros_messages import MAP_QOS, occupancy_grid, odometry, range_message, sensor_qos
+from ..ros_messages import MAP_QOS, occupancy_grid, odometry, publish_lossless, range_message, sensor_qos
 from ..simulate import Noise, free_pose_cells, measure, simulate
 from ..world import load_world
 from .params import declare, run_node
@@ -123,11 +123,11 @@ class SonarSimNode(Node):
             ranges = measure(self.world, self.ring, pose[None], self.rng, self.noise, self.echo_model)[0]
             self._last_ranges = ranges
         stamp = self.get_clock().now().to_msg()
-        self.odom_pub.publish(odometry(pose, stamp, self.odom_frame, self.base_frame))
+        publish_lossless(self.odom_pub, odometry(pose, stamp, self.odom_frame, self.base_frame))
         ring = self.ring
         for i, pub in enumerate(self.range_pubs):
-            pub.publish(range_message(float(ranges[i]), stamp, ring.frame_ids[i], ring.fov[i],
-                                      ring.min_range[i], ring.max_range[i]))
+            publish_lossless(pub, range_message(float(ranges[i]), stamp, ring.frame_ids[i], ring.fov[i],
+                                                ring.min_range[i], ring.max_range[i]))
         self.published += 1
         if self.published == self.num_points:
             self.done_pub.publish(UInt64(data=self.published))
