@@ -12,6 +12,7 @@ from std_msgs.msg import UInt64
 from std_srvs.srv import Trigger
 from wire import wire_occupancy
 
+from fusion_mapper.extent import window
 from fusion_mapper.sensor_model import SonarModel
 from sonar_sim.mapio import load_map
 from sonar_sim.ros_messages import MAP_QOS, grid_values, sensor_qos
@@ -34,6 +35,12 @@ def start_pair(procs, rule='bayes', points=POINTS, **mapper_params):
                 params={'num_points': points, 'seed': SEED, 'rate': 200.0, 'wait_for_subscribers': 1})
     procs.start('fusion_mapper', 'fusion_mapper_node',
                 params={'fusion_rule': rule, 'sensor_qos': 'reliable', 'publish_rate': 5.0, **mapper_params})
+
+
+def lab_window(msg: OccupancyGrid) -> np.ndarray:
+    """The lab's part of a published map (the mapper's auto extent grows past the walls)."""
+    values, geometry = grid_values(msg)
+    return window(values, geometry, load_world('lab').geometry)
 
 
 def fused_count(client) -> dict:
@@ -91,14 +98,19 @@ def test_mapper_map_equals_offline_core_and_reaches_late_subscribers(ros, tmp_pa
     maps: list[OccupancyGrid] = []
     # a subscriber that starts after the map was published still gets it (transient_local)
     client.node.create_subscription(OccupancyGrid, 'map', maps.append, MAP_QOS)
-    client.spin_until(lambda: maps and np.array_equal(grid_values(maps[-1])[0], expected), 30,
+    client.spin_until(lambda: maps and np.array_equal(lab_window(maps[-1]), expected), 30,
                       'the published map to equal the offline core map')
     assert maps[-1].header.frame_id == 'odom'
+    # cones reach past the lab's walls: the map grew on the lattice, in whole 64-cell chunks
+    g = grid_values(maps[-1])[1]
+    assert (g.width, g.height, g.origin_x, g.origin_y) == (320, 256, -6.4, -6.4)
     assert counters['dropped_no_pose'] == '0' and counters['dropped_unknown_frame'] == '0'
+    assert int(counters['grown']) >= 1 and counters['clipped'] == '0'
     saved = client.call(client.node.create_client(Trigger, '/fusion_mapper_node/save_map'), Trigger.Request())
     assert saved.success, saved.message
     back = load_map(saved.message)
-    assert back.data.shape == (150, 200) and str(tmp_path / 'saved') in saved.message
+    assert back.data.shape == (256, 320) and str(tmp_path / 'saved') in saved.message
+    assert (back.geometry.origin_x, back.geometry.origin_y) == (-6.4, -6.4)
 
 
 def set_param(client, name: str, value) -> tuple[bool, str]:
@@ -113,7 +125,8 @@ def test_rule_switch_at_run_time(ros):
     procs, client = ros
     start_pair(procs, 'bayes')
     counters = fused_count(client)
-    client.spin_until(lambda: counters.get('fused') == str(POINTS * 8), 90, lambda: 'all readings fused\n' + procs.logs())
+    client.spin_until(lambda: counters.get('fused') == str(POINTS * 8), 90,
+                      lambda: 'all readings fused\n' + procs.logs())
     ok, reason = set_param(client, 'fusion_rule', 'fuzzy_min')
     assert not ok and 'fuzzy_max' in reason
     ok, reason = set_param(client, 'dombi_lambda', -2.0)
@@ -125,7 +138,7 @@ def test_rule_switch_at_run_time(ros):
     ign: list[OccupancyGrid] = []
     client.node.create_subscription(OccupancyGrid, 'map', maps.append, MAP_QOS)
     client.node.create_subscription(OccupancyGrid, 'map_ignorance', ign.append, MAP_QOS)
-    client.spin_until(lambda: maps and np.array_equal(grid_values(maps[-1])[0], expected), 30,
+    client.spin_until(lambda: maps and np.array_equal(lab_window(maps[-1]), expected), 30,
                       'the re-fused dempster_shafer map')
     client.spin_until(lambda: ign, 10, 'map_ignorance')
     assert counters['rule'] in ('bayes', 'dempster_shafer')
