@@ -121,21 +121,24 @@ def messages(stream: BagStream, topics: set[str], raw_topics: frozenset[str] = f
 
     Messages of ``raw_topics`` come as their serialised bytes (for a faster parser)."""
     if not stream.warnings:
-        with AnyReader([stream.path], default_typestore=TYPESTORE) as reader:
-            conns = [c for c in reader.connections if c.topic in topics]
-            it = reader.messages(connections=conns)
-            while True:
-                try:
-                    conn, t, raw = next(it)
-                    msg = raw if conn.topic in raw_topics else reader.deserialize(raw, conn.msgtype)
-                except StopIteration:
-                    return
-                except Exception as exc:  # a damaged chunk or message: keep what came before it
-                    stream.warnings.append(f'{stream.path}: stopped at a damaged record ({_one_line(exc)}); '
-                                           f'used the {stream.messages_read} messages before it')
-                    return
-                stream.messages_read += 1
-                yield conn.topic, t, msg
+        if stream.reader is None:
+            stream.reader = AnyReader([stream.path], default_typestore=TYPESTORE)
+            stream.reader.open()
+        reader = stream.reader              # opened once (its metadata parse is slow), read in passes
+        conns = [c for c in reader.connections if c.topic in topics]
+        it = reader.messages(connections=conns)
+        while True:
+            try:
+                conn, t, raw = next(it)
+                msg = raw if conn.topic in raw_topics else reader.deserialize(raw, conn.msgtype)
+            except StopIteration:
+                return
+            except Exception as exc:  # a damaged chunk or message: keep what came before it
+                stream.warnings.append(f'{stream.path}: stopped at a damaged record ({_one_line(exc)}); '
+                                       f'used the {stream.messages_read} messages before it')
+                return
+            stream.messages_read += 1
+            yield conn.topic, t, msg
     yield from _salvage(stream, topics, raw_topics)
 
 
@@ -161,12 +164,41 @@ def parse_range(raw: bytes | memoryview) -> tuple[int, str, float, float, float,
     end = 16 + n
     if n == 0 or end + 1 > len(buf):
         return None
-    frame = bytes(buf[16:end - 1]).decode()
+    try:
+        frame = bytes(buf[16:end - 1]).decode()
+    except UnicodeDecodeError:
+        return None
     off = 4 + ((end + 1 - 4 + 3) & ~3)        # radiation_type (uint8), then 4-byte alignment
     if off + 20 > len(buf):
         return None
     fov, lo, hi, rng, _ = _RANGE_TAIL.unpack_from(buf, off)
     return sec * 1_000_000_000 + nsec, frame, fov, lo, hi, rng
+
+
+_U32 = struct.Struct('<I')
+_POSE = struct.Struct('<7d')
+
+
+def parse_pose(raw: bytes | memoryview, child_frame: bool) -> tuple[int, float, float, float, float, float, float] \
+        | None:
+    """(stamp ns, x, y, qx, qy, qz, qw) of a little-endian CDR nav_msgs/Odometry
+    (``child_frame``) or geometry_msgs/PoseWithCovarianceStamped, without building a message
+    object; None if it is not that layout."""
+    buf = memoryview(raw)
+    if len(buf) < 16 or buf[1] != 0x01:
+        return None
+    sec, nsec, n = _RANGE_HEAD.unpack_from(buf, 4)
+    pos = 12 + n                                  # offsets from the end of the encapsulation header
+    if child_frame:
+        pos = (pos + 3) & ~3
+        if pos + 8 > len(buf):
+            return None
+        pos += 4 + _U32.unpack_from(buf, 4 + pos)[0]
+    pos = (pos + 7) & ~7
+    if 4 + pos + 56 > len(buf):
+        return None
+    x, y, _, qx, qy, qz, qw = _POSE.unpack_from(buf, 4 + pos)
+    return sec * 1_000_000_000 + nsec, x, y, qx, qy, qz, qw
 
 
 def stamp_ns(header) -> int:
@@ -177,3 +209,4 @@ def stamp_ns(header) -> int:
 def warn(text: str) -> None:
     """One warning line on stderr."""
     print(f'warning: {text}', file=sys.stderr)
+

@@ -15,12 +15,13 @@ import argparse
 import math
 import sys
 import time
+from collections import Counter
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
-from sonar_sim.geometry import GridGeometry, from_float32, pose_2d
+from sonar_sim.geometry import GridGeometry, from_float32, pose_2d, quaternion_to_yaw
 from sonar_sim.mapio import save_map
 
 from .bag_replay import (
@@ -33,6 +34,7 @@ from .bag_replay import (
     BagStream,
     inspect_bag,
     messages,
+    parse_pose,
     parse_range,
     stamp_ns,
     warn,
@@ -153,24 +155,21 @@ def _mount_from_tf(live: LiveMapper, static: StaticTree, base_frame: str, frame:
         live.set_mount(frame, Mount(*pose) if old is None else replace(old, x=pose[0], y=pose[1], yaw=pose[2]))
 
 
-class _StampSpan:
-    """The first and last stamps of readings and of poses (to explain a bag where nothing fused)."""
+def _decode(raw: bytes, msgtype: str, topic: str, undecodable: Counter):
+    """A CDR message decoded by rosbags, or None (counted) if its bytes are not that type."""
+    try:
+        return TYPESTORE.deserialize_cdr(raw, msgtype)
+    except Exception:  # rosbags raises SerdeError, struct.error, IndexError ... for damaged bytes
+        undecodable[topic] += 1
+        return None
 
-    def __init__(self) -> None:
-        self.spans: dict[str, list[int]] = {'readings': [], 'poses': []}
 
-    def add(self, kind: str, stamp: int) -> None:
-        """Note a stamp of ``kind`` (readings or poses)."""
-        span = self.spans[kind]
-        if not span:
-            span += [stamp, stamp]
-        else:
-            span[0], span[1] = min(span[0], stamp), max(span[1], stamp)
+def _extend(lo: int | None, hi: int | None, stamp: int) -> tuple[int, int]:
+    return (stamp, stamp) if lo is None else (min(lo, stamp), max(hi, stamp))
 
-    def describe(self, kind: str) -> str:
-        """'a .. b s' or 'none'."""
-        s = self.spans[kind]
-        return f'{s[0] / 1e9:.3f} .. {s[1] / 1e9:.3f} s' if s else 'none'
+
+def _span(stamps: list[int]) -> str:
+    return f'{min(stamps) / 1e9:.3f} .. {max(stamps) / 1e9:.3f} s' if stamps else 'none'
 
 
 def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidence: bool) -> LiveMapper:
@@ -184,9 +183,11 @@ def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidenc
                       keep_evidence=keep_evidence, extent=opts.map_extent, max_cells=opts.max_cells,
                       fixed_pose=opts.fixed_pose if opts.pose_source == 'fixed' else None)
     wanted = set(range_topics) | ({pose_topic} if pose_topic else set()) | ({TF} if dynamic else set())
-    raw = frozenset(range_topics) if stream.cdr else frozenset()
+    raw = frozenset(range_topics) | ({pose_topic} if pose_topic else set()) if stream.cdr else frozenset()
+    child_frame = stream.topics.get(pose_topic) == ODOMETRY
     frames: set[str] = set()          # Range frames already looked up in the static tree
-    stamps = _StampSpan()
+    undecodable: Counter = Counter()
+    r_lo = r_hi = p_lo = p_hi = None  # stamp spans of readings and poses, to explain a bag where nothing fused
     pending, first_t, last_t = 0, 0, 0
     t0 = time.perf_counter()
     stream.messages_read = 0
@@ -194,23 +195,33 @@ def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidenc
         last_t = t
         if topic == TF:
             for stamp, pose in dynamic.poses(msg.transforms):
-                stamps.add('poses', stamp)
+                p_lo, p_hi = _extend(p_lo, p_hi, stamp)
                 live.add_pose(stamp, pose)
             continue
         if topic == pose_topic:
-            stamp = stamp_ns(msg.header)
-            stamps.add('poses', stamp)
-            live.add_pose(stamp, pose_2d(msg.pose.pose))   # Odometry and PoseWithCovarianceStamped
+            fields = parse_pose(msg, child_frame) if topic in raw else None
+            if fields is None:                 # not the usual layout, or a ROS 1 bag: a decoded message
+                m = _decode(msg, stream.topics[topic], topic, undecodable) if topic in raw else msg
+                if m is None:
+                    continue
+                stamp, pose = stamp_ns(m.header), pose_2d(m.pose.pose)   # Odometry, PoseWithCovarianceStamped
+            else:
+                stamp, pose = fields[0], (fields[1], fields[2], quaternion_to_yaw(*fields[3:]))
+            p_lo, p_hi = _extend(p_lo, p_hi, stamp)
+            live.add_pose(stamp, pose)
             continue
         fields = parse_range(msg) if topic in raw else None
-        if fields is None:                 # not the usual layout, or a ROS 1 bag: a decoded message
-            m = TYPESTORE.deserialize_cdr(msg, RANGE) if topic in raw else msg
+        if fields is None:
+            m = _decode(msg, RANGE, topic, undecodable) if topic in raw else msg
+            if m is None:
+                live.reject(topic, 'invalid')
+                continue
             fields = (stamp_ns(m.header), m.header.frame_id, m.field_of_view, m.min_range, m.max_range, m.range)
         stamp, frame, fov, lo, hi, value = fields
         if frame not in frames:
             frames.add(frame)
             _mount_from_tf(live, static, opts.base_frame, frame)
-        stamps.add('readings', stamp)
+        r_lo, r_hi = _extend(r_lo, r_hi, stamp)
         live.add_range(topic, frame, stamp, value, fov, lo, hi, t)
         if pending == 0:
             first_t = t
@@ -227,11 +238,16 @@ def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidenc
         print(f'\r  {stream.messages_read} messages, {time.perf_counter() - t0:.1f} s', file=sys.stderr)
     for w in stream.warnings[shown:]:
         warn(w)
-    _check_result(stream, live, opts, stamps)
+    for topic, n in sorted(undecodable.items()):
+        warn(f'{stream.path}: {n} messages on {topic} cannot be decoded as {stream.topics[topic]}; skipped'
+             + (' (counted as dropped_invalid)' if topic in range_topics else ''))
+    _check_result(stream, live, opts, [v for v in (r_lo, r_hi) if v is not None],
+                  [v for v in (p_lo, p_hi) if v is not None])
     return live
 
 
-def _check_result(stream: BagStream, live: LiveMapper, opts: ReplayOptions, stamps: _StampSpan) -> None:
+def _check_result(stream: BagStream, live: LiveMapper, opts: ReplayOptions, reading_stamps: list[int],
+                  pose_stamps: list[int]) -> None:
     """Refuse what would be an empty or silently wrong map; warn about partial ones."""
     c = live.counters.summary()
     if live.unknown_frames:
@@ -242,12 +258,13 @@ def _check_result(stream: BagStream, live: LiveMapper, opts: ReplayOptions, stam
             raise BagError(text)
         warn(text)
     if c['received'] and c['fused'] == 0 and (c['dropped_no_pose'] or c['dropped_stale_pose']):
-        raise BagError(f'{stream.path}: no reading got a pose: readings are stamped {stamps.describe("readings")}, '
-                       f'poses {stamps.describe("poses")} (no_pose {c["dropped_no_pose"]}, '
+        raise BagError(f'{stream.path}: no reading got a pose: readings are stamped {_span(reading_stamps)}, '
+                       f'poses {_span(pose_stamps)} (no_pose {c["dropped_no_pose"]}, '
                        f'stale_pose {c["dropped_stale_pose"]})')
     if live.limit_reached:
-        warn(f'the map reached max_cells = {live.max_cells} ({live.geometry.width} x {live.geometry.height} cells); '
-             f'{c["clipped"]} readings reaching beyond it were clipped (raise --max-cells or coarsen --resolution)')
+        warn(f'{c["clipped"]} readings reach farther than max_cells = {live.max_cells} lets the map grow (it is '
+             f'{live.geometry.width} x {live.geometry.height} cells); they were clipped at its edge '
+             '(raise --max-cells or coarsen --resolution)')
 
 
 def bag_readings(bag: str | Path, **kwargs) -> Readings:

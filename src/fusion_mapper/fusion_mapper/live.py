@@ -18,27 +18,14 @@ from sonar_sim.ring import POLAROID_FOV, POLAROID_MAX_RANGE, POLAROID_MIN_RANGE
 
 from .extent import DEFAULT_MAX_CELLS, cells, cone_bounds, grown, snap_to_lattice
 from .grids import FusionGrid, make_grid
-from .pose_buffer import FixedPose, Lookup, PoseBuffer
+from .pending import PendingReadings
+from .pose_buffer import OK, TOO_OLD, WAIT, FixedPose, PoseBuffer
 from .readings import Kind, Readings
 from .sensor_model import SonarModel
 from .sensor_ring import Mount, SensorRing
 
 DROP_REASONS = ('unknown_frame', 'no_pose', 'stale_pose', 'invalid', 'out_of_order_pose')
 EXTENTS = ('auto', 'fixed')
-
-
-@dataclass
-class Pending:
-    """A reading waiting for its pose."""
-
-    topic: str
-    sensor: int
-    stamp_ns: int
-    arrival_ns: int
-    range: float
-    fov: float
-    min_range: float
-    max_range: float
 
 
 @dataclass
@@ -97,9 +84,10 @@ class LiveMapper:
         self.poses: PoseBuffer | FixedPose = PoseBuffer(pose_horizon_ns) if fixed_pose is None else FixedPose(
             fixed_pose)
         self.counters = Counters()
-        self._index = ring.index()
-        self._mounts = ring.mount_array()
-        self._pending: list[Pending] = []
+        self._set_ring(ring)
+        self._queue = PendingReadings()
+        self._topics: list[str] = []            # topic id -> name
+        self._topic_id: dict[str, int] = {}
         self._kept: list[Readings] = []
         self.unknown_frames: set[str] = set()
         self.limit_reached = False          # max_cells stopped the growth at least once
@@ -116,10 +104,21 @@ class LiveMapper:
         """Add or move a sensor (e.g. from TF); readings already queued keep their old mount."""
         mounts = dict(self.ring.mounts)
         mounts[frame_id] = mount
-        self.ring = SensorRing(mounts=mounts, robot_radius=self.ring.robot_radius, source=self.ring.source)
-        self._index = self.ring.index()
-        self._mounts = self.ring.mount_array()
+        self._set_ring(SensorRing(mounts=mounts, robot_radius=self.ring.robot_radius, source=self.ring.source))
         self.unknown_frames.discard(frame_id)
+
+    def _set_ring(self, ring: SensorRing) -> None:
+        self.ring = ring
+        self._index = ring.index()
+        self._mounts = ring.mount_array()
+        self._overrides = [(m.fov, m.min_range, m.max_range) for m in ring.mounts.values()]
+
+    def _topic(self, topic: str) -> int:
+        tid = self._topic_id.get(topic)
+        if tid is None:
+            tid = self._topic_id[topic] = len(self._topics)
+            self._topics.append(topic)
+        return tid
 
     def knows(self, frame_id: str) -> bool:
         """True if the ring has a mount for this frame."""
@@ -146,10 +145,10 @@ class LiveMapper:
         if sensor is None:
             self.unknown_frames.add(frame_id)
             return self._drop(topic, 'unknown_frame')
-        mount = self.ring.mounts[frame_id]
-        fov = mount.fov if mount.fov is not None else fov
-        min_range = mount.min_range if mount.min_range is not None else min_range
-        max_range = mount.max_range if mount.max_range is not None else max_range
+        o_fov, o_lo, o_hi = self._overrides[sensor]
+        fov = o_fov if o_fov is not None else fov
+        min_range = o_lo if o_lo is not None else min_range
+        max_range = o_hi if o_hi is not None else max_range
         if math.isnan(value) or not (math.isfinite(fov) and 0 < fov <= math.pi and math.isfinite(max_range)
                                      and max_range > 0 and math.isfinite(min_range)):
             return self._drop(topic, 'invalid')
@@ -158,15 +157,22 @@ class LiveMapper:
             # echo just inside max_range, so the sensor model marks the band at that distance
             # (+inf, no object within it, clears the cone as any no-echo reading)
             value, min_range = math.nextafter(max_range, 0.0), 0.0
-        self._wait(Pending(topic, sensor, int(stamp_ns), int(now_ns), float(value), float(fov),
-                           float(min_range), float(max_range)))
+        self._wait(self._topic(topic), sensor, int(stamp_ns), int(now_ns), float(value), float(fov),
+                   float(min_range), float(max_range))
         return None
 
-    def _wait(self, pending: Pending) -> None:
+    def _wait(self, topic: int, sensor: int, stamp: int, arrival: int, value: float, fov: float, lo: float,
+              hi: float) -> None:
         """Queue a reading; the pose buffer keeps every pose it may need until it is fused."""
-        self._pending.append(pending)
+        self._queue.append(topic, sensor, stamp, arrival, value, fov, lo, hi)
         hold = self.poses.hold_ns
-        self.poses.hold_ns = pending.stamp_ns if hold is None else min(hold, pending.stamp_ns)
+        if hold is None or stamp < hold:
+            self.poses.hold_ns = stamp
+
+    def reject(self, topic: str, reason: str) -> None:
+        """Count a message of ``topic`` that could not be used at all (e.g. undecodable bytes)."""
+        self.counters.received[topic] += 1
+        self._drop(topic, reason)
 
     def add_cloud(self, topic: str, stamp_ns: int, points: np.ndarray, now_ns: int) -> int:
         """Queue the echoes of a RosAria-style sonar cloud: end points (n, 2+) in the base frame.
@@ -190,13 +196,13 @@ class LiveMapper:
         off = np.abs(np.remainder(np.arctan2(dy, dx) - m[None, :, 2] + np.pi, 2 * np.pi) - np.pi)
         sensor = np.argmin(off, axis=1)
         dist = np.hypot(dx[np.arange(len(pts)), sensor], dy[np.arange(len(pts)), sensor])
-        mounts = list(self.ring.mounts.values())
+        tid = self._topic(topic)
         for s_idx, r in zip(sensor.tolist(), dist.tolist(), strict=True):
-            mount = mounts[s_idx]
-            fov = mount.fov if mount.fov is not None else POLAROID_FOV
-            lo = mount.min_range if mount.min_range is not None else POLAROID_MIN_RANGE
-            hi = mount.max_range if mount.max_range is not None else POLAROID_MAX_RANGE
-            self._wait(Pending(topic, s_idx, int(stamp_ns), int(now_ns), math.inf if r >= hi else r, fov, lo, hi))
+            o_fov, o_lo, o_hi = self._overrides[s_idx]
+            fov = o_fov if o_fov is not None else POLAROID_FOV
+            lo = o_lo if o_lo is not None else POLAROID_MIN_RANGE
+            hi = o_hi if o_hi is not None else POLAROID_MAX_RANGE
+            self._wait(tid, s_idx, int(stamp_ns), int(now_ns), math.inf if r >= hi else r, fov, lo, hi)
         return len(pts)
 
     def _drop(self, topic: str, reason: str, n: int = 1) -> str:
@@ -204,59 +210,68 @@ class LiveMapper:
         self.counters.dropped_by_topic[topic] += n
         return reason
 
+    def _count(self, topic_ids: np.ndarray, counter: Counter) -> None:
+        """Add the readings of topic_ids to a per-topic counter."""
+        for tid, n in enumerate(np.bincount(topic_ids, minlength=len(self._topics)).tolist()):
+            if n:
+                counter[self._topics[tid]] += n
+
+    def _drop_many(self, topic_ids: np.ndarray, reason: str) -> None:
+        if len(topic_ids):
+            self.counters.dropped[reason] += len(topic_ids)
+            self._count(topic_ids, self.counters.dropped_by_topic)
+
     def process(self, now_ns: int, flush: bool = False) -> int:
         """Fuse every pending reading whose pose is known; drop those that waited too long.
 
         ``flush`` fuses held-back scans at once and gives up on readings still without a pose
         (end of a stream). Returns the number fused.
         """
-        if not self._pending:
+        if not len(self._queue):
             return 0
-        newest = max(p.stamp_ns for p in self._pending)
-        ready: list[tuple[Pending, tuple[float, float, float]]] = []
-        keep: list[Pending] = []
-        timeout = self.pose_timeout_ns
-        for p in self._pending:
-            status, pose = self.poses.lookup(p.stamp_ns)
-            if status is Lookup.OK:
-                if p.stamp_ns == newest and not flush and now_ns - p.arrival_ns < self.scan_hold_ns:
-                    keep.append(p)          # its scan may still be arriving
-                else:
-                    ready.append((p, pose))
-            elif status is Lookup.TOO_OLD:
-                self._drop(p.topic, 'stale_pose')
-            elif flush or (timeout is not None and now_ns - p.arrival_ns >= timeout):
-                self._drop(p.topic, 'no_pose')
-            else:
-                keep.append(p)
-        self._pending = keep
-        self.poses.hold_ns = min((p.stamp_ns for p in keep), default=None)
-        if not ready:
+        q = self._queue.arrays()
+        codes, poses = self.poses.lookup_many(q['stamp'])
+        ok = codes == OK
+        waited = now_ns - q['arrival']
+        held = np.zeros_like(ok)
+        if not flush and self.scan_hold_ns > 0:
+            held = ok & (q['stamp'] == q['stamp'].max()) & (waited < self.scan_hold_ns)   # its scan may be arriving
+        ready = ok & ~held
+        wait = codes == WAIT
+        expired = wait & (flush or (self.pose_timeout_ns is not None and waited >= self.pose_timeout_ns))
+        self._drop_many(q['topic'][codes == TOO_OLD], 'stale_pose')
+        self._drop_many(q['topic'][expired], 'no_pose')
+        keep = held | (wait & ~expired)
+        self._queue.retain(q, keep)
+        self.poses.hold_ns = int(q['stamp'][keep].min()) if keep.any() else None
+        if not ready.any():
             return 0
-        ready.sort(key=lambda item: (item[0].stamp_ns, item[0].sensor))
-        readings = self._to_readings(ready)
+        idx = np.flatnonzero(ready)
+        idx = idx[np.lexsort((q['sensor'][idx], q['stamp'][idx]))]
+        readings = self._to_readings(q, poses, idx)
         self._fit(readings)
         stats = self.grid.fuse(readings)
         self.counters.no_echo += stats.no_echo
         self.counters.too_close += stats.too_close
-        for p, _ in ready:
-            self.counters.fused[p.topic] += 1
+        self._count(q['topic'][idx], self.counters.fused)
         if self.keep_evidence:
             self._kept.append(readings)
         self.version += 1
-        return len(ready)
+        return len(idx)
 
     def limit_pending(self, most: int) -> int:
         """Give up the oldest readings still waiting for a pose beyond ``most`` (counted as
         no_pose): a stream whose poses stopped must not grow memory without bound."""
-        extra = len(self._pending) - most
+        extra = len(self._queue) - most
         if extra <= 0:
             return 0
-        self._pending.sort(key=lambda p: p.stamp_ns)
-        for p in self._pending[:extra]:
-            self._drop(p.topic, 'no_pose')
-        del self._pending[:extra]
-        self.poses.hold_ns = self._pending[0].stamp_ns if self._pending else None
+        q = self._queue.arrays()
+        order = np.argsort(q['stamp'], kind='stable')
+        keep = np.ones(len(order), dtype=bool)
+        keep[order[:extra]] = False
+        self._drop_many(q['topic'][~keep], 'no_pose')
+        self._queue.retain(q, keep)
+        self.poses.hold_ns = int(q['stamp'][keep].min()) if keep.any() else None
         return extra
 
     def _reach(self, readings: Readings) -> np.ndarray:
@@ -300,15 +315,13 @@ class LiveMapper:
                 self.limit_reached = True
         self.counters.clipped += int((~inside).sum())
 
-    def _to_readings(self, ready: list[tuple[Pending, tuple[float, float, float]]]) -> Readings:
-        poses = np.array([pose for _, pose in ready], dtype=np.float64)
-        mounts = self._mounts[[p.sensor for p, _ in ready]]
-        world = compose_pairs(poses, mounts)   # the simulator's own composition
-        # readings with one stamp are one scan; ready is sorted by stamp, so ids never decrease
-        _, scans = np.unique(np.array([p.stamp_ns for p, _ in ready], dtype=np.int64), return_inverse=True)
-        return Readings.build(world[:, 0], world[:, 1], world[:, 2], [p.range for p, _ in ready],
-                              [p.fov for p, _ in ready], [p.min_range for p, _ in ready],
-                              [p.max_range for p, _ in ready], scans)
+    def _to_readings(self, q: dict[str, np.ndarray], poses: np.ndarray, idx: np.ndarray) -> Readings:
+        """The readings at ``idx`` (sorted by stamp, then sensor) in the map frame."""
+        world = compose_pairs(poses[idx], self._mounts[q['sensor'][idx]])   # the simulator's own composition
+        # readings with one stamp are one scan; idx is sorted by stamp, so ids never decrease
+        _, scans = np.unique(q['stamp'][idx], return_inverse=True)
+        return Readings.build(world[:, 0], world[:, 1], world[:, 2], q['value'][idx], q['fov'][idx],
+                              q['min_range'][idx], q['max_range'][idx], scans)
 
     def set_rule(self, rule: str, dombi_lambda: float) -> None:
         """Switch rule (or lambda) and re-fuse all kept evidence with it (ValueError if invalid)."""

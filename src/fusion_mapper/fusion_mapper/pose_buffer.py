@@ -5,6 +5,10 @@ import bisect
 import enum
 import math
 
+import numpy as np
+
+TWO_PI = 2.0 * math.pi
+
 
 class Lookup(enum.Enum):
     """Outcome of a pose lookup."""
@@ -73,6 +77,41 @@ class PoseBuffer:
         return Lookup.OK, (x0 + w * (x1 - x0), y0 + w * (y1 - y0), math.remainder(a0 + w * da, 2.0 * math.pi))
 
 
+    def lookup_many(self, stamps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`lookup` for an array of stamps: (codes, poses (n, 3)); codes are 0 OK, 1 WAIT,
+        2 TOO_OLD (NaN poses where not OK)."""
+        stamps = np.asarray(stamps, dtype=np.int64)
+        codes = np.full(stamps.shape, WAIT, dtype=np.int8)
+        poses = np.full((len(stamps), 3), np.nan)
+        if not self._stamps or not len(stamps):
+            return codes, poses
+        ts = np.array(self._stamps, dtype=np.int64)
+        ps = np.array(self._poses, dtype=np.float64)
+        i = np.searchsorted(ts, stamps)
+        codes[stamps < ts[0]] = TOO_OLD
+        ok = (stamps >= ts[0]) & (stamps <= ts[-1])
+        codes[ok] = OK
+        at = np.minimum(i, len(ts) - 1)
+        exact = ok & (ts[at] == stamps)
+        poses[exact] = ps[at[exact]]
+        between = ok & ~exact
+        j = i[between]
+        w = (stamps[between] - ts[j - 1]) / (ts[j] - ts[j - 1])
+        p0, p1 = ps[j - 1], ps[j]
+        da = _remainder(p1[:, 2] - p0[:, 2])
+        poses[between] = np.stack([p0[:, 0] + w * (p1[:, 0] - p0[:, 0]), p0[:, 1] + w * (p1[:, 1] - p0[:, 1]),
+                                   _remainder(p0[:, 2] + w * da)], axis=1)
+        return codes, poses
+
+
+OK, WAIT, TOO_OLD = 0, 1, 2
+
+
+def _remainder(a: np.ndarray) -> np.ndarray:
+    """IEEE remainder by 2 pi (as math.remainder: the result in [-pi, pi])."""
+    return a - TWO_PI * np.round(a / TWO_PI)
+
+
 class FixedPose:
     """The pose of a stationary rig: the same (x, y, yaw) at every stamp."""
 
@@ -94,3 +133,8 @@ class FixedPose:
     def lookup(self, stamp_ns: int) -> tuple[Lookup, tuple[float, float, float]]:
         """The fixed pose, whatever the stamp."""
         return Lookup.OK, self.pose
+
+    def lookup_many(self, stamps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The fixed pose for every stamp (codes all OK)."""
+        n = len(stamps)
+        return np.zeros(n, dtype=np.int8), np.tile(np.array(self.pose, dtype=np.float64), (n, 1))
