@@ -35,3 +35,11 @@ fi
 source scripts/ros_env.sh --no-workspace
 (cd ros2_ws && colcon --log-base log build --symlink-install >build.log 2>&1) || { cat ros2_ws/build.log >&2; exit 1; }
 rm -f ros2_ws/build.log
+# fill numba's on-disk cache of the installed workspace, so that the nodes' first start is warm
+(set +u; source ros2_ws/install/setup.bash; python -c "
+from fusion_mapper.grids import warm_up
+import numpy as np
+from sonar_sim.world import load_world
+from sonar_sim.simulate import simulate
+warm_up(); simulate(load_world('lab'), num_points=2, seed=0); simulate(load_world('lab'), num_points=2, seed=0, echo_model='cone')
+") || { echo "[setup] warming the compiled kernels failed" >&2; exit 1; }

@@ -196,7 +196,7 @@ def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidenc
         if topic == TF:
             for stamp, pose in dynamic.poses(msg.transforms):
                 p_lo, p_hi = _extend(p_lo, p_hi, stamp)
-                live.add_pose(stamp, pose)
+                live.add_pose(stamp, pose, t)
             continue
         if topic == pose_topic:
             fields = parse_pose(msg, child_frame) if topic in raw else None
@@ -208,7 +208,7 @@ def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidenc
             else:
                 stamp, pose = fields[0], (fields[1], fields[2], quaternion_to_yaw(*fields[3:]))
             p_lo, p_hi = _extend(p_lo, p_hi, stamp)
-            live.add_pose(stamp, pose)
+            live.add_pose(stamp, pose, t)
             continue
         fields = parse_range(msg) if topic in raw else None
         if fields is None:
@@ -242,12 +242,12 @@ def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidenc
         warn(f'{stream.path}: {n} messages on {topic} cannot be decoded as {stream.topics[topic]}; skipped'
              + (' (counted as dropped_invalid)' if topic in range_topics else ''))
     _check_result(stream, live, opts, [v for v in (r_lo, r_hi) if v is not None],
-                  [v for v in (p_lo, p_hi) if v is not None])
+                  [v for v in (p_lo, p_hi) if v is not None], undecodable)
     return live
 
 
 def _check_result(stream: BagStream, live: LiveMapper, opts: ReplayOptions, reading_stamps: list[int],
-                  pose_stamps: list[int]) -> None:
+                  pose_stamps: list[int], undecodable: Counter) -> None:
     """Refuse what would be an empty or silently wrong map; warn about partial ones."""
     c = live.counters.summary()
     if live.unknown_frames:
@@ -257,6 +257,8 @@ def _check_result(stream: BagStream, live: LiveMapper, opts: ReplayOptions, read
         if c['fused'] == 0:
             raise BagError(text)
         warn(text)
+    if c['received'] and c['fused'] == 0 and undecodable and c['dropped_invalid'] == c['received']:
+        raise BagError(f'{stream.path}: no Range message could be decoded (on {", ".join(sorted(undecodable))})')
     if c['received'] and c['fused'] == 0 and (c['dropped_no_pose'] or c['dropped_stale_pose']):
         raise BagError(f'{stream.path}: no reading got a pose: readings are stamped {_span(reading_stamps)}, '
                        f'poses {_span(pose_stamps)} (no_pose {c["dropped_no_pose"]}, '

@@ -535,3 +535,17 @@ def make_grid(rule: str, geometry: GridGeometry, model: SonarModel | None = None
     if rule == 'fuzzy_dombi':
         return FuzzyDombiGrid(geometry, model, neighbour_safe, dombi_lambda=dombi_lambda)
     return GRID_CLASSES[rule](geometry, model, neighbour_safe)
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's on-disk cache) the fusion kernel; returns the seconds taken.
+
+    Nodes call it before they subscribe, so no reading waits while the kernel compiles (about
+    10 s with an empty cache); ``scripts/setup_env.sh`` calls it to fill the cache at install."""
+    import time
+    t0 = time.perf_counter()
+    grid = make_grid('bayes', GridGeometry(width=8, height=8, resolution=0.1))
+    # one scan of two echoes (the neighbour-safe path) and a no-echo reading
+    grid.fuse(Readings.build([0.2, 0.2, 0.4], [0.2, 0.2, 0.4], [0.0, 0.5, 1.0], [0.3, 0.3, np.inf], 0.5, 0.05, 1.0,
+                             [0, 0, 1]))
+    return time.perf_counter() - t0

@@ -24,7 +24,9 @@ from .readings import Kind, Readings
 from .sensor_model import SonarModel
 from .sensor_ring import Mount, SensorRing
 
-DROP_REASONS = ('unknown_frame', 'no_pose', 'stale_pose', 'invalid', 'out_of_order_pose')
+DROP_REASONS = ('unknown_frame', 'no_pose', 'stale_pose', 'invalid', 'out_of_order_pose', 'invalid_pose',
+                'future_pose')
+POSE_LEAD_NS = 10_000_000_000   # a pose stamped this much further ahead of its arrival than the first was is refused
 EXTENTS = ('auto', 'fixed')
 
 
@@ -66,7 +68,8 @@ class LiveMapper:
                  model: SonarModel | None = None, dombi_lambda: float = 4.0, neighbour_safe: bool = True,
                  pose_timeout_ns: int | None = 500_000_000, scan_hold_ns: int = 50_000_000,
                  pose_horizon_ns: int = 10_000_000_000, keep_evidence: bool = True, extent: str = 'auto',
-                 max_cells: int = DEFAULT_MAX_CELLS, fixed_pose: tuple[float, float, float] | None = None):
+                 max_cells: int = DEFAULT_MAX_CELLS, fixed_pose: tuple[float, float, float] | None = None,
+                 max_kept_readings: int | None = None):
         if extent not in EXTENTS:
             raise ValueError(f'map_extent must be one of {", ".join(EXTENTS)}, got "{extent}"')
         if extent == 'auto':
@@ -89,8 +92,12 @@ class LiveMapper:
         self._topics: list[str] = []            # topic id -> name
         self._topic_id: dict[str, int] = {}
         self._kept: list[Readings] = []
+        self.max_kept_readings = max_kept_readings     # None: keep every reading for re-fusion
+        self.kept_readings = 0
+        self.forgotten_readings = 0                    # fused, but no longer kept for re-fusion
         self.unknown_frames: set[str] = set()
         self.limit_reached = False          # max_cells stopped the growth at least once
+        self._pose_lead: int | None = None   # stamp minus arrival of the first pose
         self.grid: FusionGrid = make_grid(rule, geometry, self.model, dombi_lambda=dombi_lambda,
                                           neighbour_safe=neighbour_safe)
         self.version = 0
@@ -129,8 +136,25 @@ class LiveMapper:
         """The fusion rule in use."""
         return self.grid.rule
 
-    def add_pose(self, stamp_ns: int, pose: tuple[float, float, float]) -> bool:
-        """Store a robot pose; an out-of-order or non-finite pose is counted and ignored."""
+    def add_pose(self, stamp_ns: int, pose: tuple[float, float, float], now_ns: int | None = None) -> bool:
+        """Store a robot pose; a non-finite (e.g. a zero quaternion's), out-of-order or far-future
+        pose is counted and ignored.
+
+        ``now_ns`` (arrival time on any clock) guards the buffer: a pose whose stamp leads its
+        arrival by more than the first pose's lead plus 10 s is refused, so one bad stamp an hour
+        ahead cannot make every later pose out of order. A constant clock offset is no problem."""
+        if isinstance(self.poses, FixedPose):
+            return False                    # a stationary rig: pose messages are not used
+        if not all(math.isfinite(v) for v in pose):
+            self.counters.dropped['invalid_pose'] += 1
+            return False
+        if now_ns is not None:
+            lead = int(stamp_ns) - int(now_ns)
+            if self._pose_lead is None:
+                self._pose_lead = lead
+            elif lead > self._pose_lead + POSE_LEAD_NS:
+                self.counters.dropped['future_pose'] += 1
+                return False
         if self.poses.add(stamp_ns, pose):
             self.counters.poses += 1
             return True
@@ -255,7 +279,7 @@ class LiveMapper:
         self.counters.too_close += stats.too_close
         self._count(q['topic'][idx], self.counters.fused)
         if self.keep_evidence:
-            self._kept.append(readings)
+            self._keep(readings)
         self.version += 1
         return len(idx)
 
@@ -323,19 +347,32 @@ class LiveMapper:
         return Readings.build(world[:, 0], world[:, 1], world[:, 2], q['value'][idx], q['fov'][idx],
                               q['min_range'][idx], q['max_range'][idx], scans)
 
-    def set_rule(self, rule: str, dombi_lambda: float) -> None:
-        """Switch rule (or lambda) and re-fuse all kept evidence with it (ValueError if invalid)."""
+    def _keep(self, readings: Readings) -> None:
+        """Keep a fused batch for re-fusion, the oldest batches given up beyond max_kept_readings."""
+        self._kept.append(readings)
+        self.kept_readings += len(readings)
+        while self.max_kept_readings is not None and self.kept_readings > self.max_kept_readings and self._kept:
+            old = self._kept.pop(0)
+            self.kept_readings -= len(old)
+            self.forgotten_readings += len(old)
+
+    def set_rule(self, rule: str, dombi_lambda: float) -> int:
+        """Switch rule (or lambda) and re-fuse the kept evidence with it (ValueError if invalid);
+        returns how many fused readings were no longer kept and so are missing from the new map."""
         grid = make_grid(rule, self.geometry, self.model, dombi_lambda=dombi_lambda,
                          neighbour_safe=self.neighbour_safe)
         for batch in self._kept:
             grid.fuse(batch)
         self.grid = grid
         self.version += 1
+        return self.forgotten_readings
 
     def reset(self) -> None:
         """Forget every reading fused so far (poses and counters stay)."""
         self.grid.reset()
         self._kept.clear()
+        self.kept_readings = 0
+        self.forgotten_readings = 0
         self.version += 1
 
     def occupancy(self) -> np.ndarray:
@@ -355,7 +392,4 @@ class LiveMapper:
         """The batches fused so far (kept for re-fusion), oldest first."""
         return list(self._kept)
 
-    @property
-    def kept_readings(self) -> int:
-        """Readings kept for re-fusion."""
-        return sum(len(b) for b in self._kept)
+

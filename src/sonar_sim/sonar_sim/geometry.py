@@ -100,5 +100,14 @@ def pose_2d(pose) -> tuple[float, float, float]:
 
 
 def quaternion_to_yaw(x: float, y: float, z: float, w: float) -> float:
-    """Yaw (rotation about +z) of a quaternion; roll and pitch are ignored."""
+    """Yaw (rotation about +z) of a quaternion; roll and pitch are ignored.
+
+    A quaternion that is not of unit length is normalised first; a zero or non-finite one has
+    no rotation to give: NaN (callers refuse the pose)."""
+    n2 = x * x + y * y + z * z + w * w
+    if not (np.isfinite(n2) and n2 > 1e-12):
+        return float('nan')
+    if abs(n2 - 1.0) > 1e-9:
+        s = 1.0 / np.sqrt(n2)
+        x, y, z, w = x * s, y * s, z * s, w * s
     return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))

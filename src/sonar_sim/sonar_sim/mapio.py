@@ -5,7 +5,10 @@ OccupancyGrid row order (row 0 at the origin, +y up); images store row 0 at the 
 """
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -128,7 +131,8 @@ def save_map(data: np.ndarray, geometry: GridGeometry, yaml_path: str | Path, *,
     else:
         pixels = np.where(values < 0, 255, values).astype(np.uint8)
     yaml_path.parent.mkdir(parents=True, exist_ok=True)
-    write_pgm(pgm_path, pixels[::-1])
+    with _replacing(pgm_path) as tmp:
+        write_pgm(tmp, pixels[::-1])
     meta = {
         'image': pgm_path.name,
         'mode': mode,
@@ -138,8 +142,26 @@ def save_map(data: np.ndarray, geometry: GridGeometry, yaml_path: str | Path, *,
         'occupied_thresh': float(occupied_thresh),
         'free_thresh': TRINARY_FREE_THRESH if mode == 'trinary' else float(free_thresh),
     }
-    yaml_path.write_text(yaml.safe_dump(meta, sort_keys=False))
+    with _replacing(yaml_path) as tmp:
+        tmp.write_text(yaml.safe_dump(meta, sort_keys=False))
     return yaml_path
+
+
+@contextlib.contextmanager
+def _replacing(path: Path):
+    """Write to a temporary file beside ``path``, fsync it, then rename it onto ``path``: readers
+    never see half a file, and a symlink at ``path`` is replaced, never followed (the file it
+    points to is left alone)."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f'.{path.name}.', suffix='.tmp')
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        with tmp_path.open('rb+') as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp_path, path)
+    finally:
+        tmp_path.unlink(missing_ok=True)
 
 
 def probability_to_occupancy(prob: np.ndarray, unknown: np.ndarray | None = None) -> np.ndarray:

@@ -20,6 +20,7 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from fusion_mapper.extent import window
+from sonar_sim.errors import SonarSimError
 from sonar_sim.geometry import yaw_to_quaternion
 from sonar_sim.nodes.params import declare, run_node
 from sonar_sim.ros_messages import MAP_QOS, grid_values
@@ -62,6 +63,8 @@ class AstarPlannerNode(Node):
         self.truth = TrueMapDistances(self.world)
         self.map_msg: OccupancyGrid | None = None
         self.planner: GridPlanner | None = None
+        self.rejected_maps = 0
+        self._warned: set[str] = set()
         self.create_subscription(OccupancyGrid, 'map', self._on_map, MAP_QOS)
         self.create_subscription(OccupancyGrid, 'ground_truth_map', self._on_truth, MAP_QOS)
         self.plan_pub = self.create_publisher(Path, 'plan', 10)
@@ -71,12 +74,30 @@ class AstarPlannerNode(Node):
         self.get_logger().info(f'world "{self.world.name}" ({len(self.world.pairs)} pairs), lethal '
                                f'{self.config.lethal_threshold}, robot radius {self.config.robot_radius} m')
 
+    def _checked(self, topic: str, msg: OccupancyGrid):
+        """(values, geometry) of a well-formed OccupancyGrid; None (logged once per problem) if
+        its size, resolution or data length is not what a grid needs."""
+        try:
+            return grid_values(msg)
+        except ValueError as exc:
+            problem = f'{topic}: {" ".join(str(exc).split())}'
+            self.rejected_maps += 1
+            if problem not in self._warned:
+                self._warned.add(problem)
+                self.get_logger().error(f'ignoring a malformed OccupancyGrid on {problem}')
+            return None
+
     def _on_map(self, msg: OccupancyGrid) -> None:
+        if self._checked('map', msg) is None:
+            return
         self.map_msg = msg
         self.planner = None          # rebuilt lazily on the next request
 
     def _on_truth(self, msg: OccupancyGrid) -> None:
-        values, geometry = grid_values(msg)
+        checked = self._checked('ground_truth_map', msg)
+        if checked is None:
+            return
+        values, geometry = checked
         known = values >= 0
         self.world = World(self.world.name, geometry, (values >= 50) | ~known, known, pairs=self.world.pairs)
         self.truth = TrueMapDistances(self.world)
@@ -96,14 +117,23 @@ class AstarPlannerNode(Node):
         start = (request.start.pose.position.x, request.start.pose.position.y)
         goal = (request.goal.pose.position.x, request.goal.pose.position.y)
         status = DiagnosticStatus(name=f'{self.get_fully_qualified_name()}: plan', hardware_id='astar_planner')
+        frames = {request.start.header.frame_id, request.goal.header.frame_id} - {''}
         if planner is None:
             status.level, status.message = DiagnosticStatus.ERROR, 'NO_MAP: no map received yet'
             status.values = [KeyValue(key='error_code', value='NO_MAP')]
+        elif frames - {frame}:
+            status.level = DiagnosticStatus.ERROR
+            status.message = (f'INVALID_FRAME: start/goal are in frame {", ".join(sorted(frames))}, the map is in '
+                              f'{frame} (no TF here to transform them)')
+            status.values = [KeyValue(key='error_code', value='INVALID_FRAME')]
+        elif not all(map(np.isfinite, (*start, *goal))):
+            status.level, status.message = DiagnosticStatus.ERROR, 'INVALID_POSE: start or goal is not finite'
+            status.values = [KeyValue(key='error_code', value='INVALID_POSE')]
         else:
             try:
                 plan = planner.plan(start, goal)
             except PlanningError as exc:
-                status.level, status.message = DiagnosticStatus.ERROR, f'{PlanError(exc.code).name}: {exc}'
+                status.level, status.message = DiagnosticStatus.ERROR, str(exc)   # 'CODE: what'
                 status.values = [KeyValue(key='error_code', value=PlanError(exc.code).name)]
             else:
                 response.plan.poses = self._poses(plan.points, frame, response.plan.header.stamp)
@@ -160,4 +190,4 @@ class AstarPlannerNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run astar_planner astar_planner_node``."""
-    run_node(AstarPlannerNode, 'astar_planner_node', args, (ValueError, OSError))
+    run_node(AstarPlannerNode, 'astar_planner_node', args, (ValueError, OSError, SonarSimError))

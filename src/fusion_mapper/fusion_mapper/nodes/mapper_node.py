@@ -30,7 +30,7 @@ from sonar_sim.nodes.params import declare, run_node
 from sonar_sim.ros_messages import MAP_QOS, occupancy_grid, odometry_pose, sensor_qos, stamp_to_ns
 
 from ..extent import DEFAULT_MAX_CELLS
-from ..grids import MAX_GRID_LAMBDA
+from ..grids import MAX_GRID_LAMBDA, warm_up
 from ..live import EXTENTS, LiveMapper
 from ..rules import RULES
 from ..sensor_model import PROFILES, SonarModel
@@ -112,6 +112,9 @@ class FusionMapperNode(Node):
                            choices=('best_effort', 'reliable'), **ro) == 'reliable'
         timeout = declare(self, 'pose_timeout', 2.0, 'how long a reading waits for a pose at or after its stamp '
                           '(s of steady time; more than the pose period)', lo=0.0, hi=600.0, **ro)
+        max_kept = declare(self, 'max_kept_readings', 2_000_000, 'fused readings kept to re-fuse on a rule change '
+                           '(the oldest are given up beyond it: memory stays bounded on long runs; 0 keeps none)',
+                           lo=0, hi=2**40, **ro)
         self.save_dir = Path(declare(self, 'save_dir', 'maps', 'folder ~/save_map writes into', **ro))
         self.map_name = declare(self, 'map_name', 'map', 'file name (no folders) ~/save_map writes', **ro)
         self.ring = load_ring(ring_spec)
@@ -124,8 +127,11 @@ class FusionMapperNode(Node):
                            visibility_range=rho_v or None, clear_on_max_reading=clear)
         self.live = LiveMapper(geometry, self.ring, rule=rule, model=model, dombi_lambda=lam, neighbour_safe=safe,
                                pose_timeout_ns=int(timeout * 1e9), extent=extent, max_cells=max_cells,
-                               fixed_pose=tuple(fixed_pose) if self.pose_source == 'fixed' else None)
+                               fixed_pose=tuple(fixed_pose) if self.pose_source == 'fixed' else None,
+                               max_kept_readings=max_kept)
         self.add_on_set_parameters_callback(self._check_parameters)
+        # compile the kernel before subscribing: no reading waits (or overflows a queue) meanwhile
+        compile_s = warm_up()
         qos = sensor_qos(reliable)
         for topic in topics:
             self.create_subscription(Range, topic, lambda msg, t=topic: self._on_range(t, msg), qos)
@@ -158,7 +164,8 @@ class FusionMapperNode(Node):
             f'rule {rule}, {len(topics)} range topics, ring "{ring_spec}" ({len(self.ring.mounts)} sensors), '
             f'mounts from {"TF, the ring YAML as fallback" if self.tf else "the ring YAML (tf2 not in use)"}, '
             f'poses from {self._pose_text(odom_topic, fixed_pose)}, grid {width}x{height} at {resolution} m '
-            f'({extent} extent), input QoS {"reliable" if reliable else "best effort"}')
+            f'({extent} extent), input QoS {"reliable" if reliable else "best effort"}; ready (kernel loaded in '
+            f'{compile_s:.1f} s)')
         self._geometry = self.live.geometry
 
     def _pose_text(self, topic: str, fixed_pose: list[float]) -> str:
@@ -198,11 +205,16 @@ class FusionMapperNode(Node):
 
     def _on_odom(self, msg: Odometry) -> None:
         self._frame = self._frame or msg.header.frame_id
-        self.live.add_pose(stamp_to_ns(msg.header.stamp), odometry_pose(msg))
+        self.live.add_pose(stamp_to_ns(msg.header.stamp), odometry_pose(msg), self._ros_now_ns())
 
     def _on_pose(self, msg: PoseWithCovarianceStamped) -> None:
         self._frame = self._frame or msg.header.frame_id
-        self.live.add_pose(stamp_to_ns(msg.header.stamp), pose_2d(msg.pose.pose))
+        self.live.add_pose(stamp_to_ns(msg.header.stamp), pose_2d(msg.pose.pose), self._ros_now_ns())
+
+    def _ros_now_ns(self) -> int | None:
+        """ROS time (sim time under use_sim_time), None before a /clock has come."""
+        now = self.get_clock().now().nanoseconds
+        return now if now > 0 else None
 
     # -- parameters ---------------------------------------------------------------------------
     def _check_parameters(self, params) -> SetParametersResult:
@@ -220,9 +232,11 @@ class FusionMapperNode(Node):
                 lam = p.value
         if rule != self.live.rule or lam != getattr(self.live.grid, 'dombi_lambda', lam):
             self.live.process(self._now_ns(), flush=True)
-            self.live.set_rule(rule, lam)
+            missing = self.live.set_rule(rule, lam)
             self.get_logger().info(f'fusion rule now {rule} (lambda {lam:g}); re-fused '
-                                   f'{self.live.kept_readings} kept readings')
+                                   f'{self.live.kept_readings} kept readings'
+                                   + (f', {missing} older readings were no longer kept (max_kept_readings) and are '
+                                      'not in the new map' if missing else ''))
         return SetParametersResult(successful=True)
 
     # -- outputs ------------------------------------------------------------------------------
@@ -257,6 +271,8 @@ class FusionMapperNode(Node):
         status.message = f'{summary["fused"]} fused, {dropped} dropped, rule {self.live.rule}'
         values = [KeyValue(key=k, value=str(v)) for k, v in summary.items()]
         values.append(KeyValue(key='rule', value=self.live.rule))
+        values.append(KeyValue(key='kept_readings', value=str(self.live.kept_readings)))
+        values.append(KeyValue(key='forgotten_readings', value=str(self.live.forgotten_readings)))
         for topic in sorted(c.received):
             values.append(KeyValue(key=f'{topic}/received', value=str(c.received[topic])))
             values.append(KeyValue(key=f'{topic}/fused', value=str(c.fused[topic])))
@@ -298,4 +314,4 @@ class FusionMapperNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run fusion_mapper fusion_mapper_node``."""
-    run_node(FusionMapperNode, 'fusion_mapper_node', args, (ValueError,))
+    run_node(FusionMapperNode, 'fusion_mapper_node', args, (ValueError, OSError))

@@ -42,7 +42,10 @@ def spin(node: Node) -> None:
 def run_node(factory, name: str, args: list[str] | None = None, fatal: tuple[type[Exception], ...] = ()) -> None:
     """init, build the node, spin until Ctrl-C or shutdown, clean up; ``fatal`` errors exit 2 with
     a one-line message (bad parameters, an unreadable world) instead of a traceback."""
+    import sys
+
     import rclpy
+    from rclpy.exceptions import NameValidationException, ParameterException
     from rclpy.executors import ExternalShutdownException
     rclpy.init(args=args)
     node = None
@@ -51,8 +54,9 @@ def run_node(factory, name: str, args: list[str] | None = None, fatal: tuple[typ
         spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except fatal as exc:
-        print(f'{name}: {exc}')
+    except (*fatal, ParameterException, NameValidationException, MemoryError) as exc:
+        text = ' '.join(str(exc).split()) or type(exc).__name__
+        print(f'{name}: {text}', file=sys.stderr, flush=True)
         raise SystemExit(2) from None
     finally:
         if node is not None:

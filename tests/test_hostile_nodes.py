@@ -1,0 +1,91 @@
+"""The nodes against bad parameters and malformed messages: one line naming the problem, or a
+logged rejection; never a traceback, never a dead node."""
+from __future__ import annotations
+
+import json
+import subprocess
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import OccupancyGrid
+from nav_msgs.srv import GetPlan
+from ros_harness import executable
+from std_srvs.srv import Trigger
+
+from sonar_sim.geometry import GridGeometry
+from sonar_sim.ros_messages import MAP_QOS, occupancy_grid
+from sonar_sim.world import load_world
+
+pytestmark = pytest.mark.nodes
+
+BAD_STARTS = [
+    ('fusion_mapper', 'fusion_mapper_node', 'width:=0', 'width'),
+    ('fusion_mapper', 'fusion_mapper_node', 'width:=abc', 'width'),
+    ('fusion_mapper', 'fusion_mapper_node', 'dombi_lambda:=100.0', 'dombi_lambda'),
+    ('fusion_mapper', 'fusion_mapper_node', 'pose_source:=odom', 'pose_source'),
+    ('fusion_mapper', 'fusion_mapper_node', 'sensor_qos:=Reliable', 'sensor_qos'),
+    ('fusion_mapper', 'fusion_mapper_node', 'map_extent:=huge', 'map_extent'),
+    ('fusion_mapper', 'fusion_mapper_node', 'fixed_pose:=[1.0]', 'fixed_pose'),
+    ('fusion_mapper', 'fusion_mapper_node', 'sensor_ring:=/nonexistent/ring.yaml', 'ring'),
+    ('astar_planner', 'astar_planner_node', 'lethal_threshold:=0.0', 'lethal_threshold'),
+    ('astar_planner', 'astar_planner_node', 'world:=nowhere', 'nowhere'),
+]
+
+
+def test_bad_start_up_values_give_one_line_naming_the_parameter(ros):
+    procs, _ = ros
+    running = []
+    for package, name, param, word in BAD_STARTS:
+        extra = ['-p', 'pose_source:=fixed'] if param.startswith('fixed_pose') else []
+        running.append((subprocess.Popen([str(executable(package, name)), '--ros-args', '-p', param, *extra],
+                                         env=procs.env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                         cwd=procs.home, start_new_session=True), param, word))
+    for proc, param, word in running:
+        out, err = proc.communicate(timeout=120)
+        text = (out + err).strip()
+        assert proc.returncode == 2, (param, proc.returncode, text)
+        assert 'Traceback' not in text, (param, text)
+        last = text.splitlines()[-1]
+        assert word in last and ('\n' not in err.strip() or err.strip().endswith(last)), (param, text)
+
+
+def pose(x: float, y: float, frame: str = 'odom') -> PoseStamped:
+    p = PoseStamped()
+    p.header.frame_id = frame
+    p.pose.position.x, p.pose.position.y = x, y
+    p.pose.orientation.w = 1.0
+    return p
+
+
+def test_the_planner_ignores_malformed_maps_and_plans_beyond_its_true_map(ros):
+    procs, client = ros
+    world = load_world('lab')
+    pub = client.node.create_publisher(OccupancyGrid, 'map', MAP_QOS)
+    procs.start('astar_planner', 'astar_planner_node', params={'world': 'lab'})
+    evaluate = client.node.create_client(Trigger, 'evaluate')
+    srv = client.node.create_client(GetPlan, 'plan_path')
+    assert client.call(evaluate, Trigger.Request()).success is False          # no map yet
+    # malformed: data shorter than width x height, zero resolution
+    short = occupancy_grid(world.occupancy_values(), world.geometry, 'odom', Time())
+    short.data = short.data[:100]
+    pub.publish(short)
+    zero = occupancy_grid(world.occupancy_values(), world.geometry, 'odom', Time())
+    zero.info.resolution = 0.0
+    pub.publish(zero)
+    # then a map larger than the true map (as a grown map is), free beyond the lab
+    big = GridGeometry(width=400, height=300, resolution=0.1, origin_x=-10.0, origin_y=-10.0)
+    values = np.zeros(big.shape, dtype=np.int8)
+    values[100:250, 100:300] = world.occupancy_values()
+    pub.publish(occupancy_grid(values, big, 'odom', Time()))
+    client.spin_until(lambda: client.call(evaluate, Trigger.Request()).success, 60, 'the planner to take the map')
+    doc = json.loads(client.call(evaluate, Trigger.Request()).message)
+    assert doc['found'] == 30 and doc['fitness'] == 1.0                        # judged on the lab's window
+    res = client.call(srv, GetPlan.Request(start=pose(-5.05, -5.05), goal=pose(25.05, -5.05)))  # off the lab
+    assert len(res.plan.poses) > 10 and res.plan.header.frame_id == 'odom'
+    res = client.call(srv, GetPlan.Request(start=pose(1.05, 1.05, 'map'), goal=pose(5.05, 5.05, 'map')))
+    assert res.plan.poses == []                                                # another frame: refused
+    assert procs.procs[0][0].poll() is None                                    # still running
+    log = procs.logs()
+    assert 'malformed' in log and 'Traceback' not in log
