@@ -131,6 +131,9 @@ def main(argv: list[str] | None = None) -> int:
             player = _exe(install, 'sonar_sim', 'bag_player')
             suite.start('bag_player', [player, '--bag', str(args.bag.resolve()), '--rate', str(args.rate / 100.0)])
         live = _run_client(args, expected, suite)
+    except KeyboardInterrupt:
+        print('\nsonar_fusion_demo: interrupted; stopping every process it started', file=sys.stderr)
+        return 130
     finally:
         suite.stop()
     _print_table(args, live)
@@ -150,7 +153,7 @@ def _wait_for_mappers(install: Path, suite: Suite, args) -> None:
                 raise SystemExit('sonar_fusion_demo: the mappers did not subscribe')
     finally:
         node.destroy_node()
-        rclpy.shutdown()
+        rclpy.try_shutdown()
 
 
 def _run_client(args, expected: int, suite: Suite) -> dict:
@@ -180,7 +183,10 @@ def _run_client(args, expected: int, suite: Suite) -> dict:
             rclpy.spin_once(node, timeout_sec=0.2)
             suite.check()
             if time.monotonic() - t0 > args.timeout:
-                raise SystemExit(f'sonar_fusion_demo: timed out; fused so far {fused}')
+                state = ', '.join(f'{r} {fused.get(r, 0)}/{expected} fused ({dropped.get(r, 0)} dropped, '
+                                  f'{expected - fused.get(r, 0)} not fused)' for r in RULES)
+                raise SystemExit(f'sonar_fusion_demo: gave up after {args.timeout:.0f} s (--timeout): {state}; '
+                                 f'logs in {suite.logdir}')
             if time.monotonic() - last > 2.0 and sys.stderr.isatty():
                 last = time.monotonic()
                 done = min(fused.values()) if len(fused) == len(RULES) else 0
@@ -205,7 +211,7 @@ def _run_client(args, expected: int, suite: Suite) -> dict:
         return results
     finally:
         node.destroy_node()
-        rclpy.shutdown()
+        rclpy.try_shutdown()
 
 
 def _print_table(args, live: dict) -> None:

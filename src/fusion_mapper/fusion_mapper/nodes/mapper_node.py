@@ -30,6 +30,7 @@ from sonar_sim.nodes.params import declare, run_node
 from sonar_sim.ros_messages import MAP_QOS, occupancy_grid, odometry_pose, sensor_qos, stamp_to_ns
 
 from ..extent import DEFAULT_MAX_CELLS
+from ..gaps import GapCounter
 from ..grids import MAX_GRID_LAMBDA, warm_up
 from ..live import EXTENTS, LiveMapper
 from ..rules import RULES
@@ -133,6 +134,7 @@ class FusionMapperNode(Node):
         # compile the kernel before subscribing: no reading waits (or overflows a queue) meanwhile
         compile_s = warm_up()
         qos = sensor_qos(reliable)
+        self.gaps = None if reliable else GapCounter()     # best effort: estimate what never arrived
         for topic in topics:
             self.create_subscription(Range, topic, lambda msg, t=topic: self._on_range(t, msg), qos)
         for topic in clouds:
@@ -193,7 +195,10 @@ class FusionMapperNode(Node):
                 pose = self.tf.pose(msg.header.stamp)
                 if pose is not None:
                     self.live.add_pose(stamp_to_ns(msg.header.stamp), pose)
-        reason = self.live.add_range(topic, msg.header.frame_id, stamp_to_ns(msg.header.stamp), msg.range,
+        stamp = stamp_to_ns(msg.header.stamp)
+        if self.gaps is not None:
+            self.gaps.note(topic, stamp)
+        reason = self.live.add_range(topic, msg.header.frame_id, stamp, msg.range,
                                      msg.field_of_view, msg.min_range, msg.max_range, self._now_ns())
         if reason == 'unknown_frame' and msg.header.frame_id not in self._warned:
             self._warned.add(msg.header.frame_id)
@@ -266,6 +271,8 @@ class FusionMapperNode(Node):
         status = DiagnosticStatus(name=f'{self.get_fully_qualified_name()}: fusion', hardware_id='fusion_mapper')
         c = self.live.counters
         summary = c.summary()
+        if self.gaps is not None:
+            summary['dropped_transport'] = self.gaps.total
         dropped = sum(v for k, v in summary.items() if k.startswith('dropped_'))
         status.level = DiagnosticStatus.WARN if dropped else DiagnosticStatus.OK
         status.message = f'{summary["fused"]} fused, {dropped} dropped, rule {self.live.rule}'
@@ -277,6 +284,8 @@ class FusionMapperNode(Node):
             values.append(KeyValue(key=f'{topic}/received', value=str(c.received[topic])))
             values.append(KeyValue(key=f'{topic}/fused', value=str(c.fused[topic])))
             values.append(KeyValue(key=f'{topic}/dropped', value=str(c.dropped_by_topic[topic])))
+            if self.gaps is not None:
+                values.append(KeyValue(key=f'{topic}/dropped_transport', value=str(self.gaps.missing.get(topic, 0))))
         status.values = values
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()

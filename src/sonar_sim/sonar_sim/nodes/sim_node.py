@@ -106,7 +106,10 @@ class SonarSimNode(Node):
         return False
 
     def _tick(self) -> None:
-        if self.published >= self.num_points or not self._ready():
+        if self.published >= self.num_points:
+            self._finish()                  # num_points 0: done at once
+            return
+        if not self._ready():
             return
         dt = 1.0 / self.rate
         if self.scans is not None:
@@ -129,10 +132,15 @@ class SonarSimNode(Node):
             publish_lossless(pub, range_message(float(ranges[i]), stamp, ring.frame_ids[i], ring.fov[i],
                                                 ring.min_range[i], ring.max_range[i]))
         self.published += 1
-        if self.published == self.num_points:
-            self.done_pub.publish(UInt64(data=self.published))
-            self.get_logger().info(f'done: published {self.published} sensing points '
-                                   f'({self.published * len(ring)} Range messages)')
+        if self.published >= self.num_points:
+            self._finish()
+
+    def _finish(self) -> None:
+        """Latch ~/done and stop the timer (an idle simulator takes no CPU)."""
+        self.timer.cancel()
+        self.done_pub.publish(UInt64(data=self.published))
+        self.get_logger().info(f'done: published {self.published} sensing points '
+                               f'({self.published * len(self.ring)} Range messages)')
 
 
 def main(args: list[str] | None = None) -> None:
