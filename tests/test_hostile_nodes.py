@@ -89,3 +89,13 @@ def test_the_planner_ignores_malformed_maps_and_plans_beyond_its_true_map(ros):
     assert procs.procs[0][0].poll() is None                                    # still running
     log = procs.logs()
     assert 'malformed' in log and 'Traceback' not in log
+
+
+def test_a_simulator_with_nothing_to_publish_says_done_at_once(ros):
+    from std_msgs.msg import UInt64
+    procs, client = ros
+    procs.start('sonar_sim', 'sonar_sim_node', params={'num_points': 0})
+    done: list[UInt64] = []
+    client.node.create_subscription(UInt64, '/sonar_sim_node/done', done.append, MAP_QOS)
+    client.spin_until(lambda: done, 60, lambda: 'done from an empty simulation\n' + procs.logs())
+    assert done[0].data == 0
