@@ -118,6 +118,11 @@ def test_bad_inputs_give_one_line_errors(recorded, tmp_path):
     no_meta = tmp_path / 'nometa'
     shutil.copytree(path, no_meta)
     (no_meta / 'metadata.yaml').unlink()
+    # no metadata.yaml (a recorder killed with SIGKILL): the .mcap file is read directly, with a warning
+    res = run_cli('--bag', str(no_meta), '--out', str(tmp_path / 'o'))
+    assert res.returncode == 0 and 'no metadata.yaml' in res.stderr and f'{POINTS * 8} readings fused' in res.stdout
+    for f in no_meta.glob('*.mcap'):
+        f.unlink()
     assert_one_line_error(run_cli('--bag', str(no_meta), '--out', str(tmp_path / 'o')), 'nometa', 'metadata.yaml')
     junk = tmp_path / 'junk.mcap'
     junk.write_bytes(b'this is not a bag at all' * 100)

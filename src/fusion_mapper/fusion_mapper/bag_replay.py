@@ -60,7 +60,12 @@ def inspect_bag(path: str | Path) -> BagStream:
     if not path.exists():
         raise BagError(f'{path}: no such file or directory')
     if path.is_dir() and not (path / 'metadata.yaml').exists():
-        raise BagError(f'{path}: not a rosbag2 directory (no metadata.yaml)')
+        mcap = _mcap_file(path)
+        if mcap is None:
+            raise BagError(f'{path}: not a rosbag2 directory (no metadata.yaml, no .mcap file)')
+        # a recorder that was killed never wrote metadata.yaml: its MCAP file holds the data
+        return BagStream(path, _mcap_topics(mcap), warnings=[
+            f'{path}: no metadata.yaml (a recording that did not end cleanly?); reading {mcap.name} directly'])
     try:
         reader = AnyReader([path], default_typestore=TYPESTORE)
         reader.open()

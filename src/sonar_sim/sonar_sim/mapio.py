@@ -131,7 +131,7 @@ def save_map(data: np.ndarray, geometry: GridGeometry, yaml_path: str | Path, *,
     else:
         pixels = np.where(values < 0, 255, values).astype(np.uint8)
     yaml_path.parent.mkdir(parents=True, exist_ok=True)
-    with _replacing(pgm_path) as tmp:
+    with replacing(pgm_path) as tmp:
         write_pgm(tmp, pixels[::-1])
     meta = {
         'image': pgm_path.name,
@@ -142,13 +142,13 @@ def save_map(data: np.ndarray, geometry: GridGeometry, yaml_path: str | Path, *,
         'occupied_thresh': float(occupied_thresh),
         'free_thresh': TRINARY_FREE_THRESH if mode == 'trinary' else float(free_thresh),
     }
-    with _replacing(yaml_path) as tmp:
+    with replacing(yaml_path) as tmp:
         tmp.write_text(yaml.safe_dump(meta, sort_keys=False))
     return yaml_path
 
 
 @contextlib.contextmanager
-def _replacing(path: Path):
+def replacing(path: Path):
     """Write to a temporary file beside ``path``, fsync it, then rename it onto ``path``: readers
     never see half a file, and a symlink at ``path`` is replaced, never followed (the file it
     points to is left alone)."""

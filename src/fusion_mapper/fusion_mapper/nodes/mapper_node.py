@@ -29,6 +29,7 @@ from sonar_sim.mapio import save_map
 from sonar_sim.nodes.params import declare, run_node
 from sonar_sim.ros_messages import MAP_QOS, occupancy_grid, odometry_pose, sensor_qos, stamp_to_ns
 
+from ..checkpoint import load_checkpoint, save_checkpoint
 from ..extent import DEFAULT_MAX_CELLS
 from ..gaps import GapCounter
 from ..grids import MAX_GRID_LAMBDA, warm_up
@@ -118,6 +119,11 @@ class FusionMapperNode(Node):
                            lo=0, hi=2**40, **ro)
         self.save_dir = Path(declare(self, 'save_dir', 'maps', 'folder ~/save_map writes into', **ro))
         self.map_name = declare(self, 'map_name', 'map', 'file name (no folders) ~/save_map writes', **ro)
+        checkpoint_period = declare(self, 'checkpoint_period', 0.0, 'seconds between checkpoints of the evidence '
+                                    'into save_dir/<map_name>.checkpoint.npz (written atomically); 0 = none',
+                                    lo=0.0, hi=86400.0, **ro)
+        resume = declare(self, 'resume', False, 'reload save_dir/<map_name>.checkpoint.npz at start, if it exists',
+                         **ro)
         self.ring = load_ring(ring_spec)
         self.tf = make_tf_source(self, base_frame, tf_map_frame) if use_tf or self.pose_source == 'tf' else None
         if self.pose_source == 'tf' and self.tf is None:
@@ -130,6 +136,11 @@ class FusionMapperNode(Node):
                                pose_timeout_ns=int(timeout * 1e9), extent=extent, max_cells=max_cells,
                                fixed_pose=tuple(fixed_pose) if self.pose_source == 'fixed' else None,
                                max_kept_readings=max_kept)
+        self.checkpoint_path = self._file_in_save_dir('.checkpoint.npz') if checkpoint_period or resume else None
+        resumed = ''
+        if resume and self.checkpoint_path.exists():
+            n = load_checkpoint(self.live, self.checkpoint_path)
+            resumed = f'; resumed {n} fused readings from {self.checkpoint_path}'
         self.add_on_set_parameters_callback(self._check_parameters)
         # compile the kernel before subscribing: no reading waits (or overflows a queue) meanwhile
         compile_s = warm_up()
@@ -162,12 +173,15 @@ class FusionMapperNode(Node):
         self.create_timer(0.02, self._fuse, clock=self._steady)
         self.create_timer(1.0 / self.publish_rate, self._publish, clock=self._steady)
         self.create_timer(1.0, self._diagnostics, clock=self._steady)
+        self._checkpointed = self.live.version
+        if checkpoint_period:
+            self.create_timer(checkpoint_period, self._checkpoint, clock=self._steady)
         self.get_logger().info(
             f'rule {rule}, {len(topics)} range topics, ring "{ring_spec}" ({len(self.ring.mounts)} sensors), '
             f'mounts from {"TF, the ring YAML as fallback" if self.tf else "the ring YAML (tf2 not in use)"}, '
             f'poses from {self._pose_text(odom_topic, fixed_pose)}, grid {width}x{height} at {resolution} m '
             f'({extent} extent), input QoS {"reliable" if reliable else "best effort"}; ready (kernel loaded in '
-            f'{compile_s:.1f} s)')
+            f'{compile_s:.1f} s){resumed}')
         self._geometry = self.live.geometry
 
     def _pose_text(self, topic: str, fixed_pose: list[float]) -> str:
@@ -298,14 +312,33 @@ class FusionMapperNode(Node):
         response.message = 'map reset: all evidence forgotten'
         return response
 
-    def _on_save(self, request, response):
+    def _file_in_save_dir(self, suffix: str) -> Path:
+        """save_dir/<map_name><suffix>; ValueError unless map_name is a plain file name."""
         name = str(self.map_name)
         base = self.save_dir.resolve()
-        target = (base / name).resolve()
-        if not name or '/' in name or name in ('.', '..') or target.parent != base:
+        if not name or '/' in name or name in ('.', '..') or name.startswith('-') or (base / name).parent != base:
+            raise ValueError(f'map_name "{name}" must be a plain file name inside save_dir')
+        return base / f'{name}{suffix}'
+
+    def _checkpoint(self) -> None:
+        if self.live.version == self._checkpointed:
+            return
+        try:
+            save_checkpoint(self.live, self.checkpoint_path)
+            self._checkpointed = self.live.version
+        except OSError as exc:
+            if 'checkpoint' not in self._warned:
+                self._warned.add('checkpoint')
+                self.get_logger().error(f'cannot write the checkpoint {self.checkpoint_path}: {exc.strerror}')
+
+    def _on_save(self, request, response):
+        try:
+            target = self._file_in_save_dir('')
+        except ValueError as exc:
             response.success = False
-            response.message = f'map_name "{name}" must be a plain file name inside save_dir'
+            response.message = str(exc)
             return response
+        base = target.parent
         try:
             path = save_map(self.live.occupancy(), self.live.geometry, target.with_suffix('.yaml'))
         except OSError as exc:

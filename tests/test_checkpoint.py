@@ -1,0 +1,98 @@
+"""Checkpoint and resume: a mapper killed with SIGKILL comes back with its evidence."""
+from __future__ import annotations
+
+import os
+import signal
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import OccupancyGrid, Odometry
+from sensor_msgs.msg import Range
+
+from fusion_mapper.checkpoint import load_checkpoint, save_checkpoint
+from fusion_mapper.live import LiveMapper
+from fusion_mapper.sensor_ring import load_ring
+from sonar_sim.geometry import GridGeometry
+from sonar_sim.ring import make_ring
+from sonar_sim.ros_messages import (
+    MAP_QOS,
+    grid_values,
+    ns_to_stamp,
+    odometry,
+    publish_lossless,
+    range_message,
+    sensor_qos,
+)
+
+SCANS = 300
+
+
+def test_checkpoint_round_trip_and_refusals(tmp_path):
+    g = GridGeometry(width=50, height=50, resolution=0.1)
+    live = LiveMapper(g, load_ring('sim_ring8'), scan_hold_ns=0)
+    for k in range(10):
+        live.add_pose(k, (2.5, 2.5, 0.3 * k))
+        for i in range(8):
+            live.add_range('/r', f'sonar_{i}_link', k, 1.0 + 0.1 * i, 0.5, 0.15, 10.0, 0)
+    live.process(0)
+    path = save_checkpoint(live, tmp_path / 'm.checkpoint.npz')
+    back = LiveMapper(g, load_ring('sim_ring8'))
+    assert load_checkpoint(back, path) == 80
+    assert back.geometry == live.geometry and np.array_equal(back.occupancy(), live.occupancy())
+    with pytest.raises(ValueError, match='rule bayes'):
+        load_checkpoint(LiveMapper(g, load_ring('sim_ring8'), rule='fuzzy_max'), path)
+    (tmp_path / 'junk.npz').write_bytes(b'not a checkpoint')
+    with pytest.raises(ValueError, match='not a readable checkpoint'):
+        load_checkpoint(back, tmp_path / 'junk.npz')
+
+
+@pytest.mark.nodes
+def test_a_mapper_killed_with_sigkill_resumes_from_its_checkpoint(ros, tmp_path):
+    procs, client = ros
+    params = {'sensor_qos': 'reliable', 'publish_rate': 5.0, 'checkpoint_period': 0.5, 'resume': True,
+              'save_dir': str(tmp_path / 'maps'), 'range_topics': [f'/sonar/range_{i}' for i in range(8)],
+              'odom_topic': '/odom'}
+    mapper = procs.start('fusion_mapper', 'fusion_mapper_node', params=params)
+    qos = sensor_qos(True)
+    pubs = [client.node.create_publisher(Range, f'/sonar/range_{i}', qos) for i in range(8)]
+    odom = client.node.create_publisher(Odometry, '/odom', qos)
+    counters: dict = {}
+    client.node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: counters.update(
+        {kv.key: kv.value for s in m.status if s.hardware_id == 'fusion_mapper' for kv in s.values}), 10)
+    maps: list[OccupancyGrid] = []
+    client.node.create_subscription(OccupancyGrid, '/map', maps.append, MAP_QOS)
+    client.spin_until(lambda: all(p.get_subscription_count() for p in [*pubs, odom]), 60, 'the mapper')
+    ring = make_ring()
+    rng = np.random.default_rng(3)
+    for k in range(SCANS):
+        stamp = ns_to_stamp(1_000_000_000 + k * 20_000_000)
+        publish_lossless(odom, odometry(np.array([rng.uniform(3, 17), rng.uniform(3, 12), rng.uniform(-3, 3)]), stamp))
+        for i, pub in enumerate(pubs):
+            publish_lossless(pub, range_message(float(rng.uniform(0.5, 4.0)), stamp, ring.frame_ids[i], ring.fov[i],
+                                                ring.min_range[i], ring.max_range[i]))
+    client.spin_until(lambda: counters.get('fused') == str(SCANS * 8), 60,
+                      lambda: f'all fused (counters {counters})\n' + procs.logs())
+    checkpoint = tmp_path / 'maps' / 'map.checkpoint.npz'
+    probe = LiveMapper(GridGeometry(200, 150, 0.1), load_ring('sim_ring8'))
+
+    def checkpointed_all() -> bool:
+        try:
+            return load_checkpoint(LiveMapper(GridGeometry(200, 150, 0.1), load_ring('sim_ring8')),
+                                   checkpoint) == SCANS * 8
+        except ValueError:
+            return False
+    client.spin_until(checkpointed_all, 30, 'a checkpoint holding every reading')
+    load_checkpoint(probe, checkpoint)
+    client.spin_until(lambda: maps and grid_values(maps[-1])[1] == probe.geometry, 30, 'the last map')
+    before = grid_values(maps[-1])[0]
+    os.killpg(mapper.pid, signal.SIGKILL)
+    mapper.wait(timeout=30)
+    assert not list((tmp_path / 'maps').glob('.*.tmp'))            # no half-written file left behind
+    counters.clear()
+    maps.clear()
+    procs.start('fusion_mapper', 'fusion_mapper_node', params=params)
+    client.spin_until(lambda: counters.get('fused') == str(SCANS * 8), 60,
+                      lambda: f'the resumed counters (counters {counters})\n' + procs.logs())
+    client.spin_until(lambda: maps and np.array_equal(grid_values(maps[-1])[0], before), 30, 'the resumed map')
+    assert 'resumed 2400 fused readings' in procs.logs()
