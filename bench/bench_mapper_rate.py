@@ -29,8 +29,10 @@ def main() -> int:
     parser.add_argument('--seconds', type=float, default=3.0, help='publishing time per rate')
     parser.add_argument('--rates', default='500,1000,2000,3000,4000,6000,8000', help='Range msgs/s')
     parser.add_argument('--rule', default='bayes')
+    parser.add_argument('--verbose', action='store_true')
+    parser.add_argument('--domain', type=int, default=None, help='ROS_DOMAIN_ID (default: from the pid)')
     args = parser.parse_args()
-    domain = 30 + os.getpid() % 60
+    domain = args.domain if args.domain is not None else 30 + os.getpid() % 60
     os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     home = tempfile.mkdtemp(prefix='bench_mapper_')
     log = open(Path(home) / 'mapper.log', 'w')
@@ -96,11 +98,15 @@ def run(args) -> int:
         sent += instants * 8
         n_maps = len(maps)
         settle = time.monotonic() + 15
-        while int(counters.get('fused', 0)) < sent and time.monotonic() < settle:
+        while int(counters.get('handled', 0)) < sent and time.monotonic() < settle:
             rclpy.spin_once(node, timeout_sec=0.05)
+            if args.verbose:
+                c = counters
+                print(f'    {time.monotonic() - settle + 15:5.1f} s after: received {c.get("received")} '
+                      f'handled {c.get("handled")} poses {c.get("poses")}', end='\r')
         while len(maps) == n_maps and time.monotonic() < settle + 2:
             rclpy.spin_once(node, timeout_sec=0.01)
-        fused = int(counters.get('fused', 0))
+        fused = int(counters.get('handled', 0))
         latency = (maps[-1] - t_last) * 1e3 if len(maps) > n_maps else float('nan')
         lost = sent - fused
         print(f'{rate:12d} {achieved:9.0f} {sent:7d} {fused:7d} {lost:6d} {latency:11.0f}', flush=True)

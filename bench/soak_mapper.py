@@ -105,9 +105,9 @@ def run(args, pid: int) -> int:
         sent += 8
         i += 1
     settle = time.monotonic() + 30
-    while int(counters.get('fused', 0)) < sent and time.monotonic() < settle:
+    while int(counters.get('handled', 0)) < sent and time.monotonic() < settle:
         rclpy.spin_once(node, timeout_sec=0.1)
-    fused = int(counters.get('fused', 0))
+    fused = int(counters.get('handled', 0))
     print(f'end: sent {sent}, fused {fused}, lost {sent - fused}, mapper RSS {rss_mb(pid):.1f} MB', flush=True)
     node.destroy_node()
     rclpy.try_shutdown()

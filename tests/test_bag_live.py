@@ -36,7 +36,7 @@ def test_live_replay_of_a_bundled_bag_equals_bag_to_map(ros):
     client.spin_until(lambda: client.node.count_subscribers('/sonar/range_7') > 0, 60, 'the mapper')
     topics = ','.join(['/odom'] + [f'/sonar/range_{i}' for i in range(8)])
     procs.start('sonar_sim', 'bag_player', '--bag', str(bag), '--rate', '8', '--wait-for', topics, '--linger', '300')
-    client.spin_until(lambda: counters.get('fused') == str(4500 * 8), 120,
+    client.spin_until(lambda: counters.get('handled') == str(4500 * 8), 120,
                       lambda: f'all readings fused (counters {counters})\n' + procs.logs())
     maps: list[OccupancyGrid] = []
     client.node.create_subscription(OccupancyGrid, 'map', maps.append, MAP_QOS)

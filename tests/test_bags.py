@@ -78,7 +78,9 @@ def test_bag_to_map_equals_the_in_memory_pipeline(recorded, rule):
     world, scans, path = recorded
     model = SonarModel(clear_on_max_reading=False)
     live = replay(path, rule=rule, model=model, map_extent='fixed')
-    assert live.counters.summary()['fused'] == POINTS * 8
+    c = live.counters.summary()
+    assert c['handled'] == c['received'] == POINTS * 8 and c['pending'] == 0
+    assert c['fused'] == POINTS * 8 - c['too_close'] - c['no_echo_ignored'] and c['no_echo_ignored'] > 0
     assert live.geometry == world.geometry                       # taken from /ground_truth_map
     assert np.array_equal(live.occupancy(), wire_occupancy(world, scans, rule, model))
     # the default auto extent grows past the walls (cones reach beyond them): the true map's
@@ -101,7 +103,7 @@ def test_cli_writes_map_and_evidence(recorded, tmp_path):
     assert (tmp_path / 'm' / 'lab_ds.yaml').exists() and (tmp_path / 'm' / 'lab_ds.pgm').exists()
     ev = np.load(tmp_path / 'm' / 'lab_ds.npz')
     assert ev['state'].shape[0] == 3 and ev['state'].shape[1:] == ev['occupancy'].shape and ev['count'].sum() > 0
-    assert f'{POINTS * 8} readings fused' in res.stdout
+    assert f'readings fused of {POINTS * 8} (' in res.stdout and 'dropped: none' in res.stdout
 
 
 def assert_one_line_error(res: subprocess.CompletedProcess, *words: str) -> None:
@@ -120,7 +122,7 @@ def test_bad_inputs_give_one_line_errors(recorded, tmp_path):
     (no_meta / 'metadata.yaml').unlink()
     # no metadata.yaml (a recorder killed with SIGKILL): the .mcap file is read directly, with a warning
     res = run_cli('--bag', str(no_meta), '--out', str(tmp_path / 'o'))
-    assert res.returncode == 0 and 'no metadata.yaml' in res.stderr and f'{POINTS * 8} readings fused' in res.stdout
+    assert res.returncode == 0 and 'no metadata.yaml' in res.stderr and f'fused of {POINTS * 8} (' in res.stdout
     for f in no_meta.glob('*.mcap'):
         f.unlink()
     assert_one_line_error(run_cli('--bag', str(no_meta), '--out', str(tmp_path / 'o')), 'nometa', 'metadata.yaml')

@@ -71,7 +71,7 @@ def test_a_mapper_killed_with_sigkill_resumes_from_its_checkpoint(ros, tmp_path)
         for i, pub in enumerate(pubs):
             publish_lossless(pub, range_message(float(rng.uniform(0.5, 4.0)), stamp, ring.frame_ids[i], ring.fov[i],
                                                 ring.min_range[i], ring.max_range[i]))
-    client.spin_until(lambda: counters.get('fused') == str(SCANS * 8), 60,
+    client.spin_until(lambda: counters.get('handled') == str(SCANS * 8), 60,
                       lambda: f'all fused (counters {counters})\n' + procs.logs())
     checkpoint = tmp_path / 'maps' / 'map.checkpoint.npz'
     probe = LiveMapper(GridGeometry(200, 150, 0.1), load_ring('sim_ring8'))
@@ -92,7 +92,7 @@ def test_a_mapper_killed_with_sigkill_resumes_from_its_checkpoint(ros, tmp_path)
     counters.clear()
     maps.clear()
     procs.start('fusion_mapper', 'fusion_mapper_node', params=params)
-    client.spin_until(lambda: counters.get('fused') == str(SCANS * 8), 60,
+    client.spin_until(lambda: counters.get('handled') == str(SCANS * 8), 60,
                       lambda: f'the resumed counters (counters {counters})\n' + procs.logs())
     client.spin_until(lambda: maps and np.array_equal(grid_values(maps[-1])[0], before), 30, 'the resumed map')
     assert 'resumed 2400 fused readings' in procs.logs()

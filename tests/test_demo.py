@@ -18,7 +18,8 @@ def test_live_demo_fuses_every_reading_and_prints_the_table(workspace, tmp_path)
             if line.split() and line.split()[0] in ('fuzzy_max', 'fuzzy_dombi', 'bayes', 'dempster_shafer')}
     assert set(rows) == {'fuzzy_max', 'fuzzy_dombi', 'bayes', 'dempster_shafer'}
     for rule, row in rows.items():
-        assert row[1] == '1200' and row[2] == '0'          # fused = 150 x 8, lost = 0
+        assert row[1] == '1200' and row[2] == '0'          # handled = 150 x 8, lost = 0
+        assert 0 < int(row[-1]) < 1200                   # fused: -inf and unused no-echo readings are not
         # live = offline up to the 0..100 quantisation of the published map
         assert float(row[3]) == pytest.approx(float(row[4].strip('[]')), abs=2e-3), rule
     leftover = subprocess.run(['pgrep', '-f', str(tmp_path)], capture_output=True, text=True)

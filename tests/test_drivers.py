@@ -81,12 +81,13 @@ def test_sixteen_sonar_driver_on_best_effort_with_a_cloud_and_an_unknown_frame(r
     scans = 5
     for _ in range(scans):
         publish_scan()
-    client.spin_until(lambda: delta('received') == 18 * scans and delta('fused') == 13 * scans, 20,
+    client.spin_until(lambda: delta('received') == 18 * scans and delta('handled') == 18 * scans, 20,
                       f'the counters of {scans} scans (base {base}, now {counters})')
     assert base_received > 0
     assert delta('dropped_invalid') == 4 * scans                   # NaN readings
     assert delta('dropped_unknown_frame') == scans
     assert delta('too_close') == 4 * scans and delta('no_echo') == 4 * scans
+    assert delta('fused') == 9 * scans                             # echoes and no-echo clearing; -inf fuses nothing
     assert delta('/nomad/stray/dropped') == scans
     maps: list[OccupancyGrid] = []
     client.node.create_subscription(OccupancyGrid, 'map', maps.append, MAP_QOS)

@@ -94,17 +94,21 @@ def test_bag_to_map_survives_a_1e30_beam_and_names_undecodable_bytes(tmp_path):
 
 def test_a_pose_from_the_future_does_not_poison_the_buffer():
     live = mapper()
-    hour = 3600 * 10**9
-    assert live.add_pose(0, (5.0, 5.0, 0.0), now_ns=0)
-    assert not live.add_pose(hour, (9.0, 9.0, 0.0), now_ns=10)          # an hour ahead of its arrival
-    assert live.add_pose(100, (5.1, 5.0, 0.0), now_ns=100)              # later poses still go in
-    live.add_range('/a', 'sonar_0_link', 50, 1.0, FOV, 0.15, 10.0, 0)
-    assert live.process(200) == 1
+    hour, tick = 3600 * 10**9, 20_000_000
+    for k in range(10):
+        assert live.add_pose(k * tick, (5.0, 5.0, 0.0))
+    assert live.add_pose(hour, (9.0, 9.0, 0.0))                         # one stamp an hour ahead ...
+    assert live.add_pose(hour + tick, (9.0, 9.0, 0.0))                  # ... or two
+    for k in range(10, 20):
+        assert live.add_pose(k * tick, (5.0 + 0.01 * k, 5.0, 0.0))      # later poses still go in
+    live.add_range('/a', 'sonar_0_link', 15 * tick, 1.0, FOV, 0.15, 10.0, 0)
+    assert live.process(0) == 1
     c = live.counters.summary()
-    assert c['dropped_future_pose'] == 1 and c['dropped_out_of_order_pose'] == 0 and c['poses'] == 2
-    # a constant clock offset between stamps and arrival is fine
-    skewed = mapper()
-    assert all(skewed.add_pose(hour + t, (5.0, 5.0, 0.0), now_ns=t) for t in range(0, 10**9, 10**8))
+    assert c['dropped_future_pose'] == 2 and c['dropped_out_of_order_pose'] == 0 and c['poses'] == 20
+    # real reordering and real pauses are not jumps: an old pose is refused, a paused stream goes on
+    assert not live.add_pose(15 * tick, (0.0, 0.0, 0.0)) and live.counters.dropped['out_of_order_pose'] == 1
+    assert live.add_pose(60 * 10**9, (6.0, 5.0, 0.0)) and live.add_pose(60 * 10**9 + tick, (6.0, 5.0, 0.0))
+    assert live.counters.summary()['dropped_future_pose'] == 2
 
 
 def test_quaternions_are_normalised_and_zero_ones_refused():

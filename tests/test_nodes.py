@@ -92,7 +92,7 @@ def test_mapper_map_equals_offline_core_and_reaches_late_subscribers(ros, tmp_pa
     procs, client = ros
     start_pair(procs, 'bayes', save_dir=str(tmp_path / 'saved'))
     counters = fused_count(client)
-    client.spin_until(lambda: counters.get('fused') == str(POINTS * 8), 90,
+    client.spin_until(lambda: counters.get('handled') == str(POINTS * 8), 90,
                       lambda: f'{POINTS * 8} fused readings (last counters {counters})\n' + procs.logs())
     expected = offline_map('bayes')
     maps: list[OccupancyGrid] = []
@@ -125,7 +125,7 @@ def test_rule_switch_at_run_time(ros):
     procs, client = ros
     start_pair(procs, 'bayes')
     counters = fused_count(client)
-    client.spin_until(lambda: counters.get('fused') == str(POINTS * 8), 90,
+    client.spin_until(lambda: counters.get('handled') == str(POINTS * 8), 90,
                       lambda: 'all readings fused\n' + procs.logs())
     ok, reason = set_param(client, 'fusion_rule', 'fuzzy_min')
     assert not ok and 'fuzzy_max' in reason

@@ -22,7 +22,8 @@ def fused_all(log, **options):
     live = replay(log.path, ring=str(log.ring_yaml), **options)
     c = live.counters.summary()
     dropped = {k: v for k, v in c.items() if k.startswith('dropped_') and v}
-    assert c['received'] == log.readings and c['fused'] == log.readings and not dropped, c
+    assert c['received'] == c['handled'] == log.readings and not dropped, c
+    assert c['fused'] == log.readings - c['too_close'] - c['off_map'] > 0
     return live
 
 
@@ -113,7 +114,7 @@ def test_tf_in_a_bag_gives_mounts_and_poses(tmp_path):
     ref = write_log(tmp_path / 'odom', times, times, DRIVE, sensors=ring, posts=POSTS)
     no_ring = write_ring(tmp_path / 'wrong_ring.yaml', CENTRE_RING)       # names none of the bag's frames
     live = replay(tf_log.path, ring=str(no_ring), pose_source='tf', tf_map_frame='odom', base_frame='base_link')
-    assert live.counters.summary()['fused'] == tf_log.readings
+    assert live.counters.summary()['handled'] == tf_log.readings
     assert np.array_equal(live.occupancy(), fused_all(ref).occupancy())
     with pytest.raises(Exception, match='has no mount for frame_id sonar_front_0, sonar_front_1'):
         replay(ref.path, ring=str(no_ring))        # no TF and a ring that does not match: named

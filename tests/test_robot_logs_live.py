@@ -55,7 +55,7 @@ def test_the_map_grows_with_the_drive_and_the_planner_follows(ros, tmp_path):
     procs.start('astar_planner', 'astar_planner_node', params={'world': 'lab'})
     counters = counters_of(client)
     play(procs, client, log, ['/odom'] + [f'/sonar/range_{i}' for i in range(8)])
-    client.spin_until(lambda: counters.get('fused') == str(log.readings), 120,
+    client.spin_until(lambda: counters.get('handled') == str(log.readings), 120,
                       lambda: f'{log.readings} readings fused (counters {counters})\n' + procs.logs())
     expected = replay(log.path, ring=str(log.ring_yaml))
     maps: list[OccupancyGrid] = []
@@ -86,7 +86,7 @@ def test_a_stationary_rig_maps_with_pose_source_fixed(ros, tmp_path):
         'pose_source': 'fixed', 'fixed_pose': [3.05, 2.05, 0.0], 'publish_rate': 5.0})
     counters = counters_of(client)
     play(procs, client, log, topics)
-    client.spin_until(lambda: counters.get('fused') == str(log.readings), 60,
+    client.spin_until(lambda: counters.get('handled') == str(log.readings), 60,
                       lambda: f'all readings fused (counters {counters})\n' + procs.logs())
     maps: list[OccupancyGrid] = []
     client.node.create_subscription(OccupancyGrid, 'map', maps.append, MAP_QOS)

@@ -196,7 +196,7 @@ def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidenc
         if topic == TF:
             for stamp, pose in dynamic.poses(msg.transforms):
                 p_lo, p_hi = _extend(p_lo, p_hi, stamp)
-                live.add_pose(stamp, pose, t)
+                live.add_pose(stamp, pose)
             continue
         if topic == pose_topic:
             fields = parse_pose(msg, child_frame) if topic in raw else None
@@ -208,7 +208,7 @@ def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidenc
             else:
                 stamp, pose = fields[0], (fields[1], fields[2], quaternion_to_yaw(*fields[3:]))
             p_lo, p_hi = _extend(p_lo, p_hi, stamp)
-            live.add_pose(stamp, pose, t)
+            live.add_pose(stamp, pose)
             continue
         fields = parse_range(msg) if topic in raw else None
         if fields is None:
@@ -369,8 +369,9 @@ def main(argv: list[str] | None = None) -> int:
     dt = time.perf_counter() - t0
     dropped = ', '.join(f'{k[8:]} {v}' for k, v in c.items() if k.startswith('dropped_') and v) or 'none'
     g = live.geometry
-    print(f'{c["fused"]} readings fused of {c["received"]} ({c["received"] / dt:.0f} readings/s '
-          f'including start-up), dropped: {dropped}')
+    print(f'{c["fused"]} readings fused of {c["received"]} ({c["too_close"]} too close, {c["no_echo_ignored"]} '
+          f'no-echo ignored, {c["off_map"]} off the map; {c["received"] / dt:.0f} readings/s including start-up), '
+          f'dropped: {dropped}')
     print(f'map {g.width} x {g.height} cells at {g.resolution} m, origin ({g.origin_x:.6g}, {g.origin_y:.6g}), '
           f'grew {c["grown"]} times, {c["clipped"]} readings clipped at its edge')
     print(f'wrote {yaml_path}, {npz}')

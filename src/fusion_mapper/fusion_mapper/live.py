@@ -24,31 +24,44 @@ from .readings import Kind, Readings
 from .sensor_model import SonarModel
 from .sensor_ring import Mount, SensorRing
 
-DROP_REASONS = ('unknown_frame', 'no_pose', 'stale_pose', 'invalid', 'out_of_order_pose', 'invalid_pose',
-                'future_pose')
-POSE_LEAD_NS = 10_000_000_000   # a pose stamped this much further ahead of its arrival than the first was is refused
+READING_DROPS = ('unknown_frame', 'no_pose', 'stale_pose', 'invalid')
+DROP_REASONS = (*READING_DROPS, 'out_of_order_pose', 'invalid_pose', 'future_pose')   # the rest count poses
+
 EXTENTS = ('auto', 'fixed')
 
 
 @dataclass
 class Counters:
-    """What happened to every message, in total and per topic."""
+    """What happened to every message, in total and per topic.
+
+    Every reading received ends in exactly one of: ``fused`` (it changed the evidence of at least
+    one cell), ``too_close`` (-inf or below min_range: nothing to fuse, REP-117),
+    ``no_echo_ignored`` (a no-echo reading with clear_on_max_reading off), ``off_map`` (its cone
+    misses a map that may not grow) or a reading's ``dropped_*`` reason; ``handled`` is their sum,
+    ``pending`` what still waits for a pose, so received == handled + pending.
+    """
 
     received: Counter = field(default_factory=Counter)     # per topic
     fused: Counter = field(default_factory=Counter)        # per topic
     dropped: Counter = field(default_factory=Counter)      # per reason
     dropped_by_topic: Counter = field(default_factory=Counter)
-    no_echo: int = 0
+    no_echo: int = 0            # fused no-echo readings (they cleared their cone)
     too_close: int = 0
+    no_echo_ignored: int = 0
+    off_map: int = 0
     poses: int = 0
     clipped: int = 0            # fused, but the cone reaches off the map (fixed extent or max_cells)
     grown: int = 0              # times the map grew
 
     def summary(self) -> dict[str, int]:
         """Flat totals for logs and diagnostics."""
-        out = {'received': sum(self.received.values()), 'fused': sum(self.fused.values()),
-               'no_echo': self.no_echo, 'too_close': self.too_close, 'poses': self.poses,
-               'clipped': self.clipped, 'grown': self.grown}
+        fused = sum(self.fused.values())
+        dropped = sum(self.dropped[r] for r in READING_DROPS)
+        out = {'received': sum(self.received.values()), 'fused': fused,
+               'handled': fused + self.too_close + self.no_echo_ignored + self.off_map + dropped,
+               'no_echo': self.no_echo, 'too_close': self.too_close, 'no_echo_ignored': self.no_echo_ignored,
+               'off_map': self.off_map, 'poses': self.poses, 'clipped': self.clipped, 'grown': self.grown}
+        out['pending'] = out['received'] - out['handled']
         out.update({f'dropped_{r}': self.dropped[r] for r in DROP_REASONS})
         return out
 
@@ -97,7 +110,6 @@ class LiveMapper:
         self.forgotten_readings = 0                    # fused, but no longer kept for re-fusion
         self.unknown_frames: set[str] = set()
         self.limit_reached = False          # max_cells stopped the growth at least once
-        self._pose_lead: int | None = None   # stamp minus arrival of the first pose
         self.grid: FusionGrid = make_grid(rule, geometry, self.model, dombi_lambda=dombi_lambda,
                                           neighbour_safe=neighbour_safe)
         self.version = 0
@@ -136,26 +148,20 @@ class LiveMapper:
         """The fusion rule in use."""
         return self.grid.rule
 
-    def add_pose(self, stamp_ns: int, pose: tuple[float, float, float], now_ns: int | None = None) -> bool:
-        """Store a robot pose; a non-finite (e.g. a zero quaternion's), out-of-order or far-future
-        pose is counted and ignored.
-
-        ``now_ns`` (arrival time on any clock) guards the buffer: a pose whose stamp leads its
-        arrival by more than the first pose's lead plus 10 s is refused, so one bad stamp an hour
-        ahead cannot make every later pose out of order. A constant clock offset is no problem."""
+    def add_pose(self, stamp_ns: int, pose: tuple[float, float, float]) -> bool:
+        """Store a robot pose; a non-finite (e.g. a zero quaternion's) or out-of-order pose is
+        counted and ignored. Poses that jumped far ahead of the stream and are contradicted by the
+        next pose are taken out again (``dropped_future_pose``, see :meth:`PoseBuffer.add`)."""
         if isinstance(self.poses, FixedPose):
             return False                    # a stationary rig: pose messages are not used
         if not all(math.isfinite(v) for v in pose):
             self.counters.dropped['invalid_pose'] += 1
             return False
-        if now_ns is not None:
-            lead = int(stamp_ns) - int(now_ns)
-            if self._pose_lead is None:
-                self._pose_lead = lead
-            elif lead > self._pose_lead + POSE_LEAD_NS:
-                self.counters.dropped['future_pose'] += 1
-                return False
-        if self.poses.add(stamp_ns, pose):
+        ok, withdrawn = self.poses.add(stamp_ns, pose)
+        if withdrawn:
+            self.counters.dropped['future_pose'] += withdrawn
+            self.counters.poses -= withdrawn
+        if ok:
             self.counters.poses += 1
             return True
         self.counters.dropped['out_of_order_pose'] += 1
@@ -273,11 +279,17 @@ class LiveMapper:
         idx = np.flatnonzero(ready)
         idx = idx[np.lexsort((q['sensor'][idx], q['stamp'][idx]))]
         readings = self._to_readings(q, poses, idx)
-        self._fit(readings)
+        kinds = readings.kinds()
+        changes = self._fit(readings, kinds)
         stats = self.grid.fuse(readings)
-        self.counters.no_echo += stats.no_echo
-        self.counters.too_close += stats.too_close
-        self._count(q['topic'][idx], self.counters.fused)
+        c = self.counters
+        c.no_echo += int((changes & (kinds == Kind.NO_ECHO)).sum())
+        c.too_close += stats.too_close
+        c.no_echo_ignored += stats.no_echo_skipped
+        c.off_map += int(((kinds == Kind.ECHO) | (kinds == Kind.NO_ECHO)).sum()) - stats.no_echo_skipped - \
+            int(changes.sum())
+        self._drop_many(q['topic'][idx][kinds == Kind.INVALID], 'invalid')
+        self._count(q['topic'][idx][changes], c.fused)
         if self.keep_evidence:
             self._keep(readings)
         self.version += 1
@@ -298,21 +310,22 @@ class LiveMapper:
         self.poses.hold_ns = int(q['stamp'][keep].min()) if keep.any() else None
         return extra
 
-    def _reach(self, readings: Readings) -> np.ndarray:
+    def _reach(self, readings: Readings, kinds: np.ndarray) -> np.ndarray:
         """How far each reading's cone reaches (0 for readings that change no cell)."""
-        kinds = readings.kinds()
         echo = kinds == Kind.ECHO
         clears = (kinds == Kind.NO_ECHO) & self.model.clear_on_max_reading
         with np.errstate(invalid='ignore'):
             return np.where(echo, readings.range + self.model.delta_r, np.where(clears, readings.max_range, 0.0))
 
-    def _fit(self, readings: Readings) -> None:
-        """Grow an ``auto`` grid to hold the batch's cones (in whole chunks, up to max_cells);
-        count the readings whose cones still reach off the map."""
-        reach = self._reach(readings)
+    def _fit(self, readings: Readings, kinds: np.ndarray) -> np.ndarray:
+        """Grow an ``auto`` grid to hold the batch's cones (in whole chunks, up to max_cells),
+        count the readings whose cones still reach off the map; returns which readings change
+        evidence (a cone to fuse that meets the map)."""
+        reach = self._reach(readings, kinds)
         use = reach > 0
+        changes = use.copy()
         if not use.any():
-            return
+            return changes
         res = self.geometry.resolution
         xmin, xmax, ymin, ymax = cone_bounds(readings.x[use], readings.y[use], readings.yaw[use],
                                              readings.fov[use] / 2.0, reach[use])
@@ -322,7 +335,7 @@ class LiveMapper:
         inside = (xmin >= g.origin_x) & (ymin >= g.origin_y) & (xmax <= g.origin_x + g.width * res) & \
             (ymax <= g.origin_y + g.height * res)
         if inside.all():
-            return
+            return changes
         if self.extent == 'auto':
             out = np.flatnonzero(~inside)
             # a cone that alone would need more than max_cells is clipped, never grown for
@@ -337,7 +350,12 @@ class LiveMapper:
                     inside[fits] = True
             if not inside.all():
                 self.limit_reached = True
-        self.counters.clipped += int((~inside).sum())
+        g = self.geometry
+        misses = (xmax < g.origin_x) | (ymax < g.origin_y) | (xmin > g.origin_x + g.width * res) | \
+            (ymin > g.origin_y + g.height * res)
+        changes[np.flatnonzero(use)[misses]] = False
+        self.counters.clipped += int((~inside & ~misses).sum())
+        return changes
 
     def _to_readings(self, q: dict[str, np.ndarray], poses: np.ndarray, idx: np.ndarray) -> Readings:
         """The readings at ``idx`` (sorted by stamp, then sensor) in the map frame."""

@@ -8,6 +8,7 @@ import math
 import numpy as np
 
 TWO_PI = 2.0 * math.pi
+JUMP_NS = 5_000_000_000     # a gap in the pose stream this long is suspect when an older pose follows
 
 
 class Lookup(enum.Enum):
@@ -41,15 +42,24 @@ class PoseBuffer:
     def __len__(self) -> int:
         return len(self._stamps)
 
-    def add(self, stamp_ns: int, pose: tuple[float, float, float]) -> bool:
-        """Append a pose; False (and nothing stored) if it is older than the newest one or not finite."""
+    def add(self, stamp_ns: int, pose: tuple[float, float, float]) -> tuple[bool, int]:
+        """Append a pose: (stored, poses withdrawn). Not stored if it is not finite or older than
+        the newest pose, with one exception: the stream jumped more than ``JUMP_NS`` ahead (one
+        stamp an hour off, say) and this pose falls inside that jump. Then the poses after the jump
+        are withdrawn and this one is stored, so one bad stamp cannot refuse every later pose."""
         if not all(math.isfinite(v) for v in pose):
-            return False
+            return False, 0
+        withdrawn = 0
         if self._stamps and stamp_ns < self._stamps[-1]:
-            return False
+            jump = self._last_jump()
+            if jump is None or not self._stamps[jump - 1] < stamp_ns < self._stamps[jump]:
+                return False, 0
+            withdrawn = len(self._stamps) - jump
+            del self._stamps[jump:]
+            del self._poses[jump:]
         if self._stamps and stamp_ns == self._stamps[-1]:
             self._poses[-1] = pose
-            return True
+            return True, withdrawn
         self._stamps.append(int(stamp_ns))
         self._poses.append(pose)
         floor = self._stamps[-1] - self.horizon_ns
@@ -59,7 +69,16 @@ class PoseBuffer:
         if cut > 0:
             del self._stamps[:cut]
             del self._poses[:cut]
-        return True
+        return True, withdrawn
+
+    def _last_jump(self) -> int | None:
+        """Index of the newest pose that came more than JUMP_NS after the one before it."""
+        for i in range(len(self._stamps) - 1, 0, -1):
+            if self._stamps[i] - self._stamps[i - 1] > JUMP_NS:
+                return i
+            if self._stamps[-1] - self._stamps[i] > JUMP_NS:
+                return None                   # only a recent jump is suspect
+        return None
 
     def lookup(self, stamp_ns: int) -> tuple[Lookup, tuple[float, float, float] | None]:
         """The pose at ``stamp_ns``: exact at a stored stamp, linear in between (yaw the short way)."""
@@ -126,9 +145,9 @@ class FixedPose:
     def __len__(self) -> int:
         return 1
 
-    def add(self, stamp_ns: int, pose: tuple[float, float, float]) -> bool:
+    def add(self, stamp_ns: int, pose: tuple[float, float, float]) -> tuple[bool, int]:
         """Pose messages are ignored: the rig does not move."""
-        return False
+        return False, 0
 
     def lookup(self, stamp_ns: int) -> tuple[Lookup, tuple[float, float, float]]:
         """The fixed pose, whatever the stamp."""

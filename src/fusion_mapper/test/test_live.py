@@ -83,7 +83,7 @@ def test_rosaria_pointcloud_maps_points_to_sensors():
     assert live.add_cloud('/RosAria/sonar', 0, cloud, 0) == 2            # the NaN point is dropped
     live.process(0, flush=True)
     c = live.counters.summary()
-    assert c['fused'] == 2 and c['no_echo'] == 1 and c['dropped_invalid'] == 1
+    assert c['fused'] == 2 and c['no_echo'] == 1 and c['dropped_invalid'] == 1 and c['handled'] == 3
     x, y = 5.0 + echo[0], 5.0 + echo[1]
     assert live.occupancy()[live.geometry.world_to_cell(x, y)] > 50
 
