@@ -29,17 +29,27 @@ BAD_STARTS = [
     ('fusion_mapper', 'fusion_mapper_node', 'map_extent:=huge', 'map_extent'),
     ('fusion_mapper', 'fusion_mapper_node', 'fixed_pose:=[1.0]', 'fixed_pose'),
     ('fusion_mapper', 'fusion_mapper_node', 'sensor_ring:=/nonexistent/ring.yaml', 'ring'),
+    ('fusion_mapper', 'fusion_mapper_node', 'map_name:=-', 'map_name'),
+    ('fusion_mapper', 'fusion_mapper_node', 'width:=100000 height:=100000', 'max_cells'),
     ('astar_planner', 'astar_planner_node', 'lethal_threshold:=0.0', 'lethal_threshold'),
     ('astar_planner', 'astar_planner_node', 'world:=nowhere', 'nowhere'),
+    ('astar_planner', 'astar_planner_node', 'world:=huge.yaml', 'huge.pgm'),       # a 100000 x 100000 PGM header
+    ('astar_planner', 'astar_planner_node', 'world:=broken.yaml', 'broken.yaml'),  # not YAML
 ]
 
 
 def test_bad_start_up_values_give_one_line_naming_the_parameter(ros):
     procs, _ = ros
+    (procs.home / 'huge.pgm').write_bytes(b'P5\n100000 100000\n255\n')
+    (procs.home / 'huge.yaml').write_text('image: huge.pgm\nresolution: 0.1\norigin: [0, 0, 0]\nnegate: 0\n'
+                                          'occupied_thresh: 0.65\nfree_thresh: 0.25\n')
+    (procs.home / 'broken.yaml').write_text('image: [')
     running = []
-    for package, name, param, word in BAD_STARTS:
-        extra = ['-p', 'pose_source:=fixed'] if param.startswith('fixed_pose') else []
-        running.append((subprocess.Popen([str(executable(package, name)), '--ros-args', '-p', param, *extra],
+    for package, name, params, word in BAD_STARTS:
+        args = [a for p in params.split() for a in ('-p', p)]
+        extra = ['-p', 'pose_source:=fixed'] if params.startswith('fixed_pose') else []
+        param = params
+        running.append((subprocess.Popen([str(executable(package, name)), '--ros-args', *args, *extra],
                                          env=procs.env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                          cwd=procs.home, start_new_session=True), param, word))
     for proc, param, word in running:

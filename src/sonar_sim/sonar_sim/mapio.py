@@ -76,8 +76,8 @@ def load_map(yaml_path: str | Path) -> MapFile:
     try:
         with Image.open(image_path) as img:
             pixels = np.asarray(img.convert('L'), dtype=np.float64)
-    except (OSError, ValueError) as exc:
-        raise MapFileError(f'{image_path}: cannot read map image ({exc})') from None
+    except (OSError, ValueError, Image.DecompressionBombError) as exc:
+        raise MapFileError(f'{image_path}: cannot read map image ({" ".join(str(exc).split())})') from None
     pixels = pixels[::-1]  # image row 0 is the top of the map
     if mode == 'raw':
         data = np.where(pixels <= 100, pixels, UNKNOWN)

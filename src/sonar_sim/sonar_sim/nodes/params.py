@@ -45,9 +45,14 @@ def run_node(factory, name: str, args: list[str] | None = None, fatal: tuple[typ
     import sys
 
     import rclpy
+    from rclpy._rclpy_pybind11 import RCLError
     from rclpy.exceptions import NameValidationException, ParameterException
     from rclpy.executors import ExternalShutdownException
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except RCLError as exc:      # e.g. an unparsable -p name:=value
+        print(f'{name}: invalid arguments: {" ".join(str(exc).split(", at ")[0].split())}', file=sys.stderr, flush=True)
+        raise SystemExit(2) from None
     node = None
     try:
         node = factory()
