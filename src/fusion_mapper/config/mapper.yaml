@@ -6,10 +6,13 @@
     range_topics: [sonar/range_0, sonar/range_1, sonar/range_2, sonar/range_3,
                    sonar/range_4, sonar/range_5, sonar/range_6, sonar/range_7]
     odom_topic: odom
-    pose_source: odometry         # odometry | pose (geometry_msgs/PoseWithCovarianceStamped)
+    pose_source: odometry         # odometry | pose (geometry_msgs/PoseWithCovarianceStamped) | tf | fixed
+    fixed_pose: [0.0, 0.0, 0.0]   # pose_source fixed: x, y, yaw of a stationary rig
     sensor_ring: sim_ring8        # sim_ring8 | pioneer_p3dx | nomad200 | path to a ring YAML
-    sensor_qos: best_effort       # best_effort matches every driver; reliable loses nothing
-    width: 200                    # cells
+    sensor_qos: best_effort       # best_effort matches every driver; reliable (KEEP_ALL) loses nothing
+    map_extent: auto              # auto: grows wherever readings reach; fixed: the grid below, clipped
+    max_cells: 16000000           # the largest map auto grows to
+    width: 200                    # cells (with auto: the start)
     height: 150
     resolution: 0.1               # m
     origin_x: 0.0
@@ -22,6 +25,9 @@
     visibility_range: 0.0         # 0: no far-range attenuation
     clear_on_max_reading: true    # +inf (no echo) clears the cone; off for the simulator's axis echoes
     neighbour_safe: true
-    pose_timeout: 0.5             # s a reading waits for its pose
+    pose_timeout: 2.0             # s a reading waits for a pose at or after its stamp
+    max_kept_readings: 2000000    # readings kept to re-fuse on a rule change
+    checkpoint_period: 0.0        # s between checkpoints into save_dir (0: none)
+    resume: false                 # reload save_dir/<map_name>.checkpoint.npz at start
     save_dir: maps
     map_name: map
