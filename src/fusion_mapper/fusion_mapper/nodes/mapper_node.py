@@ -43,6 +43,7 @@ from ..tf_source import make_tf_source
 
 DEFAULT_TOPICS = [f'sonar/range_{i}' for i in range(8)]
 POSE_SOURCES = ('odometry', 'pose', 'tf', 'fixed')
+DRAIN = 256          # Range messages a callback takes beyond its own while the queue holds more
 
 
 def cloud2_xy(msg: PointCloud2) -> np.ndarray:
@@ -147,10 +148,12 @@ class FusionMapperNode(Node):
         # compile the kernel before subscribing: no reading waits (or overflows a queue) meanwhile
         compile_s = warm_up()
         qos = sensor_qos(reliable)
+        self._range_subs: dict = {}
         self.gaps = None if reliable else GapCounter()     # best effort: estimate what never arrived
         for topic in topics:
             # raw bytes, parsed by a fixed-layout CDR reader: about 15 times cheaper than a message object
-            self.create_subscription(Range, topic, lambda raw, t=topic: self._on_range(t, raw), qos, raw=True)
+            self._range_subs[topic] = self.create_subscription(
+                Range, topic, lambda raw, t=topic: self._on_range(t, raw), qos, raw=True)
         for topic in clouds:
             self.create_subscription(PointCloud, topic, lambda msg, t=topic: self._on_cloud(
                 t, msg.header, np.array([[p.x, p.y] for p in msg.points], dtype=np.float64).reshape(-1, 2)), qos)
@@ -203,6 +206,18 @@ class FusionMapperNode(Node):
         return self._steady.now().nanoseconds
 
     def _on_range(self, topic: str, raw: bytes) -> None:
+        """One Range message from the executor, then up to DRAIN more taken straight from the same
+        subscription: the executor's cost per message (a task per callback) dominates otherwise."""
+        self._range(topic, raw)
+        sub = self._range_subs[topic]
+        with sub.handle:
+            for _ in range(DRAIN):
+                taken = sub.handle.take_message(Range, True)
+                if taken is None:
+                    return
+                self._range(topic, taken[0])
+
+    def _range(self, topic: str, raw: bytes) -> None:
         fields = parse_range(raw)
         if fields is None:                   # another layout (big endian, say): the full deserialiser
             try:
