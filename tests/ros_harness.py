@@ -115,3 +115,27 @@ class Client:
         self.executor.shutdown()
         self.node.destroy_node()
         rclpy.shutdown(context=self.context)
+
+
+def mapper_counters(client: Client) -> dict:
+    """Subscribe to /diagnostics; the returned dict always holds the mapper's latest counters."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    latest: dict = {}
+
+    def on_diag(msg) -> None:
+        for status in msg.status:
+            if status.hardware_id == 'fusion_mapper':
+                latest.clear()
+                latest.update({kv.key: kv.value for kv in status.values})
+    client.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
+    return latest
+
+
+def pose_stamped(x: float, y: float, frame: str = 'odom'):
+    """geometry_msgs/PoseStamped at (x, y), no rotation."""
+    from geometry_msgs.msg import PoseStamped
+    p = PoseStamped()
+    p.header.frame_id = frame
+    p.pose.position.x, p.pose.position.y = x, y
+    p.pose.orientation.w = 1.0
+    return p

@@ -8,10 +8,9 @@ import subprocess
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
 from nav_msgs.srv import GetPlan
-from ros_harness import executable
+from ros_harness import executable, pose_stamped
 from std_srvs.srv import Trigger
 
 from sonar_sim.geometry import GridGeometry
@@ -61,12 +60,7 @@ def test_bad_start_up_values_give_one_line_naming_the_parameter(ros):
         assert word in last and ('\n' not in err.strip() or err.strip().endswith(last)), (param, text)
 
 
-def pose(x: float, y: float, frame: str = 'odom') -> PoseStamped:
-    p = PoseStamped()
-    p.header.frame_id = frame
-    p.pose.position.x, p.pose.position.y = x, y
-    p.pose.orientation.w = 1.0
-    return p
+pose = pose_stamped
 
 
 def test_the_planner_ignores_malformed_maps_and_plans_beyond_its_true_map(ros):

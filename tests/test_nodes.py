@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import OccupancyGrid, Odometry
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+from ros_harness import mapper_counters
 from sensor_msgs.msg import Range
 from std_msgs.msg import UInt64
 from std_srvs.srv import Trigger
@@ -43,17 +43,7 @@ def lab_window(msg: OccupancyGrid) -> np.ndarray:
     return window(values, geometry, load_world('lab').geometry)
 
 
-def fused_count(client) -> dict:
-    """Subscribe to /diagnostics and keep the mapper's latest counters."""
-    latest: dict = {}
-
-    def on_diag(msg):
-        for status in msg.status:
-            if status.hardware_id == 'fusion_mapper':
-                latest.clear()
-                latest.update({kv.key: kv.value for kv in status.values})
-    client.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
-    return latest
+fused_count = mapper_counters
 
 
 def test_simulator_topics_types_and_frames(ros):

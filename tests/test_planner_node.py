@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid, Path
 from nav_msgs.srv import GetPlan
+from ros_harness import pose_stamped
 from std_srvs.srv import Trigger
 
 from sonar_sim.ros_messages import MAP_QOS, occupancy_grid
@@ -18,12 +18,7 @@ from sonar_sim.world import load_world
 pytestmark = pytest.mark.nodes
 
 
-def pose(x: float, y: float) -> PoseStamped:
-    p = PoseStamped()
-    p.header.frame_id = 'odom'
-    p.pose.position.x, p.pose.position.y = x, y
-    p.pose.orientation.w = 1.0
-    return p
+pose = pose_stamped
 
 
 @pytest.fixture

@@ -6,11 +6,10 @@ import math
 
 import numpy as np
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
 from nav_msgs.srv import GetPlan
 from robot_logs import Sensor, line, posts_along, write_log
+from ros_harness import mapper_counters, pose_stamped
 
 from fusion_mapper.bag_to_map import replay
 from sonar_sim.ros_messages import MAP_QOS, grid_values
@@ -18,16 +17,7 @@ from sonar_sim.ros_messages import MAP_QOS, grid_values
 pytestmark = pytest.mark.nodes
 
 
-def counters_of(client) -> dict:
-    latest: dict = {}
-
-    def on_diag(msg):
-        for status in msg.status:
-            if status.hardware_id == 'fusion_mapper':
-                latest.clear()
-                latest.update({kv.key: kv.value for kv in status.values})
-    client.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
-    return latest
+counters_of = mapper_counters
 
 
 def play(procs, client, log, topics):
@@ -36,12 +26,7 @@ def play(procs, client, log, topics):
                 '--linger', '300')
 
 
-def pose(x: float, y: float) -> PoseStamped:
-    p = PoseStamped()
-    p.header.frame_id = 'odom'
-    p.pose.position.x, p.pose.position.y = x, y
-    p.pose.orientation.w = 1.0
-    return p
+pose = pose_stamped
 
 
 def test_the_map_grows_with_the_drive_and_the_planner_follows(ros, tmp_path):
