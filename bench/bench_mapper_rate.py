@@ -69,6 +69,7 @@ def main() -> int:
     parser.add_argument('--rule', default='bayes')
     parser.add_argument('--load', type=int, default=0, help='busy processes beside the run')
     parser.add_argument('--domain', type=int, default=None, help='ROS_DOMAIN_ID (default: from the pid)')
+    parser.add_argument('--max-backlog', type=float, default=2.0, help='seconds a reader may lag and still keep up')
     args = parser.parse_args()
     domain = args.domain if args.domain is not None else 30 + os.getpid() % 60
     os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -91,7 +92,8 @@ def main() -> int:
             finally:
                 stop(proc)
         floor, mapper = results['floor'], results['mapper']
-        print(f'highest rate kept up with (achieved >= 95 % of it, backlog < 2 s, nothing lost): floor {floor} '
+        print(f'highest rate kept up with (achieved >= 95 % of it, backlog < {args.max_backlog:g} s, nothing lost): '
+              f'floor {floor} '
               f'msgs/s, mapper {mapper} msgs/s, mapper / floor = {mapper / floor if floor else float("nan"):.2f}')
         rclpy.shutdown()
     finally:
@@ -165,7 +167,7 @@ def run(args, target: str) -> int:
         backlog = time.perf_counter() - t_last
         lost = sent - count[0]
         print(f'{rate:12d} {achieved:9.0f} {sent:8d} {count[0]:8d} {lost:6d} {backlog:10.2f}', flush=True)
-        if lost or achieved < 0.95 * rate or backlog > 2.0:
+        if lost or achieved < 0.95 * rate or backlog > args.max_backlog:
             break
         best = rate
     node.destroy_node()

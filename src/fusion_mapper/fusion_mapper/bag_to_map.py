@@ -52,7 +52,7 @@ TF, TF_STATIC = '/tf', '/tf_static'
 TF_TYPE = 'tf2_msgs/msg/TFMessage'
 POSE_SOURCES = ('topic', 'tf', 'fixed')
 BATCH = 4096                    # readings handed to the grid at once at most ...
-BATCH_SPAN_NS = 1_000_000_000   # ... and at most this much bag time apart
+BATCH_SPAN_NS = 2_000_000_000   # ... and at most this much bag time apart (well inside the 10 s pose horizon)
 MAX_PENDING = 1_000_000         # readings waiting for a pose at once (memory bound)
 
 

@@ -120,7 +120,7 @@ class LiveMapper:
         return self.grid.geometry
 
     def set_mount(self, frame_id: str, mount: Mount) -> None:
-        """Add or move a sensor (e.g. from TF); readings already queued keep their old mount."""
+        """Add or move a sensor (e.g. from TF); readings still queued are composed with the new mount."""
         mounts = dict(self.ring.mounts)
         mounts[frame_id] = mount
         self._set_ring(SensorRing(mounts=mounts, robot_radius=self.ring.robot_radius, source=self.ring.source))
