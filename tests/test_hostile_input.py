@@ -135,3 +135,17 @@ def test_save_map_replaces_symlinks_and_never_writes_through_them(tmp_path):
     assert (elsewhere / 'precious.pgm').read_bytes() == b'keep me too'
     assert not (out / 'map.yaml').is_symlink() and load_map(out / 'map.yaml').data.shape == G.shape
     assert sorted(p.name for p in out.iterdir()) == ['map.pgm', 'map.yaml']      # no temporary left behind
+
+
+def test_readings_that_change_nothing_are_not_counted_as_fused():
+    live = mapper()
+    live.add_pose(0, (5.0, 5.0, 0.0))
+    for i, value in enumerate((-math.inf, -1.0, 0.0, 1e-40, 1.0)):           # four too close, one echo
+        live.add_range('/a', f'sonar_{i}_link', 0, value, FOV, 0.15, 10.0, 0)
+    off = LiveMapper(G, load_ring('sim_ring8'), scan_hold_ns=0, extent='fixed')
+    off.add_pose(0, (50.0, 50.0, 0.0))                                       # 40 m off a fixed map
+    off.add_range('/b', 'sonar_0_link', 0, 1.0, FOV, 0.15, 10.0, 0)
+    assert live.process(0) == 5 and off.process(0) == 1
+    c, o = live.counters.summary(), off.counters.summary()
+    assert c['fused'] == 1 and c['too_close'] == 4 and c['handled'] == c['received'] == 5 and c['pending'] == 0
+    assert o['fused'] == 0 and o['off_map'] == 1 and o['handled'] == 1 and (off.occupancy() == -1).all()

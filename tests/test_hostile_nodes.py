@@ -103,3 +103,36 @@ def test_a_simulator_with_nothing_to_publish_says_done_at_once(ros):
     client.node.create_subscription(UInt64, '/sonar_sim_node/done', done.append, MAP_QOS)
     client.spin_until(lambda: done, 60, lambda: 'done from an empty simulation\n' + procs.logs())
     assert done[0].data == 0
+
+
+def test_best_effort_losses_are_estimated_from_the_stamp_cadence(ros):
+    from nav_msgs.msg import Odometry
+    from ros_harness import mapper_counters
+    from sensor_msgs.msg import Range
+
+    from sonar_sim.ring import make_ring
+    from sonar_sim.ros_messages import ns_to_stamp, odometry, range_message, sensor_qos
+    procs, client = ros
+    procs.start('fusion_mapper', 'fusion_mapper_node', params={'sensor_qos': 'best_effort', 'publish_rate': 5.0})
+    qos = sensor_qos(False)
+    pubs = [client.node.create_publisher(Range, f'sonar/range_{i}', qos) for i in range(8)]
+    odom = client.node.create_publisher(Odometry, 'odom', qos)
+    counters = mapper_counters(client)
+    client.spin_until(lambda: all(p.get_subscription_count() for p in [*pubs, odom]), 60, 'the mapper')
+    ring = make_ring()
+    skipped = {30, 31, 32}                              # three scans the "driver" never delivers
+    for k in range(60):
+        if k in skipped:
+            continue
+        stamp = ns_to_stamp(1_000_000_000 + k * 50_000_000)
+        odom.publish(odometry(np.array([10.0, 7.0, 0.0]), stamp))
+        for i, pub in enumerate(pubs):
+            pub.publish(range_message(2.0, stamp, ring.frame_ids[i], ring.fov[i], ring.min_range[i],
+                                      ring.max_range[i]))
+        client.executor.spin_once(timeout_sec=0.01)      # pace the stream (a driver, not a burst)
+    client.spin_until(lambda: int(counters.get('dropped_transport', 0)) >= 24, 30,
+                      lambda: f'the gaps counted (counters {counters})\n' + procs.logs())
+    for i in range(8):
+        assert int(counters[f'sonar/range_{i}/dropped_transport']) >= 3
+    total = int(counters['received']) + int(counters['dropped_transport'])
+    assert 480 - 8 * 5 <= total <= 480                  # a first message lost before any arrived is unknowable
