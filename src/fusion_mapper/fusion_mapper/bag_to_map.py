@@ -183,7 +183,8 @@ def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidenc
                       keep_evidence=keep_evidence, extent=opts.map_extent, max_cells=opts.max_cells,
                       fixed_pose=opts.fixed_pose if opts.pose_source == 'fixed' else None)
     wanted = set(range_topics) | ({pose_topic} if pose_topic else set()) | ({TF} if dynamic else set())
-    raw = frozenset(range_topics) | ({pose_topic} if pose_topic else set()) if stream.cdr else frozenset()
+    # CDR bytes of these topics go to the fixed-layout parsers (ROS 1 bags are decoded by rosbags)
+    raw = (frozenset(range_topics) | ({pose_topic} if pose_topic else set())) if stream.cdr else frozenset()
     child_frame = stream.topics.get(pose_topic) == ODOMETRY
     frames: set[str] = set()          # Range frames already looked up in the static tree
     undecodable: Counter = Counter()
