@@ -160,3 +160,23 @@ def test_bad_input_is_named(tmp_path):
         assert res.returncode == 2 and flag in res.stderr.splitlines()[-1] and 'Traceback' not in res.stderr, res
     res = run_cli('--bag', str(log.path), '--out', str(tmp_path / 'x'), '--extent', '5,0,1,5')
     assert res.returncode == 2 and '--extent' in res.stderr
+
+
+def test_poses_in_utm_coordinates_map_where_the_robot_is(tmp_path):
+    """A localiser in a UTM frame: x 500 km, y 5,000 km. The map starts at the robot, not at (0, 0)."""
+    x0, y0 = 512_345.67, 5_123_456.78
+    traj = line((x0, y0), (x0 + 12.0, y0 - 7.0), 60.0)
+    log = write_log(tmp_path / 'utm', np.arange(0, 60, 0.25), np.arange(0, 60.01, 0.05), traj,
+                    posts=posts_along(traj, 60.0))
+    live = fused_all(log)
+    g = live.geometry
+    assert g.width * g.height < 1_000_000 and live.counters.clipped == 0
+    assert g.origin_x <= x0 - 5.0 and g.origin_x + g.width * g.resolution >= x0 + 12.0 + 5.0
+    assert g.origin_y <= y0 - 7.0 - 5.0 and g.origin_y + g.height * g.resolution >= y0 + 5.0
+    row, col = g.world_to_cell(*traj(30.0)[:2])
+    assert live.grid.seen()[row, col] and 0 <= live.occupancy()[row, col] < 50
+    # the same drive near the origin marks about as many cells (they fall otherwise on the lattice)
+    near = write_log(tmp_path / 'near', np.arange(0, 60, 0.25), np.arange(0, 60.01, 0.05),
+                     line((0.0, 0.0), (12.0, -7.0), 60.0), posts=posts_along(line((0.0, 0.0), (12.0, -7.0), 60.0),
+                                                                          60.0))
+    assert (live.occupancy() >= 50).sum() == pytest.approx((fused_all(near).occupancy() >= 50).sum(), rel=0.1)

@@ -398,6 +398,13 @@ class FusionGrid:
         r = np.where(echo, sel.range, sel.max_range)
         return np.minimum(r, far + np.where(echo, 2.0 * self.model.delta_r, 0.0))
 
+    def move(self, geometry: GridGeometry) -> None:
+        """Put a grid that holds no evidence yet somewhere else (ValueError if it holds some)."""
+        if self.count.any():
+            raise ValueError('only an empty grid can move')
+        self.geometry = geometry
+        self.reset()
+
     def grow(self, geometry: GridGeometry) -> None:
         """Enlarge the grid to ``geometry`` (a lattice grid holding this one): every cell keeps
         its evidence exactly, new cells start as never seen."""

@@ -16,7 +16,7 @@ from sonar_sim.geometry import GridGeometry, compose_pairs
 from sonar_sim.mapio import UNKNOWN, probability_to_occupancy
 from sonar_sim.ring import POLAROID_FOV, POLAROID_MAX_RANGE, POLAROID_MIN_RANGE
 
-from .extent import DEFAULT_MAX_CELLS, cells, cone_bounds, grown, snap_to_lattice
+from .extent import CHUNK_CELLS, DEFAULT_MAX_CELLS, cells, cone_bounds, grown, snap_to_lattice
 from .grids import FusionGrid, make_grid
 from .pending import PendingReadings
 from .pose_buffer import OK, TOO_OLD, WAIT, FixedPose, PoseBuffer
@@ -332,6 +332,16 @@ class LiveMapper:
         # one cell of margin: the kernel's own bounds may differ from these in the last bit
         xmin, xmax, ymin, ymax = xmin - res, xmax + res, ymin - res, ymax + res
         g = self.geometry
+        if self.extent == 'auto' and not self.grid.count.any() and self._misses(g, xmin, xmax, ymin, ymax).all():
+            # nothing fused yet and every cone misses the start: the map starts where the robot is
+            # (poses may be in any frame, UTM coordinates say) instead of growing from the origin
+            finite = np.isfinite(xmin) & np.isfinite(ymin)
+            if finite.any():
+                c0 = CHUNK_CELLS * math.floor(float(np.min(xmin[finite])) / res / CHUNK_CELLS)
+                r0 = CHUNK_CELLS * math.floor(float(np.min(ymin[finite])) / res / CHUNK_CELLS)
+                self.grid.move(GridGeometry(width=g.width, height=g.height, resolution=res, origin_x=c0 * res,
+                                            origin_y=r0 * res))
+                g = self.geometry
         inside = (xmin >= g.origin_x) & (ymin >= g.origin_y) & (xmax <= g.origin_x + g.width * res) & \
             (ymax <= g.origin_y + g.height * res)
         if inside.all():
@@ -350,12 +360,16 @@ class LiveMapper:
                     inside[fits] = True
             if not inside.all():
                 self.limit_reached = True
-        g = self.geometry
-        misses = (xmax < g.origin_x) | (ymax < g.origin_y) | (xmin > g.origin_x + g.width * res) | \
-            (ymin > g.origin_y + g.height * res)
+        misses = self._misses(self.geometry, xmin, xmax, ymin, ymax)
         changes[np.flatnonzero(use)[misses]] = False
         self.counters.clipped += int((~inside & ~misses).sum())
         return changes
+
+    @staticmethod
+    def _misses(g: GridGeometry, xmin, xmax, ymin, ymax) -> np.ndarray:
+        """Which boxes lie wholly off the grid."""
+        return (xmax < g.origin_x) | (ymax < g.origin_y) | (xmin > g.origin_x + g.width * g.resolution) | \
+            (ymin > g.origin_y + g.height * g.resolution)
 
     def _to_readings(self, q: dict[str, np.ndarray], poses: np.ndarray, idx: np.ndarray) -> Readings:
         """The readings at ``idx`` (sorted by stamp, then sensor) in the map frame."""
