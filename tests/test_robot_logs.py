@@ -180,3 +180,25 @@ def test_poses_in_utm_coordinates_map_where_the_robot_is(tmp_path):
                      line((0.0, 0.0), (12.0, -7.0), 60.0), posts=posts_along(line((0.0, 0.0), (12.0, -7.0), 60.0),
                                                                           60.0))
     assert (live.occupancy() >= 50).sum() == pytest.approx((fused_all(near).occupancy() >= 50).sum(), rel=0.1)
+
+
+def test_odd_drivers_empty_frame_ids_and_ros1_style_slashes(tmp_path):
+    """A driver that leaves frame_id empty (the ring names its topic) and one that writes
+    '/sonar_1' while the ring says 'sonar_1': both map like a well-behaved driver."""
+    good = tuple(Sensor(f'us_{i}', 0.0, 0.0, i * math.pi / 4) for i in range(3))
+    odd = (Sensor('', 0.0, 0.0, 0.0), Sensor('/us_1', 0.0, 0.0, math.pi / 4), good[2])
+    times = np.arange(0, 20, 0.25)
+    ref = write_log(tmp_path / 'good', times, times, DRIVE, sensors=good, posts=POSTS)
+    log = write_log(tmp_path / 'odd', times, times, DRIVE, sensors=odd, posts=POSTS)
+    ring = tmp_path / 'odd_ring.yaml'
+    ring.write_text(yaml.safe_dump({'sensors': [
+        {'topic': '/sonar/range_0', 'x': 0.0, 'y': 0.0, 'yaw': 0.0},
+        {'frame_id': 'us_1', 'x': 0.0, 'y': 0.0, 'yaw': math.pi / 4},
+        {'frame_id': 'us_2', 'x': 0.0, 'y': 0.0, 'yaw': math.pi / 2}]}))
+    live = replay(log.path, ring=str(ring))
+    assert live.counters.summary()['handled'] == log.readings and live.counters.summary()['dropped_unknown_frame'] == 0
+    assert np.array_equal(live.occupancy(), fused_all(ref).occupancy())
+    # without the topic in the ring, the empty frame is named as such
+    res = subprocess.run([sys.executable, '-m', 'fusion_mapper.bag_to_map', '--bag', str(log.path), '--ring',
+                          str(ref.ring_yaml), '--out', str(tmp_path / 'x')], capture_output=True, text=True)
+    assert res.returncode == 0 and 'no mount for frame_id "" (empty: name the topic' in res.stderr

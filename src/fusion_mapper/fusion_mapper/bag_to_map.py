@@ -252,8 +252,10 @@ def _check_result(stream: BagStream, live: LiveMapper, opts: ReplayOptions, read
     """Refuse what would be an empty or silently wrong map; warn about partial ones."""
     c = live.counters.summary()
     if live.unknown_frames:
-        text = (f'{stream.path}: the sensor ring "{opts.ring}" has no mount for frame_id '
-                f'{", ".join(sorted(live.unknown_frames))} ({c["dropped_unknown_frame"]} readings dropped; '
+        empty = '"" (empty: name the topic in the ring YAML, topic: ...)'
+        frames = ', '.join(f or empty for f in sorted(live.unknown_frames))
+        text = (f'{stream.path}: the sensor ring "{opts.ring}" has no mount for frame_id {frames} '
+                f'({c["dropped_unknown_frame"]} readings dropped; '
                 f'ring frames: {", ".join(live.ring.mounts)})')
         if c['fused'] == 0:
             raise BagError(text)

@@ -123,7 +123,8 @@ class LiveMapper:
         """Add or move a sensor (e.g. from TF); readings still queued are composed with the new mount."""
         mounts = dict(self.ring.mounts)
         mounts[frame_id] = mount
-        self._set_ring(SensorRing(mounts=mounts, robot_radius=self.ring.robot_radius, source=self.ring.source))
+        self._set_ring(SensorRing(mounts=mounts, robot_radius=self.ring.robot_radius, source=self.ring.source,
+                                  topics=self.ring.topics))
         self.unknown_frames.discard(frame_id)
 
     def _set_ring(self, ring: SensorRing) -> None:
@@ -131,6 +132,15 @@ class LiveMapper:
         self._index = ring.index()
         self._mounts = ring.mount_array()
         self._overrides = [(m.fov, m.min_range, m.max_range) for m in ring.mounts.values()]
+
+    def _sensor(self, topic: str, frame_id: str) -> int | None:
+        """The ring's row for a message: by frame_id (with or without a leading '/'), else by topic."""
+        sensor = self._index.get(frame_id)
+        if sensor is None:
+            sensor = self._index.get(frame_id.lstrip('/'))
+        if sensor is None and topic in self.ring.topics:
+            sensor = self._index.get(self.ring.topics[topic])
+        return sensor
 
     def _topic(self, topic: str) -> int:
         tid = self._topic_id.get(topic)
@@ -171,7 +181,7 @@ class LiveMapper:
                   max_range: float, now_ns: int) -> str | None:
         """Queue one reading; returns a drop reason if it is rejected at once (else None)."""
         self.counters.received[topic] += 1
-        sensor = self._index.get(frame_id)
+        sensor = self._sensor(topic, frame_id)
         if sensor is None:
             self.unknown_frames.add(frame_id)
             return self._drop(topic, 'unknown_frame')

@@ -7,14 +7,16 @@ A ring YAML looks like::
       - {frame_id: sonar_0_link, x: 0.25, y: 0.0, yaw: 0.0}       # metres, radians
       - {frame_id: sonar_1_link, x: 0.177, y: 0.177, yaw: 0.785, fov: 0.5236, min_range: 0.15, max_range: 5.0}
 
-fov / min_range / max_range are optional overrides of what each Range message says. Presets
+fov / min_range / max_range are optional overrides of what each Range message says. A driver that
+leaves frame_id empty is served by naming the sensor's topic instead (``topic: /sonar/front``,
+with or without a frame_id). A leading '/' (ROS 1 style frame ids) does not matter. Presets
 shipped in ``fusion_mapper/rings/``: ``sim_ring8`` (the simulator's default ring),
 ``pioneer_p3dx`` (front and rear rings, ARIA's p3dx mounting values), ``nomad200`` (16 sonars
 at 22.5 degrees on a 0.225 m radius).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
@@ -43,10 +45,14 @@ class SensorRing:
     mounts: dict[str, Mount]
     robot_radius: float = 0.25
     source: str = ''
+    topics: dict[str, str] = field(default_factory=dict)    # topic -> key in mounts (drivers without frame_id)
 
     def index(self) -> dict[str, int]:
-        """frame_id -> row of :meth:`mount_array`."""
-        return {f: i for i, f in enumerate(self.mounts)}
+        """frame_id -> row of :meth:`mount_array` (each frame also without a leading '/')."""
+        index = {f: i for i, f in enumerate(self.mounts)}
+        for f, i in list(index.items()):
+            index.setdefault(f.lstrip('/'), i)
+        return index
 
     def mount_array(self) -> np.ndarray:
         """(S, 3) x, y, yaw of the sensors in file order."""
@@ -63,19 +69,26 @@ def parse_ring(spec: dict, source: str = '') -> SensorRing:
     if not isinstance(spec, dict) or not isinstance(spec.get('sensors'), list) or not spec['sensors']:
         raise ValueError(f'{source}: a sensor ring needs a non-empty "sensors" list')
     mounts: dict[str, Mount] = {}
+    topics: dict[str, str] = {}
     for i, s in enumerate(spec['sensors']):
         try:
-            frame = str(s['frame_id'])
+            if not (s.get('frame_id') or s.get('topic')):
+                raise KeyError('frame_id')
+            frame = str(s.get('frame_id') or s['topic'])
             mount = Mount(float(s['x']), float(s['y']), float(s['yaw']),
                           *(None if s.get(k) is None else float(s[k]) for k in ('fov', 'min_range', 'max_range')))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ValueError(f'{source}: sensor {i} needs frame_id, x, y, yaw (metres, radians): {exc}') from None
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise ValueError(f'{source}: sensor {i} needs frame_id (or topic), x, y, yaw (metres, radians): '
+                             f'{exc}') from None
+        if s.get('topic'):
+            topics[str(s['topic'])] = frame
         if frame in mounts:
             raise ValueError(f'{source}: frame_id "{frame}" appears twice')
         if not all(np.isfinite([mount.x, mount.y, mount.yaw])):
             raise ValueError(f'{source}: sensor "{frame}" has a non-finite pose')
         mounts[frame] = mount
-    return SensorRing(mounts=mounts, robot_radius=float(spec.get('robot_radius', 0.25)), source=source)
+    return SensorRing(mounts=mounts, robot_radius=float(spec.get('robot_radius', 0.25)), source=source,
+                      topics=topics)
 
 
 def load_ring(spec: str) -> SensorRing:

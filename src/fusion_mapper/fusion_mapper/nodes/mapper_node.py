@@ -243,7 +243,8 @@ class FusionMapperNode(Node):
         reason = self.live.add_range(topic, frame, stamp, value, fov, lo, hi, self._now_ns())
         if reason == 'unknown_frame' and frame not in self._warned:
             self._warned.add(frame)
-            self.get_logger().warning(f'{topic}: frame_id "{frame}" is not in the sensor ring '
+            hint = ' (an empty frame_id: give the sensor\'s topic in the ring YAML, topic: ...)' if not frame else ''
+            self.get_logger().warning(f'{topic}: frame_id "{frame}"{hint} is not in the sensor ring '
                                       f'"{self.ring.source}"; its readings are dropped and counted')
 
     def _on_cloud(self, topic: str, header, points: np.ndarray) -> None:
