@@ -105,13 +105,14 @@ def write_log(out: Path, scan_times: Sequence[float], pose_times: Sequence[float
               traj: Callable[[float], tuple], *, sensors: Sequence[Sensor] = CENTRE_RING,
               posts: np.ndarray | None = None, pose_delay: float = 0.0, odom: bool = True, tf: bool = False,
               ros1: bool = False, values: Callable[[int, int], float] | None = None,
-              topic: Callable[[int], str] = lambda i: f'/sonar/range_{i}') -> Log:
+              topic: Callable[[int], str] = lambda i: f'/sonar/range_{i}', stamp_ranges: bool = True) -> Log:
     """Write a bag (rosbag2 MCAP, or ROS 1 with ``ros1``) with one Range topic per sensor.
 
     Readings of scan k are stamped and logged at ``scan_times[k]``; poses are stamped at
     ``pose_times`` and logged ``pose_delay`` seconds later. ``tf`` writes /tf_static mounts and
     /tf odom -> base_link poses (no Odometry unless ``odom``). ``values(k, i)`` overrides the
-    traced range of sensor i in scan k.
+    traced range of sensor i in scan k. ``stamp_ranges`` False leaves the Range stamps 0 (a
+    driver without a clock).
     """
     out = Path(out)
     if out.exists():
@@ -144,7 +145,7 @@ def write_log(out: Path, scan_times: Sequence[float], pose_times: Sequence[float
         pose = traj(ts_k)
         for i, s in enumerate(sensors):
             value = values(k, i) if values else axis_range(*compose(pose, s), posts, s.max_range)
-            fields = dict(header=header(ns, s.frame_id), radiation_type=0, field_of_view=s.fov,
+            fields = dict(header=header(ns if stamp_ranges else 0, s.frame_id), radiation_type=0, field_of_view=s.fov,
                           min_range=s.min_range, max_range=s.max_range, range=value)
             if not ros1:
                 fields['variance'] = 0.0

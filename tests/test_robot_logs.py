@@ -202,3 +202,10 @@ def test_odd_drivers_empty_frame_ids_and_ros1_style_slashes(tmp_path):
     res = subprocess.run([sys.executable, '-m', 'fusion_mapper.bag_to_map', '--bag', str(log.path), '--ring',
                           str(ref.ring_yaml), '--out', str(tmp_path / 'x')], capture_output=True, text=True)
     assert res.returncode == 0 and 'no mount for frame_id "" (empty: name the topic' in res.stderr
+
+
+def test_readings_without_stamps_use_their_log_time(tmp_path, capsys):
+    times = np.arange(0, 10, 0.25)
+    log = write_log(tmp_path / 'unstamped', times, times, DRIVE, posts=POSTS, stamp_ranges=False)
+    live = fused_all(log)
+    assert live.counters.summary()['fused'] > 0 and 'had no stamp' in capsys.readouterr().err

@@ -188,6 +188,7 @@ def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidenc
     child_frame = stream.topics.get(pose_topic) == ODOMETRY
     frames: set[str] = set()          # Range frames already looked up in the static tree
     undecodable: Counter = Counter()
+    unstamped = 0                     # readings stamped 0: their log time stands in
     r_lo = r_hi = p_lo = p_hi = None  # stamp spans of readings and poses, to explain a bag where nothing fused
     pending, first_t, last_t = 0, 0, 0
     t0 = time.perf_counter()
@@ -219,6 +220,9 @@ def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidenc
                 continue
             fields = (stamp_ns(m.header), m.header.frame_id, m.field_of_view, m.min_range, m.max_range, m.range)
         stamp, frame, fov, lo, hi, value = fields
+        if stamp == 0:                    # a driver that never stamps (rosserial without time, say)
+            stamp = t
+            unstamped += 1
         if frame not in frames:
             frames.add(frame)
             _mount_from_tf(live, static, opts.base_frame, frame)
@@ -239,6 +243,8 @@ def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidenc
         print(f'\r  {stream.messages_read} messages, {time.perf_counter() - t0:.1f} s', file=sys.stderr)
     for w in stream.warnings[shown:]:
         warn(w)
+    if unstamped:
+        warn(f'{stream.path}: {unstamped} readings had no stamp (0); their log time stood in')
     for topic, n in sorted(undecodable.items()):
         warn(f'{stream.path}: {n} messages on {topic} cannot be decoded as {stream.topics[topic]}; skipped'
              + (' (counted as dropped_invalid)' if topic in range_topics else ''))
