@@ -187,7 +187,8 @@ def test_table1_from_a_bag_equals_table1_simulated(tmp_path):
 
 
 def test_fast_range_parser_equals_rosbags(recorded):
-    from fusion_mapper.bag_replay import parse_range, stamp_ns
+    from fusion_mapper.bag_replay import stamp_ns
+    from fusion_mapper.cdr import parse_range
     _, _, path = recorded
     with AnyReader([path], default_typestore=TYPESTORE) as reader:
         conns = [c for c in reader.connections if c.msgtype == 'sensor_msgs/msg/Range']

@@ -15,8 +15,6 @@ from pathlib import Path
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from .cdr import parse_pose, parse_range  # noqa: F401  (re-exported: the parsers lived here)
-
 RANGE = 'sensor_msgs/msg/Range'
 ODOMETRY = 'nav_msgs/msg/Odometry'
 POSE_COV = 'geometry_msgs/msg/PoseWithCovarianceStamped'

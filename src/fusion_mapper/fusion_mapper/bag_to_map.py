@@ -34,11 +34,10 @@ from .bag_replay import (
     BagStream,
     inspect_bag,
     messages,
-    parse_pose,
-    parse_range,
     stamp_ns,
     warn,
 )
+from .cdr import parse_pose, parse_range
 from .extent import DEFAULT_MAX_CELLS
 from .grids import DEFAULT_DOMBI_LAMBDA
 from .live import EXTENTS, LiveMapper

@@ -281,9 +281,7 @@ class LiveMapper:
         expired = wait & (flush or (self.pose_timeout_ns is not None and waited >= self.pose_timeout_ns))
         self._drop_many(q['topic'][codes == TOO_OLD], 'stale_pose')
         self._drop_many(q['topic'][expired], 'no_pose')
-        keep = held | (wait & ~expired)
-        self._queue.retain(q, keep)
-        self.poses.hold_ns = int(q['stamp'][keep].min()) if keep.any() else None
+        self._retain(q, held | (wait & ~expired))
         if not ready.any():
             return 0
         idx = np.flatnonzero(ready)
@@ -316,9 +314,13 @@ class LiveMapper:
         keep = np.ones(len(order), dtype=bool)
         keep[order[:extra]] = False
         self._drop_many(q['topic'][~keep], 'no_pose')
+        self._retain(q, keep)
+        return extra
+
+    def _retain(self, q: dict[str, np.ndarray], keep: np.ndarray) -> None:
+        """Keep the queued readings where ``keep``; the pose buffer holds on for the oldest of them."""
         self._queue.retain(q, keep)
         self.poses.hold_ns = int(q['stamp'][keep].min()) if keep.any() else None
-        return extra
 
     def _reach(self, readings: Readings, kinds: np.ndarray) -> np.ndarray:
         """How far each reading's cone reaches (0 for readings that change no cell)."""

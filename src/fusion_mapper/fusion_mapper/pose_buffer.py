@@ -2,21 +2,13 @@
 from __future__ import annotations
 
 import bisect
-import enum
 import math
 
 import numpy as np
 
 TWO_PI = 2.0 * math.pi
+OK, WAIT, TOO_OLD = 0, 1, 2  # lookup codes: a pose; not yet (newer than every pose); never (older than all)
 JUMP_NS = 5_000_000_000     # a gap in the pose stream this long is suspect when an older pose follows
-
-
-class Lookup(enum.Enum):
-    """Outcome of a pose lookup."""
-
-    OK = 'ok'
-    WAIT = 'wait'          # newer than every pose so far: a pose may still come
-    TOO_OLD = 'too_old'    # older than the buffer holds
 
 
 class PoseBuffer:
@@ -33,11 +25,6 @@ class PoseBuffer:
         self._poses: list[tuple[float, float, float]] = []
         self.frame_id = ''
         self.hold_ns: int | None = None
-
-    @property
-    def span(self) -> tuple[int, int] | None:
-        """(oldest, newest) stamp held, None when empty."""
-        return (self._stamps[0], self._stamps[-1]) if self._stamps else None
 
     def __len__(self) -> int:
         return len(self._stamps)
@@ -80,25 +67,11 @@ class PoseBuffer:
                 return None                   # only a recent jump is suspect
         return None
 
-    def lookup(self, stamp_ns: int) -> tuple[Lookup, tuple[float, float, float] | None]:
-        """The pose at ``stamp_ns``: exact at a stored stamp, linear in between (yaw the short way)."""
-        if not self._stamps or stamp_ns > self._stamps[-1]:
-            return Lookup.WAIT, None
-        if stamp_ns < self._stamps[0]:
-            return Lookup.TOO_OLD, None
-        i = bisect.bisect_left(self._stamps, stamp_ns)
-        if self._stamps[i] == stamp_ns:
-            return Lookup.OK, self._poses[i]
-        t0, t1 = self._stamps[i - 1], self._stamps[i]
-        w = (stamp_ns - t0) / (t1 - t0)
-        (x0, y0, a0), (x1, y1, a1) = self._poses[i - 1], self._poses[i]
-        da = math.remainder(a1 - a0, 2.0 * math.pi)
-        return Lookup.OK, (x0 + w * (x1 - x0), y0 + w * (y1 - y0), math.remainder(a0 + w * da, 2.0 * math.pi))
-
-
     def lookup_many(self, stamps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`lookup` for an array of stamps: (codes, poses (n, 3)); codes are 0 OK, 1 WAIT,
-        2 TOO_OLD (NaN poses where not OK)."""
+        """The pose at each stamp: exact at a stored stamp, linear in between (yaw the short way).
+
+        Returns (codes, poses (n, 3)); codes are OK, WAIT (newer than every pose: one may still
+        come) or TOO_OLD (older than the buffer holds); poses are NaN where not OK."""
         stamps = np.asarray(stamps, dtype=np.int64)
         codes = np.full(stamps.shape, WAIT, dtype=np.int8)
         poses = np.full((len(stamps), 3), np.nan)
@@ -123,8 +96,6 @@ class PoseBuffer:
         return codes, poses
 
 
-OK, WAIT, TOO_OLD = 0, 1, 2
-
 
 def _remainder(a: np.ndarray) -> np.ndarray:
     """IEEE remainder by 2 pi (as math.remainder: the result in [-pi, pi])."""
@@ -140,7 +111,6 @@ class FixedPose:
         self.pose = (float(pose[0]), float(pose[1]), float(pose[2]))
         self.frame_id = ''
         self.hold_ns: int | None = None
-        self.span = None
 
     def __len__(self) -> int:
         return 1
@@ -148,10 +118,6 @@ class FixedPose:
     def add(self, stamp_ns: int, pose: tuple[float, float, float]) -> tuple[bool, int]:
         """Pose messages are ignored: the rig does not move."""
         return False, 0
-
-    def lookup(self, stamp_ns: int) -> tuple[Lookup, tuple[float, float, float]]:
-        """The fixed pose, whatever the stamp."""
-        return Lookup.OK, self.pose
 
     def lookup_many(self, stamps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The fixed pose for every stamp (codes all OK)."""
