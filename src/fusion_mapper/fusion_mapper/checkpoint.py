@@ -60,8 +60,7 @@ def load_checkpoint(live: LiveMapper, path: Path) -> int:
     if geometry != live.geometry:
         if live.extent == 'fixed':
             raise ValueError(f'{path}: the checkpoint\'s grid {geometry} is not the fixed grid {live.geometry}')
-        live.grid.geometry = geometry
-        live.grid.reset()
+        live.grid.move(geometry)          # a fresh mapper: its grid is empty
     live.grid._state[...] = state
     live.grid.count[...] = count
     c = meta['counters']
