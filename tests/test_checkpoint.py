@@ -76,13 +76,17 @@ def test_a_mapper_killed_with_sigkill_resumes_from_its_checkpoint(ros, tmp_path)
     checkpoint = tmp_path / 'maps' / 'map.checkpoint.npz'
     probe = LiveMapper(GridGeometry(200, 150, 0.1), load_ring('sim_ring8'))
 
+    restored: list = []
+
     def checkpointed_all() -> bool:
         try:
-            return load_checkpoint(LiveMapper(GridGeometry(200, 150, 0.1), load_ring('sim_ring8')),
-                                   checkpoint) == SCANS * 8
-        except ValueError:
-            return False
-    client.spin_until(checkpointed_all, 30, 'a checkpoint holding every reading')
+            restored.append(load_checkpoint(LiveMapper(GridGeometry(200, 150, 0.1), load_ring('sim_ring8')),
+                                            checkpoint))
+        except ValueError as exc:
+            restored.append(str(exc))
+        return restored[-1] == SCANS * 8
+    client.spin_until(checkpointed_all, 30, lambda: f'a checkpoint holding every reading (last {restored[-1:]}, '
+                      f'counters {counters})\n' + procs.logs())
     load_checkpoint(probe, checkpoint)
     client.spin_until(lambda: maps and grid_values(maps[-1])[1] == probe.geometry, 30, 'the last map')
     before = grid_values(maps[-1])[0]

@@ -43,7 +43,7 @@ from ..tf_source import make_tf_source
 
 DEFAULT_TOPICS = [f'sonar/range_{i}' for i in range(8)]
 POSE_SOURCES = ('odometry', 'pose', 'tf', 'fixed')
-DRAIN = 256          # Range messages a callback takes beyond its own while the queue holds more
+DRAIN = 64           # rounds over the input subscriptions a callback takes while their queues hold more
 
 
 def cloud2_xy(msg: PointCloud2) -> np.ndarray:
@@ -160,12 +160,11 @@ class FusionMapperNode(Node):
         for topic in clouds2:
             self.create_subscription(PointCloud2, topic, lambda msg, t=topic: self._on_cloud(
                 t, msg.header, cloud2_xy(msg)), qos)
-        if self.pose_source == 'odometry':
-            self.create_subscription(Odometry, odom_topic, lambda raw: self._on_pose_bytes(raw, Odometry), qos,
-                                     raw=True)
-        elif self.pose_source == 'pose':
-            self.create_subscription(PoseWithCovarianceStamped, odom_topic,
-                                     lambda raw: self._on_pose_bytes(raw, PoseWithCovarianceStamped), qos, raw=True)
+        self._pose_sub = None
+        self._pose_kind = Odometry if self.pose_source == 'odometry' else PoseWithCovarianceStamped
+        if self.pose_source in ('odometry', 'pose'):
+            self._pose_sub = self.create_subscription(self._pose_kind, odom_topic, self._on_pose_bytes, qos,
+                                                      raw=True)
         self.map_pub = self.create_publisher(OccupancyGrid, 'map', MAP_QOS)
         self.ign_pub = self.create_publisher(OccupancyGrid, 'map_ignorance', MAP_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -206,16 +205,32 @@ class FusionMapperNode(Node):
         return self._steady.now().nanoseconds
 
     def _on_range(self, topic: str, raw: bytes) -> None:
-        """One Range message from the executor, then up to DRAIN more taken straight from the same
-        subscription: the executor's cost per message (a task per callback) dominates otherwise."""
+        """One Range message from the executor, then what else is queued, taken straight from the
+        subscriptions: the executor's cost per message (a task per callback) dominates otherwise."""
         self._range(topic, raw)
-        sub = self._range_subs[topic]
-        with sub.handle:
-            for _ in range(DRAIN):
-                taken = sub.handle.take_message(Range, True)
-                if taken is None:
-                    return
-                self._range(topic, taken[0])
+        self._drain()
+
+    def _drain(self) -> None:
+        """Up to DRAIN rounds of one message from the pose subscription and from every Range
+        subscription, in turn, as the executor takes them: a scan's readings stay together and
+        no reading is taken far ahead of its pose."""
+        subs = [(t, s) for t, s in self._range_subs.items()]
+        for _ in range(DRAIN):
+            took = False
+            if self._pose_sub is not None:
+                with self._pose_sub.handle:
+                    taken = self._pose_sub.handle.take_message(self._pose_kind, True)
+                if taken is not None:
+                    self._on_pose_bytes(taken[0])
+                    took = True
+            for topic, sub in subs:
+                with sub.handle:
+                    taken = sub.handle.take_message(Range, True)
+                if taken is not None:
+                    self._range(topic, taken[0])
+                    took = True
+            if not took:
+                return
 
     def _range(self, topic: str, raw: bytes) -> None:
         fields = parse_range(raw)
@@ -250,8 +265,9 @@ class FusionMapperNode(Node):
     def _on_cloud(self, topic: str, header, points: np.ndarray) -> None:
         self.live.add_cloud(topic, stamp_to_ns(header.stamp), points, self._now_ns())
 
-    def _on_pose_bytes(self, raw: bytes, kind: type) -> None:
+    def _on_pose_bytes(self, raw: bytes) -> None:
         """Odometry or PoseWithCovarianceStamped as bytes: the fast parser, else the deserialiser."""
+        kind = self._pose_kind
         fields = parse_pose(raw, kind is Odometry) if self._frame else None
         if fields is not None:
             self.live.add_pose(fields[0], (fields[1], fields[2], quaternion_to_yaw(*fields[3:])))
