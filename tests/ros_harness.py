@@ -118,15 +118,18 @@ class Client:
 
 
 def mapper_counters(client: Client) -> dict:
-    """Subscribe to /diagnostics; the returned dict always holds the mapper's latest counters."""
+    """Subscribe to /diagnostics; the returned dict always holds the mapper's latest counters, and
+    under ``'_reports'`` how many reports have come (to await the next one)."""
     from diagnostic_msgs.msg import DiagnosticArray
     latest: dict = {}
 
     def on_diag(msg) -> None:
         for status in msg.status:
             if status.hardware_id == 'fusion_mapper':
+                reports = latest.get('_reports', 0) + 1
                 latest.clear()
                 latest.update({kv.key: kv.value for kv in status.values})
+                latest['_reports'] = reports
     client.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
     return latest
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+import time
 
 import numpy as np
 import pytest
@@ -120,19 +121,45 @@ def test_best_effort_losses_are_estimated_from_the_stamp_cadence(ros):
     counters = mapper_counters(client)
     client.spin_until(lambda: all(p.get_subscription_count() for p in [*pubs, odom]), 60, 'the mapper')
     ring = make_ring()
-    skipped = {30, 31, 32}                              # three scans the "driver" never delivers
-    for k in range(60):
-        if k in skipped:
-            continue
+
+    def scan(k: int) -> None:
         stamp = ns_to_stamp(1_000_000_000 + k * 50_000_000)
         odom.publish(odometry(np.array([10.0, 7.0, 0.0]), stamp))
         for i, pub in enumerate(pubs):
             pub.publish(range_message(2.0, stamp, ring.frame_ids[i], ring.fov[i], ring.min_range[i],
                                       ring.max_range[i]))
+
+    def arrived(i: int) -> int:
+        return int(counters.get(f'sonar/range_{i}/received', 0))
+
+    def next_report() -> None:
+        seen = counters.get('_reports', 0)
+        client.spin_until(lambda: counters.get('_reports', 0) > seen, 30, 'a diagnostics report')
+
+    # Best effort drops what is sent before the mapper's readers have matched our writers, and a
+    # loss before the first arrival is unknowable: repeat scan 0 (a duplicate stamp is no gap),
+    # one per diagnostics report, until every topic has delivered once; then wait for two reports
+    # that agree (nothing in flight) and count from there.
+    deadline = time.monotonic() + 60
+    while not all(arrived(i) for i in range(8)):
+        assert time.monotonic() < deadline, f'no first reading on every topic (counters {counters})\n' + procs.logs()
+        scan(0)
+        next_report()
+    first: list[int] = []
+    while first != [arrived(i) for i in range(8)]:
+        first = [arrived(i) for i in range(8)]
+        next_report()
+    skipped = {30, 31, 32}                              # three scans the "driver" never delivers
+    for k in range(1, 60):
+        if k not in skipped:
+            scan(k)
         client.executor.spin_once(timeout_sec=0.01)      # pace the stream (a driver, not a burst)
-    client.spin_until(lambda: int(counters.get('dropped_transport', 0)) >= 24, 30,
-                      lambda: f'the gaps counted (counters {counters})\n' + procs.logs())
+
+    def accounted(i: int) -> int:
+        return arrived(i) - first[i] + int(counters.get(f'sonar/range_{i}/dropped_transport', 0))
+    # 59 scans follow the first; only losses at the very end of the stream cannot be seen.
+    client.spin_until(lambda: all(accounted(i) >= 57 for i in range(8)), 60,
+                      lambda: f'the stream accounted for (counters {counters})\n' + procs.logs())
     for i in range(8):
         assert int(counters[f'sonar/range_{i}/dropped_transport']) >= 3
-    total = int(counters['received']) + int(counters['dropped_transport'])
-    assert 480 - 8 * 5 <= total <= 480                  # a first message lost before any arrived is unknowable
+        assert 57 <= accounted(i) <= 59
