@@ -102,13 +102,27 @@ class Client:
                 raise AssertionError(f'timed out after {timeout} s waiting for {what() if callable(what) else what}')
             self.executor.spin_once(timeout_sec=0.05)
 
-    def call(self, client, request, timeout: float = 30.0):
-        """Call a service (waiting for it to appear) and return the response."""
+    def call(self, client, request, timeout: float = 30.0, resend: float = 5.0):
+        """Call a service (waiting for it to appear) and return the response.
+
+        A request sent while the server's reader has not yet matched our writer is lost (DDS
+        discovery is not symmetric: wait_for_service can return first), so an unanswered request
+        is sent again every ``resend`` seconds; the first response to any of them is returned
+        (every service called here is idempotent)."""
         if not client.wait_for_service(timeout_sec=timeout):
             raise AssertionError(f'service {client.srv_name} did not appear')
-        future = client.call_async(request)
-        self.spin_until(future.done, timeout, f'a response from {client.srv_name}')
-        return future.result()
+        deadline = time.monotonic() + timeout
+        futures = []
+        while True:
+            futures.append(client.call_async(request))
+            until = min(deadline, time.monotonic() + resend)
+            while not any(f.done() for f in futures) and time.monotonic() < until:
+                self.executor.spin_once(timeout_sec=0.05)
+            done = [f for f in futures if f.done()]
+            if done:
+                return done[0].result()
+            if time.monotonic() >= deadline:
+                raise AssertionError(f'timed out after {timeout} s waiting for a response from {client.srv_name}')
 
     def close(self) -> None:
         """Destroy the node and shut the context down."""

@@ -75,10 +75,15 @@ def test_the_planner_ignores_malformed_maps_and_plans_beyond_its_true_map(ros):
     # malformed: data shorter than width x height, zero resolution
     short = occupancy_grid(world.occupancy_values(), world.geometry, 'odom', Time())
     short.data = short.data[:100]
+    # the map QoS keeps one message: wait for each rejection before sending the next
+    client.spin_until(lambda: pub.get_subscription_count() > 0, 30, 'the planner to subscribe')
     pub.publish(short)
+    client.spin_until(lambda: procs.logs().count('malformed') >= 1, 30,
+                      lambda: 'the short map refused\n' + procs.logs())
     zero = occupancy_grid(world.occupancy_values(), world.geometry, 'odom', Time())
     zero.info.resolution = 0.0
     pub.publish(zero)
+    client.spin_until(lambda: procs.logs().count('malformed') >= 2, 30, lambda: 'the zero map refused\n' + procs.logs())
     # then a map larger than the true map (as a grown map is), free beyond the lab
     big = GridGeometry(width=400, height=300, resolution=0.1, origin_x=-10.0, origin_y=-10.0)
     values = np.zeros(big.shape, dtype=np.int8)
@@ -90,7 +95,7 @@ def test_the_planner_ignores_malformed_maps_and_plans_beyond_its_true_map(ros):
     res = client.call(srv, GetPlan.Request(start=pose(-5.05, -5.05), goal=pose(25.05, -5.05)))  # off the lab
     assert len(res.plan.poses) > 10 and res.plan.header.frame_id == 'odom'
     res = client.call(srv, GetPlan.Request(start=pose(1.05, 1.05, 'map'), goal=pose(5.05, 5.05, 'map')))
-    assert res.plan.poses == []                                                # another frame: refused
+    assert res.plan.poses == []                                                # another frame: refused (TF_ERROR)
     assert procs.procs[0][0].poll() is None                                    # still running
     log = procs.logs()
     assert 'malformed' in log and 'Traceback' not in log

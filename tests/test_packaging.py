@@ -41,6 +41,11 @@ def test_launch_file_follows_launch_ros_and_is_installed(workspace):
     args = [c for c in ast.walk(tree) if isinstance(c, ast.Call) and getattr(c.func, 'id', '') ==
             'DeclareLaunchArgument']
     assert 'fusion_rule' in {a.args[0].value for a in args}
+    # the launch file and the demo name the axis echoes' model cone without importing the mapper
+    from astar_planner import demo
+    from fusion_mapper.sensor_model import AXIS_FOV_SCALE
+    scale = [n.value.value for n in tree.body if isinstance(n, ast.Assign) and n.targets[0].id == 'AXIS_FOV_SCALE']
+    assert scale == [AXIS_FOV_SCALE] == [demo.AXIS_FOV_SCALE]
     for pkg, cfg in (('sonar_sim', 'sim.yaml'), ('fusion_mapper', 'mapper.yaml'), ('astar_planner', 'planner.yaml')):
         assert (INSTALL / pkg / 'share' / pkg / 'config' / cfg).exists()
     try:

@@ -53,8 +53,10 @@ def test_plan_path_avoids_obstacles_and_reports_metrics(planner):
     assert steps.max() <= 1                              # 8-connected
     client.spin_until(lambda: metrics and paths, 20, 'plan_metrics and plan')
     status = metrics[-1].status[0]
-    kv = {k.key: float(k.value) for k in status.values}
-    assert status.level == DiagnosticStatus.OK
+    kv = {k.key: k.value for k in status.values}
+    assert kv.pop('unsafe') == 'false' and kv.pop('error_name') == 'NONE'
+    kv = {k: float(v) for k, v in kv.items()}
+    assert status.level == DiagnosticStatus.OK and kv['error_code'] == 0 and kv['robot_radius_m'] == 0.25
     assert kv['length_m'] == pytest.approx(np.hypot(*np.diff(pts, axis=0).T).sum(), rel=1e-5)
     assert kv['min_clearance_m'] >= 0.25 and kv['expansions'] > 0 and kv['safety_alpha'] > 0
     assert kv['collisions'] == 0
@@ -69,10 +71,26 @@ def test_occupied_or_outside_goal_gives_empty_plan_and_error(planner):
     assert res.plan.poses == []
     client.spin_until(lambda: metrics, 20, 'plan_metrics')
     status = metrics[-1].status[0]
-    assert status.level == DiagnosticStatus.ERROR and 'GOAL_OCCUPIED' in status.message
+    kv = {k.key: k.value for k in status.values}
+    assert status.level == DiagnosticStatus.ERROR and status.message.startswith('GOAL_OCCUPIED: ')
+    assert status.message.count('GOAL_OCCUPIED') == 1
+    assert (kv['error_code'], kv['error_name']) == ('206', 'GOAL_OCCUPIED')      # Nav2's number
+    # with a tolerance (navfn's meaning): the nearest reachable free cell within it
+    res = client.call(srv, GetPlan.Request(start=pose(1.0, 1.0), goal=pose(*desk), tolerance=1.0))
+    end = np.array([res.plan.poses[-1].pose.position.x, res.plan.poses[-1].pose.position.y])
+    assert 0 < np.hypot(*(end - desk)) <= 1.0
+    assert not world.occupied[world.geometry.world_to_cell(*end)]
     res = client.call(srv, GetPlan.Request(start=pose(1.0, 1.0), goal=pose(50.0, 2.0)))
     assert res.plan.poses == []
     client.spin_until(lambda: 'GOAL_OUTSIDE_MAP' in metrics[-1].status[0].message, 20, 'GOAL_OUTSIDE_MAP')
+    assert {k.key: k.value for k in metrics[-1].status[0].values}['error_code'] == '204'
+    # another frame: refused as Nav2's TF_ERROR, naming both frames
+    res = client.call(srv, GetPlan.Request(start=pose(1.0, 1.0, 'map'), goal=pose(5.0, 5.0, 'map')))
+    assert res.plan.poses == []
+    client.spin_until(lambda: 'TF_ERROR' in metrics[-1].status[0].message, 20, 'TF_ERROR')
+    message = metrics[-1].status[0].message
+    assert 'map' in message and 'odom' in message
+    assert {k.key: k.value for k in metrics[-1].status[0].values}['error_code'] == '202'
 
 
 def test_evaluate_returns_the_table1_json(planner):
@@ -82,3 +100,35 @@ def test_evaluate_returns_the_table1_json(planner):
     doc = json.loads(res.message)
     assert doc['fitness'] == 1.0 and doc['found'] == 30 and doc['collisions'] == 0
     assert doc['sum_length_m'] > 300 and doc['sum_alpha'] > 0
+    assert doc['unsafe_paths'] == 0 and doc['min_clearance_m'] >= 0.25
+    assert len(doc['paths']) == 30 and all(not p['unsafe'] and p['min_clearance_m'] >= 0.25 for p in doc['paths'])
+
+
+def test_a_map_that_lost_an_obstacle_gives_unsafe_paths(planner):
+    """A map with the desks of the front row erased: paths cross them; the true clearance says so
+    in plan_metrics and evaluate, where eq. 20 alone rates such a path as no less safe."""
+    client, world, srv, metrics, _, map_pub = planner
+    values = world.occupancy_values().copy()
+    holed = values.copy()
+    row, col = world.geometry.world_to_cell(2.3, 2.2)
+    desk = np.zeros_like(world.occupied)
+    desk[max(row - 12, 1):row + 12, max(col - 12, 1):col + 30] = True
+    holed[desk & world.occupied] = 0
+    evaluate = client.node.create_client(Trigger, 'evaluate')
+    before = json.loads(client.call(evaluate, Trigger.Request()).message)
+    map_pub.publish(occupancy_grid(holed, world.geometry, 'odom', Time()))
+    client.spin_until(lambda: json.loads(client.call(evaluate, Trigger.Request()).message)['fitness'] < 1.0, 30,
+                      'the holed map')
+    doc = json.loads(client.call(evaluate, Trigger.Request()).message)
+    assert doc['unsafe_paths'] > 0 and doc['min_clearance_m'] == 0.0 and doc['collisions'] > 0
+    unsafe = [p for p in doc['paths'] if p and p['unsafe']]
+    assert len(unsafe) == doc['unsafe_paths'] and all(p['min_clearance_m'] < 0.25 for p in unsafe)
+    assert doc['sum_alpha'] <= before['sum_alpha'] * 1.02       # eq. 20 does not see the crossings
+    (sx, sy), (gx, gy) = world.pairs[doc['paths'].index(unsafe[0])]        # one of the crossing pairs
+    res = client.call(srv, GetPlan.Request(start=pose(float(sx), float(sy)), goal=pose(float(gx), float(gy))))
+    assert res.plan.poses
+    client.spin_until(lambda: metrics and metrics[-1].status[0].level == DiagnosticStatus.WARN, 20,
+                      'an unsafe plan_metrics')
+    kv = {k.key: k.value for k in metrics[-1].status[0].values}
+    assert kv['unsafe'] == 'true' and float(kv['min_clearance_m']) < 0.25 and 'unsafe' in metrics[-1].status[0].message
+

@@ -350,38 +350,71 @@ class GridPlanner:
         y = self.origin[1] + (cells[:, 0] + 0.5) * self.resolution
         return np.column_stack((x, y))
 
-    def plan(self, start_xy: tuple[float, float], goal_xy: tuple[float, float]) -> Plan:
-        """Plan between two world points (metres); raises PlanningError on failure."""
-        start, goal = self.cell_of(start_xy), self.cell_of(goal_xy)
-        return self._plan(start, goal, f'point {tuple(start_xy)} (cell {start})',
-                          f'point {tuple(goal_xy)} (cell {goal})')
+    def plan(self, start_xy: tuple[float, float], goal_xy: tuple[float, float], tolerance: float = 0.0) -> Plan:
+        """Plan between two world points (metres); raises PlanningError on failure.
 
-    def plan_cells(self, start: tuple[int, int], goal: tuple[int, int]) -> Plan:
-        """Plan between two (row, col) cells; raises PlanningError on failure."""
+        ``tolerance`` (m, as GetPlan's and navfn's): when the goal is blocked or cannot be
+        reached, plan to the reachable free cell nearest to it within this distance instead."""
+        start, goal = self.cell_of(start_xy), self.cell_of(goal_xy)
+        # the goal point in fractional cell units, where cell (r, c) has its centre at (r, c)
+        goal_rc = ((float(goal_xy[1]) - self.origin[1]) / self.resolution - 0.5,
+                   (float(goal_xy[0]) - self.origin[0]) / self.resolution - 0.5)
+        return self._plan(start, goal, f'point {tuple(start_xy)} (cell {start})',
+                          f'point {tuple(goal_xy)} (cell {goal})', goal_rc, tolerance)
+
+    def plan_cells(self, start: tuple[int, int], goal: tuple[int, int], tolerance: float = 0.0) -> Plan:
+        """Plan between two (row, col) cells; raises PlanningError on failure (``tolerance`` as in
+        :meth:`plan`, from the goal cell's centre)."""
         start = (int(start[0]), int(start[1]))
         goal = (int(goal[0]), int(goal[1]))
-        return self._plan(start, goal, f'cell {start}', f'cell {goal}')
+        return self._plan(start, goal, f'cell {start}', f'cell {goal}', (float(goal[0]), float(goal[1])), tolerance)
 
-    def _plan(self, start: tuple[int, int], goal: tuple[int, int], start_name: str, goal_name: str) -> Plan:
+    def _plan(self, start: tuple[int, int], goal: tuple[int, int], start_name: str, goal_name: str,
+              goal_rc: tuple[float, float], tolerance: float) -> Plan:
         """Validate the endpoints, run the search and package the result."""
         t0 = time.perf_counter()
+        if not (math.isfinite(tolerance) and tolerance >= 0.0):
+            raise ValueError(f'tolerance must be a finite distance >= 0 (m), got {tolerance!r}')
         self._check_inside(start, start_name, PlanError.START_OUTSIDE_MAP)
         self._check_inside(goal, goal_name, PlanError.GOAL_OUTSIDE_MAP)
         self._check_free(start, start_name, PlanError.START_OCCUPIED)
-        self._check_free(goal, goal_name, PlanError.GOAL_OCCUPIED)
         cols = self.shape[1]
         s_idx = start[0] * cols + start[1]
         g_idx = goal[0] * cols + goal[1]
+        blocked = bool(self._blocked[goal])
+        if blocked or self._component[s_idx] != self._component[g_idx]:
+            near = self._nearest_reachable(s_idx, goal_rc, tolerance) if tolerance > 0.0 else None
+            if near is None:
+                self._check_free(goal, goal_name, PlanError.GOAL_OCCUPIED)
+                raise PlanningError(PlanError.NO_VALID_PATH, f'no path from {start_name} to {goal_name}: '
+                                                             'they are in disconnected free space')
+            g_idx = near
         if s_idx == g_idx:
             return self._package(np.array([s_idx], dtype=np.int64), 0.0, 0, t0)
-        if self._component[s_idx] != self._component[g_idx]:
-            raise PlanningError(PlanError.NO_VALID_PATH, f'no path from {start_name} to {goal_name}: '
-                                                         'they are in disconnected free space')
         status, expansions = self._search(s_idx, g_idx)
         if status != _FOUND:  # unreachable by construction; kept as a safety net
             raise PlanningError(PlanError.NO_VALID_PATH, f'no path from {start_name} to {goal_name}')
         path = _trace(self._cell_i, s_idx, g_idx)
         return self._package(path, float(self._cell_f[_NF * g_idx + _G]), expansions, t0)
+
+    def _nearest_reachable(self, s_idx: int, goal_rc: tuple[float, float], tolerance: float) -> int | None:
+        """Flat index of the free cell reachable from ``s_idx`` whose centre is nearest to the goal
+        (``goal_rc``: fractional (row, col), a cell's centre at whole numbers) and within
+        ``tolerance`` metres of it, the first in row-major order on ties; None if there is none."""
+        rows, cols = self.shape
+        reach = tolerance / self.resolution
+        r0, r1 = max(math.ceil(goal_rc[0] - reach), 0), min(math.floor(goal_rc[0] + reach), rows - 1)
+        c0, c1 = max(math.ceil(goal_rc[1] - reach), 0), min(math.floor(goal_rc[1] + reach), cols - 1)
+        if c0 > c1 or r0 > r1:
+            return None
+        rr, cc = np.mgrid[r0:r1 + 1, c0:c1 + 1]
+        dist = np.hypot(rr - goal_rc[0], cc - goal_rc[1]) * self.resolution
+        flat = rr * cols + cc
+        ok = (dist <= tolerance) & ~self._blocked[r0:r1 + 1, c0:c1 + 1] & \
+            (self._component[flat] == self._component[s_idx])
+        if not ok.any():
+            return None
+        return int(flat[ok][np.argmin(dist[ok])])
 
     def _check_inside(self, cell: tuple[int, int], name: str, code: PlanError) -> None:
         """Raise PlanningError(code) if the cell is off the map."""

@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 RULES = ('fuzzy_max', 'fuzzy_dombi', 'bayes', 'dempster_shafer')
+AXIS_FOV_SCALE = 0.3         # fusion_mapper.sensor_model.AXIS_FOV_SCALE (a test holds them equal)
 
 
 def _install_dir() -> Path:
@@ -119,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
             suite.start(f'mapper_{rule}', [_exe(install, 'fusion_mapper', 'fusion_mapper_node'), '--ros-args',
                                            '-r', f'__ns:=/{rule}', *_params(
                 {'fusion_rule': rule, 'range_topics': topics, 'odom_topic': '/odom', 'sensor_qos': 'reliable',
-                 'clear_on_max_reading': False, 'publish_rate': 2.0})])
+                 'clear_on_max_reading': False, 'fov_scale': AXIS_FOV_SCALE, 'publish_rate': 2.0})])
             suite.start(f'planner_{rule}', [_exe(install, 'astar_planner', 'astar_planner_node'), '--ros-args',
                                             '-r', f'__ns:=/{rule}', '-r', 'ground_truth_map:=/ground_truth_map',
                                             *_params({'world': args.world, 'unknown_fitness_value':

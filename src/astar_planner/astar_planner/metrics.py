@@ -56,23 +56,38 @@ def path_length(points: np.ndarray) -> float:
 
 @dataclass(frozen=True)
 class PathMetrics:
-    """One planned path judged on the true map."""
+    """One planned path judged on the true map.
+
+    ``min_clearance_m`` is the true clearance: the smallest distance from a cell centre of the
+    path to a true obstacle cell centre (the true map's distance transform); the path is
+    ``unsafe`` when it is below the robot's radius, i.e. the robot following it would touch an
+    obstacle. Eq. 20's alpha cannot see that: a cell inside an obstacle is far from its
+    perimeter and counts as safe there."""
 
     length_m: float
     alpha: float
     min_clearance_m: float
     collisions: int
+    unsafe: bool = False
+
+    def as_dict(self) -> dict:
+        """The JSON fields of one path."""
+        return {'length_m': self.length_m, 'alpha': self.alpha, 'collisions': self.collisions,
+                'min_clearance_m': None if math.isinf(self.min_clearance_m) else self.min_clearance_m,
+                'unsafe': self.unsafe}
 
 
-def path_metrics(plan: Plan, truth: TrueMapDistances, gamma: float = GAMMA) -> PathMetrics:
-    """Length, safety (eq. 20), minimum clearance and cells on true obstacles of a plan.
+def path_metrics(plan: Plan, truth: TrueMapDistances, gamma: float = GAMMA,
+                 robot_radius: float = PlannerConfig().robot_radius) -> PathMetrics:
+    """Length, safety (eq. 20), true clearance, unsafe flag and cells on true obstacles of a plan.
 
     The path is judged on the true map by its world points, so the map it was planned on may
     have any extent; the parts off the true map are not judged (clearance inf if none is on it)."""
     cells = truth.cells(plan.points)
     clearance = float(truth.to_obstacle[cells[:, 0], cells[:, 1]].min()) if len(cells) else math.inf
     return PathMetrics(length_m=path_length(plan.points), alpha=safety_alpha(cells, truth.to_perimeter, gamma),
-                       min_clearance_m=clearance, collisions=int(truth.occupied[cells[:, 0], cells[:, 1]].sum()))
+                       min_clearance_m=clearance, collisions=int(truth.occupied[cells[:, 0], cells[:, 1]].sum()),
+                       unsafe=bool(clearance < robot_radius))
 
 
 @dataclass
@@ -85,6 +100,7 @@ class MapEvaluation:
     sum_length_m: float = 0.0
     sum_alpha: float = 0.0
     collisions: int = 0
+    unsafe_paths: int = 0                 # paths whose true clearance is below the robot radius
     min_clearance_m: float = math.inf
     plans: list[Plan | None] = field(default_factory=list)
     path_metrics: list[PathMetrics | None] = field(default_factory=list)
@@ -98,8 +114,12 @@ class MapEvaluation:
         return {'fitness': self.fitness.total, 'fitness_free': self.fitness.free,
                 'fitness_perimeter': self.fitness.perimeter, 'sum_length_m': self.sum_length_m,
                 'sum_alpha': self.sum_alpha, 'found': self.found, 'pairs': self.pairs,
-                'collisions': self.collisions,
+                'collisions': self.collisions, 'unsafe_paths': self.unsafe_paths,
                 'min_clearance_m': None if math.isinf(self.min_clearance_m) else self.min_clearance_m}
+
+    def paths(self) -> list[dict | None]:
+        """Per start/goal pair, the path's JSON fields (None where no path was found)."""
+        return [None if m is None else m.as_dict() for m in self.path_metrics]
 
 
 def evaluate_map(prob_map: np.ndarray, world: World, *, config: PlannerConfig | None = None,
@@ -107,7 +127,8 @@ def evaluate_map(prob_map: np.ndarray, world: World, *, config: PlannerConfig | 
                  gamma: float = GAMMA) -> MapEvaluation:
     """Fitness of a map and the world's start/goal pairs planned on it (Table 1's row).
 
-    Lengths and safety are summed over the paths found; ``found`` says how many.
+    Lengths and safety are summed over the paths found; ``found`` says how many, ``unsafe_paths``
+    how many of them pass closer to a true obstacle than the robot's radius.
     ``unknown`` marks never-seen cells (planned through or not, as ``config.allow_unknown``).
     """
     config = config if config is not None else PlannerConfig()
@@ -126,12 +147,13 @@ def evaluate_map(prob_map: np.ndarray, world: World, *, config: PlannerConfig | 
             ev.path_metrics.append(None)
             ev.errors.append(PlanError(exc.code).name)
             continue
-        m = path_metrics(plan, truth, gamma)
+        m = path_metrics(plan, truth, gamma, config.robot_radius)
         ev.plans.append(plan)
         ev.path_metrics.append(m)
         ev.found += 1
         ev.sum_length_m += m.length_m
         ev.sum_alpha += m.alpha
         ev.collisions += m.collisions
+        ev.unsafe_paths += m.unsafe
         ev.min_clearance_m = min(ev.min_clearance_m, m.min_clearance_m)
     return ev

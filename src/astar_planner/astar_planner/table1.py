@@ -2,8 +2,9 @@
 
 For each world and rule: simulate the ring at ``--points`` random points, fuse the same readings
 with every rule (same sensor model), plan the world's 30 start/goal pairs with A* on each map and
-report Sum Len(P), Sum alpha_d(P) (eq. 20, gamma 1.2), fitness (eq. 19), paths found and cells
-of the paths on true obstacles, next to the paper's numbers. Writes DIR/table1.md,
+report Sum Len(P), Sum alpha_d(P) (eq. 20, gamma 1.2), fitness (eq. 19), paths found, cells
+of the paths on true obstacles, unsafe paths (true clearance below the robot radius) and the
+smallest true clearance, next to the paper's numbers. Writes DIR/table1.md,
 DIR/table1.json and PNG figures.
 """
 from __future__ import annotations
@@ -22,7 +23,7 @@ from fusion_mapper.grids import DEFAULT_DOMBI_LAMBDA
 from fusion_mapper.pipeline import fuse_readings
 from fusion_mapper.readings import Readings
 from fusion_mapper.rules import RULES
-from fusion_mapper.sensor_model import SonarModel
+from fusion_mapper.sensor_model import AXIS_FOV_SCALE, SonarModel
 from sonar_sim.simulate import Noise, simulate
 from sonar_sim.world import BUNDLED_WORLDS, World, load_world
 
@@ -38,7 +39,8 @@ PAPER = {
                  'dempster_shafer': (552.0, 3492.0, 0.6239), 'bayes': (500.5, 3224.0, 0.8125)},
 }
 FIELDS = ('fitness', 'fitness_free', 'fitness_perimeter', 'sum_length_m', 'sum_alpha', 'found', 'collisions',
-          'sum_length_common_m', 'sum_alpha_common', 'common')
+          'unsafe_paths', 'min_clearance_m', 'sum_length_common_m', 'sum_alpha_common', 'common')
+COUNTS = ('found', 'collisions', 'unsafe_paths', 'common')
 
 
 @dataclass
@@ -105,11 +107,15 @@ def summarise(results: dict[str, dict[str, list[Cell]]], seeds: list[int]) -> di
                                                'common': c.evaluation.common} for c in cells]
             entry: dict = {}
             for f in FIELDS:
+                if f == 'min_clearance_m':      # the smallest over seeds (None: no path in any seed)
+                    found = [r[f] for r in rows if r[f] is not None]
+                    entry[f] = min(found) if found else None
+                    continue
                 values = [float(r[f]) for r in rows]
                 if len(seeds) > 1:
                     entry[f], entry[f + '_ci95'] = _interval(values)
                 else:
-                    entry[f] = values[0] if f not in ('found', 'collisions', 'common') else int(values[0])
+                    entry[f] = values[0] if f not in COUNTS else int(values[0])
             entry['pairs'] = rows[0]['pairs']
             if len(seeds) > 1:
                 entry['per_seed'] = {f: [r[f] for r in rows] for f in FIELDS}
@@ -129,13 +135,18 @@ def _fmt(entry: dict, field: str, digits: int) -> str:
     return text
 
 
+def _clearance(entry: dict) -> str:
+    value = entry.get('min_clearance_m')
+    return '-' if value is None else f'{value:.2f}'
+
+
 def markdown(doc: dict) -> str:
     """Table 1 as Markdown, ours beside the paper's."""
     n = len(doc['seeds'])
     head = (f'Seeds: {", ".join(map(str, doc["seeds"]))}' + (' (mean [95% interval])' if n > 1 else '') + '\n\n'
             '| world | rule | Sum Len(P) m | paper | Sum alpha_d(P) | paper | fitness (eq. 19) | paper | f_B | f_P '
-            '| found | collisions | common pairs: Sum Len / Sum alpha |\n'
-            '|---|---|---|---|---|---|---|---|---|---|---|---|---|\n')
+            '| found | collisions | unsafe paths | min clearance m | common pairs: Sum Len / Sum alpha |\n'
+            '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n')
     lines = []
     for world, rules in doc['worlds'].items():
         for rule, e in rules.items():
@@ -148,6 +159,7 @@ def markdown(doc: dict) -> str:
                          f'{_fmt(e, "sum_alpha", 0)} | {pv("sum_alpha", 0)} | {_fmt(e, "fitness", 4)} | '
                          f'{pv("fitness", 4)} | {_fmt(e, "fitness_free", 3)} | {_fmt(e, "fitness_perimeter", 3)} | '
                          f'{found}/{e["pairs"]} | {_fmt(e, "collisions", 1 if n > 1 else 0)} | '
+                         f'{_fmt(e, "unsafe_paths", 1 if n > 1 else 0)} | {_clearance(e)} | '
                          f'{_fmt(e, "sum_length_common_m", 1)} / {_fmt(e, "sum_alpha_common", 0)} '
                          f'({_fmt(e, "common", 1 if n > 1 else 0)}) |')
     return head + '\n'.join(lines) + '\n'
@@ -167,10 +179,11 @@ def figures(out: Path, world: World, cells: dict[str, Cell]) -> list[Path]:
     for ax, (title, prob, ev) in zip(np.atleast_1d(axes), panels, strict=True):
         ax.imshow(prob, cmap='gray_r', vmin=0, vmax=1, origin='lower', extent=extent, interpolation='nearest')
         if ev is not None:
-            for plan in ev.plans:
-                if plan is not None:
-                    ax.plot(plan.points[:, 0], plan.points[:, 1], lw=0.8, color='tab:red')
-            title = f'{title}: f={ev.fitness.total:.3f}, {ev.found}/{ev.pairs} paths'
+            for plan, m in zip(ev.plans, ev.path_metrics, strict=True):
+                if plan is not None:      # safe paths blue, unsafe ones (too close to a true obstacle) red
+                    ax.plot(plan.points[:, 0], plan.points[:, 1], lw=1.2 if m.unsafe else 0.8,
+                            color='tab:red' if m.unsafe else 'tab:blue')
+            title = f'{title}: f={ev.fitness.total:.3f}, {ev.found}/{ev.pairs} paths, {ev.unsafe_paths} unsafe'
         else:
             for (sx, sy), (gx, gy) in world.pairs:
                 ax.plot([sx, gx], [sy, gy], 'o', ms=2, color='tab:blue')
@@ -212,6 +225,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--k-e', type=float, default=base.k_e, help='sensor model k_E (same for every rule)')
     parser.add_argument('--k-o', type=float, default=base.k_o, help='sensor model k_O')
     parser.add_argument('--delta-r', type=float, default=base.delta_r, help='sensor model delta_r (m)')
+    parser.add_argument('--fov-scale', type=float, default=None,
+                        help="the model's cone as a fraction of the field of view (default: the echo model's, "
+                             f"{AXIS_FOV_SCALE} for axis, 1 for cone)")
     parser.add_argument('--lethal', type=float, default=PlannerConfig().lethal_threshold,
                         help='map value from which a cell is blocked (default 0.65, as map_saver)')
     parser.add_argument('--cost-weight', type=float, default=PlannerConfig().cost_weight,
@@ -238,6 +254,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         model = replace(SonarModel.for_echo_model(args.echo_model), k_e=args.k_e, k_o=args.k_o,
                         delta_r=args.delta_r)
+        if args.fov_scale is not None:
+            model = replace(model, fov_scale=args.fov_scale)
         config = PlannerConfig(lethal_threshold=args.lethal, cost_weight=args.cost_weight)
     except ValueError as exc:
         parser.error(str(exc))

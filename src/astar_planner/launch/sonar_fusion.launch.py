@@ -11,6 +11,7 @@ from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
 RULES = ['fuzzy_max', 'fuzzy_dombi', 'bayes', 'dempster_shafer']
+AXIS_FOV_SCALE = 0.3         # fusion_mapper.sensor_model.AXIS_FOV_SCALE (a test holds them equal)
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -31,8 +32,10 @@ def generate_launch_description() -> LaunchDescription:
              output='screen',
              parameters=[config('fusion_mapper', 'mapper.yaml'), {
                  'fusion_rule': rule, 'sensor_qos': 'reliable',
-                 # a no-echo reading of the axis echo model says nothing about the cone's sides
-                 'clear_on_max_reading': PythonExpression(["'", echo, "' != 'axis'"])}]),
+                 # a reading of the axis echo model says nothing about the cone's sides
+                 # (SonarModel.for_echo_model): no clearing on silence, the model's cone cut to 0.3
+                 'clear_on_max_reading': PythonExpression(["'", echo, "' != 'axis'"]),
+                 'fov_scale': PythonExpression([f"{AXIS_FOV_SCALE} if '", echo, "' == 'axis' else 1.0"])}]),
         Node(package='astar_planner', executable='astar_planner_node', name='astar_planner_node',
              output='screen', parameters=[config('astar_planner', 'planner.yaml'), {'world': world}]),
     ])

@@ -163,6 +163,63 @@ def check_random_grid(seed: int) -> Counter:
 
 
 @pytest.mark.parametrize('seed', range(N_RANDOM_GRIDS))
+def test_tolerance_plans_to_the_nearest_reachable_free_cell(seed: int) -> None:
+    """A blocked or unreachable goal with a tolerance: the path ends at the reachable free cell
+    nearest to the goal within the tolerance (first in row-major order on ties), found here by
+    brute force over the oracle's distances; none there -> the error of a zero tolerance."""
+    prob, res, cfg = random_case(seed)
+    planner = GridPlanner(prob, res, config=cfg)
+    blocked = oracle_blocked(prob, cfg, res)
+    graph = oracle_graph(blocked, oracle_multiplier(prob, cfg), res)
+    rows, cols = prob.shape
+    rr, cc = np.mgrid[0:rows, 0:cols]
+    rng = np.random.default_rng(seed + 2000)
+    free = np.argwhere(~blocked)
+    outcomes: Counter = Counter()
+    for _ in range(8 if len(free) else 0):
+        start = tuple(map(int, free[rng.integers(len(free))]))
+        dists = csgraph.dijkstra(graph, directed=True, indices=start[0] * cols + start[1]).reshape(rows, cols)
+        hard = np.argwhere(blocked | np.isinf(dists))          # goals a zero tolerance cannot reach
+        if not len(hard):
+            continue
+        goal = tuple(map(int, hard[rng.integers(len(hard))]))
+        tolerance = float(rng.choice([1.05, 2.1, 4.2])) * res      # off the lattice's distances
+        d = np.hypot((rr - goal[0]) * res, (cc - goal[1]) * res)
+        d = np.where((d <= tolerance) & np.isfinite(dists), d, np.inf)
+        if np.isinf(d).all():
+            with pytest.raises(PlanningError) as err:
+                planner.plan_cells(start, goal, tolerance=tolerance)
+            assert err.value.code == (PlanError.GOAL_OCCUPIED if blocked[goal] else PlanError.NO_VALID_PATH)
+            outcomes['none'] += 1
+            continue
+        best = np.unravel_index(np.argmin(d), d.shape)
+        plan = planner.plan_cells(start, goal, tolerance=tolerance)
+        assert tuple(plan.cells[-1]) == tuple(map(int, best)), (seed, start, goal, tolerance)
+        assert plan.cost == pytest.approx(dists[best], rel=1e-9, abs=1e-12)
+        outcomes['nearest'] += 1
+    if blocked.any() and len(free) > 1 and seed % 4 == 0:
+        assert outcomes['nearest'] + outcomes['none'] > 0
+
+
+def test_tolerance_by_hand(walled: GridPlanner) -> None:
+    # goal (2, 3) lies on the wall: 0.1 m away are (2, 2) (reachable from (1, 1)) and (2, 4) (behind
+    # the wall); the reachable one wins; with no tolerance, GOAL_OCCUPIED
+    with pytest.raises(PlanningError) as err:
+        walled.plan_cells((1, 1), (2, 3))
+    assert err.value.code is PlanError.GOAL_OCCUPIED
+    assert tuple(walled.plan_cells((1, 1), (2, 3), tolerance=0.1).cells[-1]) == (2, 2)
+    # a free goal behind the wall: the nearest reachable cell, (2, 2), is 0.3 m away
+    assert tuple(walled.plan_cells((1, 1), (2, 5), tolerance=0.31).cells[-1]) == (2, 2)
+    with pytest.raises(PlanningError) as err:
+        walled.plan_cells((1, 1), (2, 5), tolerance=0.25)
+    assert err.value.code is PlanError.NO_VALID_PATH
+    # world points: the goal (0.35, 0.25) is the wall cell's centre
+    assert tuple(walled.plan((0.15, 0.15), (0.35, 0.25), tolerance=0.11).cells[-1]) == (2, 2)
+    with pytest.raises(ValueError, match='tolerance'):
+        walled.plan_cells((1, 1), (2, 2), tolerance=-1.0)
+
+
+@pytest.mark.parametrize('seed', range(N_RANDOM_GRIDS))
 def test_random_grid_matches_dijkstra(seed: int) -> None:
     check_random_grid(seed)
 
@@ -396,7 +453,11 @@ def test_planning_error_carries_code() -> None:
     err = PlanningError(PlanError.GOAL_OCCUPIED, 'cell (1, 2) is blocked')
     assert isinstance(err, Exception) and err.code is PlanError.GOAL_OCCUPIED
     assert 'GOAL_OCCUPIED' in str(err) and '(1, 2)' in str(err)
-    assert [c.value for c in PlanError] == [0, 1, 2, 3, 4, 5]
+    # the numbers of nav2_msgs/action/ComputePathToPose (Jazzy), in its order
+    assert {c.name: c.value for c in PlanError} == {
+        'NONE': 0, 'UNKNOWN': 200, 'INVALID_PLANNER': 201, 'TF_ERROR': 202, 'START_OUTSIDE_MAP': 203,
+        'GOAL_OUTSIDE_MAP': 204, 'START_OCCUPIED': 205, 'GOAL_OCCUPIED': 206, 'TIMEOUT': 207, 'NO_VALID_PATH': 208}
+    assert str(err).count('GOAL_OCCUPIED') == 1
 
 
 @pytest.mark.parametrize(('kwargs', 'name'), [

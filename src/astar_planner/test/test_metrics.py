@@ -63,6 +63,51 @@ def test_path_length_and_metrics_of_a_plan():
     assert path_metrics(through, truth).collisions == len(through.cells)
 
 
+def test_a_hole_in_an_obstacle_is_reported_unsafe_where_eq20_is_not():
+    """A 1 m block in a room; the map lost the block's middle and one side (a hole in its
+    perimeter). The path planned on that map runs through the block: clearance 0, unsafe, while
+    eq. 20 rates it about as the safe detour on the true map (the block's inside is far from its
+    perimeter)."""
+    g = GridGeometry(width=60, height=40, resolution=0.1)
+    occ = np.zeros(g.shape, dtype=bool)
+    occ[:2] = occ[-2:] = True
+    occ[:, :2] = occ[:, -2:] = True
+    occ[10:30, 25:35] = True                          # the block, 2 m x 1 m
+    world = World('block', g, occ, np.ones_like(occ), pairs=np.array([[[0.55, 2.05], [5.45, 2.05]]]))
+    truth = TrueMapDistances(world)
+    holed = world.true_map()
+    holed[10:30, 25:30] = 0.0                         # the west half and its face: free on the map
+    holed[16:24, 30:35] = 0.0                         # and a gap through the east half
+    safe = evaluate_map(world.true_map(), world, truth=truth)
+    crossing = evaluate_map(holed, world, truth=truth)
+    assert crossing.found == safe.found == 1
+    assert crossing.collisions > 0 and crossing.unsafe_paths == 1 and crossing.min_clearance_m == 0.0
+    assert safe.unsafe_paths == 0 and safe.min_clearance_m >= 0.25
+    m = crossing.path_metrics[0]
+    assert m.unsafe and crossing.paths()[0] == m.as_dict() and crossing.as_dict()['unsafe_paths'] == 1
+    # eq. 20 alone raises no alarm: the crossing scores within 2 % of the safe detour's alpha
+    assert abs(crossing.sum_alpha / safe.sum_alpha - 1.0) < 0.02
+    # the flag is the clearance against the robot radius of the planner's config
+    assert not path_metrics(crossing.plans[0], truth, robot_radius=0.0).unsafe     # 0 m is not below 0 m
+    assert path_metrics(safe.plans[0], truth, robot_radius=10.0).unsafe
+
+
+@pytest.mark.parametrize('world_name', ['lab', 'hospital'])
+def test_bayes_and_dempster_shafer_plan_no_path_through_an_obstacle(world_name):
+    """The default settings (axis echoes, 4500 points), seed 1: all 30 paths, none touches a true
+    obstacle or passes closer to one than the robot's radius (README, "Safe paths"). With the
+    full 30 degree model cone of before, Bayes crossed true obstacles on the lab."""
+    from astar_planner.table1 import run
+    from sonar_sim.simulate import Noise
+    world = load_world(world_name)
+    rules = ('bayes', 'dempster_shafer')
+    out = run([world], rules, [1], points=4500, noise=Noise(), echo_model='axis', model=None, dombi_lambda=4.0,
+              config=PlannerConfig(), progress=False)
+    for rule in rules:
+        ev = out[world_name][rule][0].evaluation
+        assert (ev.found, ev.collisions, ev.unsafe_paths) == (30, 0, 0), (rule, ev.as_dict())
+
+
 def test_evaluate_map_on_the_true_map_finds_every_pair():
     world = load_world('lab')
     ev = evaluate_map(world.true_map(), world)
@@ -82,15 +127,17 @@ def test_table1_command_end_to_end(tmp_path, capsys):
     for world in doc['worlds'].values():
         assert set(world) == {'fuzzy_max', 'fuzzy_dombi', 'bayes', 'dempster_shafer'}
         for cell in world.values():
-            for field in ('fitness', 'sum_length_m', 'sum_alpha', 'found', 'collisions'):
+            for field in ('fitness', 'sum_length_m', 'sum_alpha', 'found', 'collisions', 'unsafe_paths'):
                 assert isinstance(cell[field], float | int) and math.isfinite(cell[field])
                 lo, hi = cell[field + '_ci95']
                 assert lo <= cell[field] <= hi
             assert len(cell['per_seed']['fitness']) == 2
+            assert cell['min_clearance_m'] is None or cell['min_clearance_m'] >= 0.0
     assert doc['seeds'] == [1, 2]
     md = (out / 'table1.md').read_text()
     assert md.count('\n| lab |') == 4 and md.count('\n| hospital |') == 4
     assert '0.8753' in md                             # the paper's numbers stand beside ours
+    assert '| unsafe paths | min clearance m |' in md
     assert 'table1.md' in capsys.readouterr().out
 
 

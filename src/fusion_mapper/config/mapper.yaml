@@ -24,6 +24,7 @@
     occupancy_profile: cusp
     visibility_range: 0.0         # 0: no far-range attenuation
     clear_on_max_reading: true    # +inf (no echo) clears the cone; off for the simulator's axis echoes
+    fov_scale: 1.0                # the model's cone / the sensor's field of view; 0.3 for the axis echoes
     neighbour_safe: true
     pose_timeout: 2.0             # s a reading waits for a pose at or after its stamp
     max_kept_readings: 2000000    # readings kept to re-fuse on a rule change

@@ -43,7 +43,7 @@ from .grids import DEFAULT_DOMBI_LAMBDA
 from .live import EXTENTS, LiveMapper
 from .readings import Readings
 from .rules import RULES
-from .sensor_model import SonarModel
+from .sensor_model import AXIS_FOV_SCALE, SonarModel
 from .sensor_ring import Mount, load_ring
 from .tf_tree import DynamicPoses, StaticTree
 
@@ -352,13 +352,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--max-cells', type=int, default=DEFAULT_MAX_CELLS, help='largest map an auto extent grows to')
     parser.add_argument('--clear-on-max', choices=('on', 'off'), default='on',
                         help="clear the cone on no-echo readings (off for the simulator's axis echoes)")
+    parser.add_argument('--fov-scale', type=_positive('--fov-scale'), default=1.0,
+                        help="the model's cone as a fraction of the sensor's field of view (1 for a real "
+                             f"sonar, {AXIS_FOV_SCALE} for the simulator's axis echoes)")
     args = parser.parse_args(argv)
     pose_source = args.pose_source or ('fixed' if args.fixed_pose else 'topic')
     if pose_source == 'fixed' and args.fixed_pose is None:
         parser.exit(2, 'bag_to_map: --pose-source fixed needs --fixed-pose X,Y,YAW\n')
     if args.max_cells <= 0:
         parser.exit(2, f'bag_to_map: --max-cells must be positive, got {args.max_cells}\n')
-    model = SonarModel(clear_on_max_reading=args.clear_on_max == 'on')
+    try:
+        model = SonarModel(clear_on_max_reading=args.clear_on_max == 'on', fov_scale=args.fov_scale)
+    except ValueError as exc:
+        parser.exit(2, f'bag_to_map: --fov-scale: {exc}\n')
     t0 = time.perf_counter()
     try:
         geometry = _extent_geometry(args.extent, args.resolution) if args.extent else None

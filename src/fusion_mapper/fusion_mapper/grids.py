@@ -376,7 +376,7 @@ class FusionGrid:
             ax, ay, col0, row0 = lattice(g)
             _fuse_kernel(self._state, self.count, self._RULE_ID, float(self.lam), sel.x, sel.y,
                          np.ascontiguousarray(yaw), np.ascontiguousarray(r), np.ascontiguousarray(echo[use]),
-                         np.ascontiguousarray(sel.fov / 2.0), np.ascontiguousarray(scan),
+                         np.ascontiguousarray(sel.fov / 2.0 * m.fov_scale), np.ascontiguousarray(scan),
                          ax, ay, float(g.resolution), col0, row0,
                          float(m.k_e), float(m.k_o), float(m.delta_r), m.profile_id, m.rho_v,
                          bool(self.neighbour_safe), self._scan_base, self._mark_scan, self._mark_owner,

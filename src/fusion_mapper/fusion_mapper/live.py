@@ -340,7 +340,7 @@ class LiveMapper:
             return changes
         res = self.geometry.resolution
         xmin, xmax, ymin, ymax = cone_bounds(readings.x[use], readings.y[use], readings.yaw[use],
-                                             readings.fov[use] / 2.0, reach[use])
+                                             readings.fov[use] / 2.0 * self.model.fov_scale, reach[use])
         # one cell of margin: the kernel's own bounds may differ from these in the last bit
         xmin, xmax, ymin, ymax = xmin - res, xmax + res, ymin - res, ymax + res
         g = self.geometry

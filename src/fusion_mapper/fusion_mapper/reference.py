@@ -85,7 +85,8 @@ def reference_fuse(rule: str, geometry: GridGeometry, readings: Readings, model:
             echo = bool(kinds[j] == Kind.ECHO)
             r = float(readings.range[j]) if echo else float(readings.max_range[j])
             beams[j] = beam_cells(geometry, model, float(readings.x[j]), float(readings.y[j]),
-                                  float(readings.yaw[j]), r, echo, float(readings.fov[j]) / 2.0)
+                                  float(readings.yaw[j]), r, echo,
+                                  float(readings.fov[j]) / 2.0 * model.fov_scale)
         marked: dict[tuple[int, int], set[int]] = {}
         if neighbour_safe and len(members) > 1:
             for j, cells in beams.items():

@@ -11,7 +11,9 @@ cone of full angle w:
             g(d) = ((dr - d)/dr)^2  ('cusp', the default)  or  1 - (d/dr)^2  ('parabolic')
     a(rho) = (1 + tanh(2 (rho_v - rho))) / 2  far-range attenuation when visibility_range = rho_v
              is set, else 1.
-With k_E, k_O <= 1 every cell has m_O + m_E <= max(k_E, k_O) <= 1 (eq. 2). A reading with no echo
+The cone the model spreads a reading over is ``fov_scale`` times the sensor's field of view w
+(``SonarModel.fov_scale``, 1 for a real sonar). With k_E, k_O <= 1 every cell has
+m_O + m_E <= max(k_E, k_O) <= 1 (eq. 2). A reading with no echo
 (+inf, or >= max_range) gives emptiness up to max_range and no occupancy when
 clear_on_max_reading is on (as range_sensor_layer's option), and nothing otherwise.
 """
@@ -26,6 +28,7 @@ from numba import njit
 from sonar_sim.ring import POLAROID_FOV
 
 PROFILES = ('cusp', 'parabolic')
+AXIS_FOV_SCALE = 0.3       # the model's cone for axis echoes (SonarModel.for_echo_model)
 
 
 @dataclass(frozen=True)
@@ -38,6 +41,7 @@ class SonarModel:
     occupancy_profile: str = 'cusp'
     visibility_range: float | None = None
     clear_on_max_reading: bool = True
+    fov_scale: float = 1.0          # the model's cone: this fraction of the sensor's field of view
 
     def __post_init__(self) -> None:
         for name in ('k_e', 'k_o'):
@@ -49,6 +53,8 @@ class SonarModel:
         if self.occupancy_profile not in PROFILES:
             raise ValueError(f'occupancy_profile must be one of {", ".join(PROFILES)}, '
                              f'got "{self.occupancy_profile}"')
+        if not (np.isfinite(self.fov_scale) and 0.0 < self.fov_scale <= 1.0):
+            raise ValueError(f'fov_scale must be in (0, 1], got {self.fov_scale}')
         if self.visibility_range is not None and not (np.isfinite(self.visibility_range)
                                                       and self.visibility_range > 0):
             raise ValueError(f'visibility_range must be > 0 metres or None, got {self.visibility_range}')
@@ -57,12 +63,17 @@ class SonarModel:
     def for_echo_model(cls, echo_model: str) -> SonarModel:
         """The defaults for simulated data of an echo model.
 
-        With the paper's ``axis`` echoes a no-echo reading only says that the beam's axis is
-        clear, so clearing its whole cone erases the walls beside it: the sweep scores
-        clear_on_max_reading off higher there (README). A real sonar's silence, and the ``cone``
-        model's, covers the whole cone, so it stays on for them.
+        The paper's ``axis`` echoes are traced along the beam's axis (plus the bearing noise):
+        a reading says what lies on the axis, nothing of the rest of the cone. Spread over the
+        whole 30 degree cone, the free space of beams that pass beside a small obstacle erases
+        it, and planned paths cross it (README, "Safe paths"); the model's cone is therefore cut
+        to 0.3 of the field of view (9 degrees, +-2.25 sigma of the 2 degree bearing noise), and
+        a no-echo reading clears nothing (it too speaks only of the axis). A real sonar's echo,
+        and the ``cone`` model's, may come from anywhere in the cone: full cone, clearing on.
         """
-        return cls(clear_on_max_reading=echo_model != 'axis')
+        if echo_model == 'axis':
+            return cls(clear_on_max_reading=False, fov_scale=AXIS_FOV_SCALE)
+        return cls()
 
     @property
     def profile_id(self) -> int:
@@ -118,7 +129,8 @@ def _evidence_many(rho, t, r, echo, half_fov, k_e, k_o, dr, profile, rho_v):
 
 def evidence(model: SonarModel, rho: np.ndarray, t: np.ndarray, r: np.ndarray | float,
              fov: np.ndarray | float = POLAROID_FOV, max_range: float = 10.0) -> tuple[np.ndarray, np.ndarray]:
-    """(m_O, m_E) for cells at distance ``rho`` and off-axis angle ``t`` of readings ``r``.
+    """(m_O, m_E) for cells at distance ``rho`` and off-axis angle ``t`` of readings ``r``
+    from sensors of field of view ``fov`` (the model's cone is ``model.fov_scale`` of it).
 
     ``r`` = +inf (or >= max_range) is a no-echo reading: emptiness up to max_range when
     ``model.clear_on_max_reading``, else nothing. Arrays broadcast together.
@@ -127,6 +139,6 @@ def evidence(model: SonarModel, rho: np.ndarray, t: np.ndarray, r: np.ndarray | 
     shape = rho.shape
     echo = np.isfinite(r) & (r < max_range)
     r_eff = np.where(echo, r, max_range if model.clear_on_max_reading else 0.0)
-    m_o, m_e = _evidence_many(rho.ravel(), t.ravel(), r_eff.ravel(), echo.ravel(), fov.ravel() / 2.0,
+    m_o, m_e = _evidence_many(rho.ravel(), t.ravel(), r_eff.ravel(), echo.ravel(), fov.ravel() / 2.0 * model.fov_scale,
                               model.k_e, model.k_o, model.delta_r, model.profile_id, model.rho_v)
     return m_o.reshape(shape), m_e.reshape(shape)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -37,11 +38,13 @@ def small_readings() -> Readings:
 
 @pytest.mark.parametrize('rule', RULES)
 @pytest.mark.parametrize('neighbour_safe', [False, True])
-def test_grid_equals_pairwise_reference(rule, neighbour_safe, small_readings):
+@pytest.mark.parametrize('fov_scale', [1.0, 0.3])
+def test_grid_equals_pairwise_reference(rule, neighbour_safe, fov_scale, small_readings):
     world = small_world()
-    grid = make_grid(rule, world.geometry, MODEL, dombi_lambda=1.5, neighbour_safe=neighbour_safe)
+    model = replace(MODEL, fov_scale=fov_scale)
+    grid = make_grid(rule, world.geometry, model, dombi_lambda=1.5, neighbour_safe=neighbour_safe)
     grid.fuse(small_readings)
-    ref_map, ref_count = reference_fuse(rule, world.geometry, small_readings, MODEL, 1.5, neighbour_safe)
+    ref_map, ref_count = reference_fuse(rule, world.geometry, small_readings, model, 1.5, neighbour_safe)
     assert np.array_equal(grid.count, ref_count)
     assert np.allclose(grid.map(), ref_map, atol=1e-9, rtol=0)
 

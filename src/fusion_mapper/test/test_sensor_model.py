@@ -29,6 +29,20 @@ def test_evidence_by_hand():
     assert evidence(m, 1.0, math.radians(16.0), 2.0, FOV) == (0.0, 0.0)
 
 
+def test_the_model_cone_is_fov_scale_of_the_field_of_view():
+    m = SonarModel(k_e=0.6, k_o=0.9, delta_r=0.2, fov_scale=0.5)
+    # model cone 15 deg: t = 3.75 deg = w'/4 -> h = 0.75 (as 7.5 deg in the full 30 deg cone)
+    assert evidence(m, 1.0, math.radians(3.75), 2.0, FOV)[1] == pytest.approx(0.45)
+    assert evidence(m, 2.0, math.radians(3.75), 2.0, FOV)[0] == pytest.approx(0.9 * 0.75)
+    # 8 deg is inside the sensor's cone but outside the model's: nothing
+    assert evidence(m, 1.0, math.radians(8.0), 2.0, FOV) == (0.0, 0.0)
+    assert evidence(SonarModel(k_e=0.6), 1.0, math.radians(8.0), 2.0, FOV)[1] > 0.0
+    # the axis echoes' defaults: cone cut, no clearing on silence; the cone echoes keep both
+    axis, cone = SonarModel.for_echo_model('axis'), SonarModel.for_echo_model('cone')
+    assert (axis.fov_scale, axis.clear_on_max_reading) == (0.3, False)
+    assert (cone.fov_scale, cone.clear_on_max_reading) == (1.0, True)
+
+
 def test_profiles_attenuation_and_no_echo():
     par = SonarModel(k_e=0.6, k_o=0.9, delta_r=0.2, occupancy_profile='parabolic')
     # parabolic: m_O = 0.9 * (1 - (0.1/0.2)^2) = 0.675 at |rho - r| = 0.1
@@ -63,6 +77,7 @@ def test_measures_never_exceed_one_and_match_the_reference():
 def test_bad_parameters_name_the_parameter():
     for kwargs, name in (({'k_e': 1.2}, 'k_e'), ({'k_o': -0.1}, 'k_o'), ({'delta_r': 0.0}, 'delta_r'),
                          ({'occupancy_profile': 'box'}, 'occupancy_profile'),
-                         ({'visibility_range': -1.0}, 'visibility_range')):
+                         ({'visibility_range': -1.0}, 'visibility_range'), ({'fov_scale': 0.0}, 'fov_scale'),
+                         ({'fov_scale': 1.5}, 'fov_scale'), ({'fov_scale': math.nan}, 'fov_scale')):
         with pytest.raises(ValueError, match=name):
             SonarModel(**kwargs)

@@ -1,11 +1,15 @@
 """``astar_planner_node``: A* paths on the latest ``map``, and the paper's metrics on request.
 
 Subscribes ``map`` and ``ground_truth_map`` (transient_local: starting late is fine). Service
-``plan_path`` (nav_msgs/srv/GetPlan; an empty plan on failure) publishes the path on ``plan``
-(nav_msgs/Path) and its metrics on ``plan_metrics`` (diagnostic_msgs/DiagnosticArray: length_m,
-safety_alpha, min_clearance_m, planning_time_ms, expansions; ERROR with the error code on
-failure). Service ``evaluate`` (std_srvs/Trigger) plans the world's 30 start/goal pairs on the
-current map and answers JSON: fitness, sum_length_m, sum_alpha, found, collisions (and more).
+``plan_path`` (nav_msgs/srv/GetPlan; an empty plan on failure; ``tolerance`` as navfn's: a
+blocked or unreachable goal is replaced by the nearest reachable free cell within it) publishes
+the path on ``plan`` (nav_msgs/Path) and its metrics on ``plan_metrics``
+(diagnostic_msgs/DiagnosticArray: length_m, safety_alpha, min_clearance_m (the true clearance),
+unsafe (clearance below robot_radius: WARN), planning_time_ms, expansions; ERROR on failure;
+error_code is always the number of Nav2's ComputePathToPose, error_name its name). Service
+``evaluate`` (std_srvs/Trigger) plans the world's 30 start/goal pairs on the current map and
+answers JSON: fitness, sum_length_m, sum_alpha, found, collisions, unsafe_paths,
+min_clearance_m, paths (per pair) and more.
 """
 from __future__ import annotations
 
@@ -118,31 +122,38 @@ class AstarPlannerNode(Node):
         goal = (request.goal.pose.position.x, request.goal.pose.position.y)
         status = DiagnosticStatus(name=f'{self.get_fully_qualified_name()}: plan', hardware_id='astar_planner')
         frames = {request.start.header.frame_id, request.goal.header.frame_id} - {''}
-        if planner is None:
-            status.level, status.message = DiagnosticStatus.ERROR, 'NO_MAP: no map received yet'
-            status.values = [KeyValue(key='error_code', value='NO_MAP')]
-        elif frames - {frame}:
-            status.level = DiagnosticStatus.ERROR
-            status.message = (f'INVALID_FRAME: start/goal are in frame {", ".join(sorted(frames))}, the map is in '
-                              f'{frame} (no TF here to transform them)')
-            status.values = [KeyValue(key='error_code', value='INVALID_FRAME')]
-        elif not all(map(np.isfinite, (*start, *goal))):
-            status.level, status.message = DiagnosticStatus.ERROR, 'INVALID_POSE: start or goal is not finite'
-            status.values = [KeyValue(key='error_code', value='INVALID_POSE')]
+        try:
+            if planner is None:
+                raise PlanningError(PlanError.UNKNOWN, 'no map received yet')
+            if frames - {frame}:
+                raise PlanningError(PlanError.TF_ERROR, f'start/goal are in frame {", ".join(sorted(frames))}, the '
+                                                        f'map is in {frame} (no TF here to transform them)')
+            if not all(map(np.isfinite, start)):
+                raise PlanningError(PlanError.START_OUTSIDE_MAP, f'start {start} is not a finite point')
+            if not all(map(np.isfinite, goal)):
+                raise PlanningError(PlanError.GOAL_OUTSIDE_MAP, f'goal {goal} is not a finite point')
+            tolerance = float(request.tolerance) if np.isfinite(request.tolerance) and request.tolerance > 0 else 0.0
+            plan = planner.plan(start, goal, tolerance)
+        except PlanningError as exc:
+            status.level, status.message = DiagnosticStatus.ERROR, str(exc)   # 'NAME: what'
+            status.values = [KeyValue(key='error_code', value=str(int(exc.code))),
+                             KeyValue(key='error_name', value=exc.code.name)]
         else:
-            try:
-                plan = planner.plan(start, goal)
-            except PlanningError as exc:
-                status.level, status.message = DiagnosticStatus.ERROR, str(exc)   # 'CODE: what'
-                status.values = [KeyValue(key='error_code', value=PlanError(exc.code).name)]
-            else:
-                response.plan.poses = self._poses(plan.points, frame, response.plan.header.stamp)
-                metrics = path_metrics(plan, self.truth)
-                status.level, status.message = DiagnosticStatus.OK, f'path of {metrics.length_m:.2f} m'
-                status.values = [KeyValue(key=k, value=f'{v:.6g}') for k, v in (
-                    ('length_m', metrics.length_m), ('safety_alpha', metrics.alpha),
-                    ('min_clearance_m', metrics.min_clearance_m), ('planning_time_ms', plan.time_s * 1e3),
-                    ('expansions', plan.expansions), ('cost', plan.cost), ('collisions', metrics.collisions))]
+            response.plan.poses = self._poses(plan.points, frame, response.plan.header.stamp)
+            metrics = path_metrics(plan, self.truth, robot_radius=self.config.robot_radius)
+            status.level, status.message = DiagnosticStatus.OK, f'path of {metrics.length_m:.2f} m'
+            status.values = [KeyValue(key=k, value=f'{v:.6g}') for k, v in (
+                ('length_m', metrics.length_m), ('safety_alpha', metrics.alpha),
+                ('min_clearance_m', metrics.min_clearance_m), ('planning_time_ms', plan.time_s * 1e3),
+                ('expansions', plan.expansions), ('cost', plan.cost), ('collisions', metrics.collisions))]
+            status.values += [KeyValue(key='unsafe', value=str(metrics.unsafe).lower()),
+                              KeyValue(key='robot_radius_m', value=f'{self.config.robot_radius:.6g}'),
+                              KeyValue(key='error_code', value=str(int(PlanError.NONE))),
+                              KeyValue(key='error_name', value=PlanError.NONE.name)]
+            if metrics.unsafe:
+                status.level = DiagnosticStatus.WARN
+                status.message += (f', unsafe: {metrics.min_clearance_m:.2f} m from a true obstacle (robot radius '
+                                   f'{self.config.robot_radius} m)')
         self.plan_pub.publish(response.plan)
         diag = DiagnosticArray(status=[status])
         diag.header.stamp = response.plan.header.stamp
@@ -183,7 +194,7 @@ class AstarPlannerNode(Node):
         unknown = np.isnan(prob)
         ev = evaluate_map(np.where(unknown, self.unknown_value, prob), self.world, config=self.config, truth=self.truth,
                           unknown=unknown)
-        doc = ev.as_dict() | {'errors': ev.errors, 'world': self.world.name}
+        doc = ev.as_dict() | {'errors': ev.errors, 'world': self.world.name, 'paths': ev.paths()}
         response.success, response.message = True, json.dumps(doc)
         return response
 

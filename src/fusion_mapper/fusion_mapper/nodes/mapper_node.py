@@ -111,6 +111,9 @@ class FusionMapperNode(Node):
         rho_v = declare(self, 'visibility_range', 0.0, 'far-range attenuation rho_v (m); 0 = off', lo=0.0,
                         hi=1000.0, **ro)
         clear = declare(self, 'clear_on_max_reading', True, 'a no-echo reading clears its cone', **ro)
+        fov_scale = declare(self, 'fov_scale', defaults.fov_scale,
+                            'the model spreads a reading over this fraction of the sensor\'s field of view (1 for '
+                            'a real sonar; 0.3 for the simulator\'s axis echoes)', lo=0.01, hi=1.0, **ro)
         safe = declare(self, 'neighbour_safe', True,
                        'free space of one sonar never erases an obstacle a sonar of the same scan sees', **ro)
         reliable = declare(self, 'sensor_qos', 'best_effort', 'best_effort (matches any driver) | reliable',
@@ -134,7 +137,7 @@ class FusionMapperNode(Node):
         geometry = GridGeometry(width=width, height=height, resolution=resolution, origin_x=origin_x,
                                 origin_y=origin_y)
         model = SonarModel(k_e=k_e, k_o=k_o, delta_r=delta_r, occupancy_profile=profile,
-                           visibility_range=rho_v or None, clear_on_max_reading=clear)
+                           visibility_range=rho_v or None, clear_on_max_reading=clear, fov_scale=fov_scale)
         self.live = LiveMapper(geometry, self.ring, rule=rule, model=model, dombi_lambda=lam, neighbour_safe=safe,
                                pose_timeout_ns=int(timeout * 1e9), extent=extent, max_cells=max_cells,
                                fixed_pose=tuple(fixed_pose) if self.pose_source == 'fixed' else None,
