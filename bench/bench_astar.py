@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Benchmark astar_planner.GridPlanner against pyastar2d (a C++ A*) on random grids.
 
-Run: ``/tmp/v/bin/python bench/bench_astar.py`` (from the repo root or anywhere). Prints a table.
+Run: ``python bench/bench_astar.py`` after ``source scripts/ros_env.sh`` and ``pip install pyastar2d``
+(from the repo root or anywhere). Prints a table.
 
 Both planners get the same grid and queries: our inflated blocked mask is passed to pyastar2d as
 ``np.inf`` weights and its other weights are our step multipliers ``1 + w * p`` (>= 1, as it needs).
@@ -10,8 +11,11 @@ corners, so both returned paths are re-scored under OUR cost model and corner ru
 checked with scipy's Dijkstra on an independently built graph.
 
 Query times exclude map preprocessing (our GridPlanner construction, pyastar2d's weight array),
-which is reported separately. ``pyastar2d`` is the public ``astar_path`` call (it copies and
-checks the weights on every call); ``pya2d core`` calls its C++ routine on pre-flattened weights.
+which is reported separately (median of ``--repeats`` constructions). What a live planner pays for
+each new map is preparation plus one query: the "new map" columns time exactly that, a fresh
+planner (or weight array) and its first query, median per query summed over the queries.
+``pyastar2d`` is the public ``astar_path`` call (it copies and checks the weights on every call);
+``pya2d core`` calls its C++ routine on pre-flattened weights.
 """
 from __future__ import annotations
 
@@ -26,12 +30,13 @@ from pathlib import Path
 
 import numpy as np
 import pyastar2d
+from numba import get_num_threads
 from pyastar2d.astar_wrapper import Heuristic
 from scipy import ndimage, sparse
 from scipy.sparse import csgraph
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'src' / 'astar_planner'))
-from astar_planner.astar import GridPlanner, PlannerConfig  # noqa: E402
+from astar_planner.astar import GridPlanner, Plan, PlannerConfig  # noqa: E402
 from astar_planner.errors import PlanningError  # noqa: E402
 
 SQRT2 = math.sqrt(2.0)
@@ -162,18 +167,17 @@ def warm_up() -> None:
 def bench_size(rows: int, cols: int, repeats: int, dijkstra: bool) -> dict:
     """Benchmark one map size; returns the summary row and prints per-query lines."""
     prob = make_map(rows, cols, seed=rows * 7 + cols)
-    t0 = time.perf_counter()
-    planner = GridPlanner(prob, RESOLUTION, config=CONFIG)
-    prep_ours = time.perf_counter() - t0
+    prep_ours, planner = time_call(partial(GridPlanner, prob, RESOLUTION, config=CONFIG), repeats)
     blocked = planner.blocked
     multiplier = 1.0 + CONFIG.cost_weight * effective_p(prob)
-    t0 = time.perf_counter()
-    weights = np.where(blocked, np.inf, multiplier).astype(np.float32)
+
+    def their_weights() -> np.ndarray:
+        return np.where(blocked, np.inf, multiplier).astype(np.float32)
+    prep_theirs, weights = time_call(their_weights, repeats)
     flat = weights.ravel()
-    prep_theirs = time.perf_counter() - t0
     queries = make_queries(blocked)
     row = dict(size=f'{rows}x{cols}', prep_ours=prep_ours, prep_theirs=prep_theirs, ours=0.0, theirs=0.0,
-               core=0.0, cost_ours=0.0, cost_theirs=0.0, cuts=0, expansions=0)
+               core=0.0, cost_ours=0.0, cost_theirs=0.0, cuts=0, expansions=0, new_ours=0.0, new_theirs=0.0)
     plans = []
     for start, goal in queries:
         s_idx, g_idx = start[0] * cols + start[1], goal[0] * cols + goal[1]
@@ -189,6 +193,19 @@ def bench_size(rows: int, cols: int, repeats: int, dijkstra: bool) -> dict:
         print(f'  {rows}x{cols} {start}->{goal}: ours {t_ours * 1e3:8.2f} ms ({plan.expansions} exp), '
               f'pyastar2d {t_theirs * 1e3:8.2f} ms, core {t_core * 1e3:8.2f} ms; cost ours {plan.cost:.4f} '
               f'theirs {c_theirs:.4f} ({cuts_theirs} corner cuts)', flush=True)
+        t_new_ours, _ = time_call(lambda start=start, goal=goal: GridPlanner(
+            prob, RESOLUTION, config=CONFIG).plan_cells(start, goal), repeats)
+        t_new_theirs, _ = time_call(lambda start=start, goal=goal: pyastar2d.astar_path(
+            their_weights(), start, goal, allow_diagonal=True), repeats)
+        previous = [GridPlanner(prob, RESOLUTION, config=CONFIG)]
+
+        def reused(start=start, goal=goal, previous=previous) -> Plan:
+            previous[0] = GridPlanner(prob, RESOLUTION, config=CONFIG, reuse=previous[0])
+            return previous[0].plan_cells(start, goal)
+        t_reused, _ = time_call(reused, repeats)
+        row['reused'] = row.get('reused', 0.0) + t_reused
+        row['new_ours'] += t_new_ours
+        row['new_theirs'] += t_new_theirs
         row['ours'] += t_ours
         row['theirs'] += t_theirs
         row['core'] += t_core
@@ -214,17 +231,22 @@ def verify(blocked: np.ndarray, multiplier: np.ndarray, queries: list, plans: li
 def print_table(rows: list[dict]) -> None:
     """Print the summary table."""
     head = (f'{"size":>9} {"q":>2} {"prep ours":>10} {"prep pya":>9} {"ours s":>8} {"pyastar2d s":>11} '
-            f'{"ratio":>6} {"core s":>8} {"ratio":>6} {"cost ours":>10} {"cost pya":>10} {"cuts":>5} '
-            f'{"expansions":>10}  dijkstra')
-    print('\nQuery times are medians summed over the queries, EXCLUDING preprocessing (shown in prep '
-          'columns).\nratio = ours / pyastar2d (astar_path), then ours / pyastar2d core; costs under our '
-          'model; cuts = corner cuts in pyastar2d paths.')
+            f'{"ratio":>6} {"core s":>8} {"ratio":>6} {"new map ours":>12} {"reused":>7} {"new map pya":>11} '
+            f'{"ratio":>6} {"ratio":>6} '
+            f'{"cost ours":>10} {"cost pya":>10} {"cuts":>5} {"expansions":>10}  dijkstra')
+    print(f'\nQuery times are medians summed over the queries, EXCLUDING preprocessing (shown in prep '
+          'columns).\nratio = ours / pyastar2d (astar_path), then ours / pyastar2d core; "new map" = a fresh '
+          'map prepared plus its first query, summed over the queries ("reused": the planner takes the older '
+          'map\'s buffers, as the node does), and both ratios;\ncosts under our '
+          f'model; cuts = corner cuts in pyastar2d paths. numba threads: {get_num_threads()}.')
     print(head)
     print('-' * len(head))
     for r in rows:
         print(f'{r["size"]:>9} {r["queries"]:>2} {r["prep_ours"]:>10.3f} {r["prep_theirs"]:>9.3f} '
               f'{r["ours"]:>8.3f} {r["theirs"]:>11.3f} {r["ours"] / r["theirs"]:>6.2f} {r["core"]:>8.3f} '
-              f'{r["ours"] / r["core"]:>6.2f} {r["cost_ours"]:>10.3f} {r["cost_theirs"]:>10.3f} '
+              f'{r["ours"] / r["core"]:>6.2f} {r["new_ours"]:>12.3f} {r["reused"]:>7.3f} {r["new_theirs"]:>11.3f} '
+              f'{r["new_ours"] / r["new_theirs"]:>6.2f} {r["reused"] / r["new_theirs"]:>6.2f} '
+              f'{r["cost_ours"]:>10.3f} {r["cost_theirs"]:>10.3f} '
               f'{r["cuts"]:>5} {r["expansions"]:>10}  {r["dijkstra"]}')
 
 

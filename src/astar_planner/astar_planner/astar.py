@@ -18,16 +18,18 @@ Corner rule
 A diagonal step is forbidden if EITHER of the two side cells it passes between is blocked. This is
 stricter than the common "both sides blocked" rule and keeps the robot from clipping obstacle corners.
 A consequence is that diagonal steps never connect cells that are not already 4-connected, so
-reachability is decided up front from 4-connected components of the free cells.
+the 4-connected components of the free cells decide reachability (used by the goal tolerance).
 
 Search
 ------
-Admissible, consistent octile heuristic scaled by ``resolution`` times the smallest step multiplier
-on the map (>= 1). The numba kernel (``cache=True``, one stable signature) works on flat indices with
-per-cell fields interleaved for cache locality, a precomputed move bit mask per cell (bounds, blocked
-neighbours and the corner rule folded in), an indexed binary min-heap of (f, cell) with decrease-key
-and a closed set, query-stamped buffers that are never cleared or reallocated between queries, and
-an early exit when the goal is popped. Costs are float64 throughout.
+Admissible, consistent octile heuristic scaled by the smallest straight-step cost on the map.
+Preparing a map is one compiled pass per row, in parallel (the blocked mask with a separable
+inflation, and each cell's step cost); the search buffers are calloc'd and cost nothing until a
+search touches them, so a new map is ready in milliseconds. The numba kernel (``cache=True``,
+one stable signature) works on flat indices with the per-cell search fields interleaved, tests
+the moves against the blocked mask as it expands a cell, keeps an indexed 4-ary min-heap of
+(f, cell) with decrease-key and a closed set, reuses query-stamped buffers that are never
+cleared between queries, and stops when the goal is popped. Costs are float64 throughout.
 """
 from __future__ import annotations
 
@@ -36,7 +38,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 from scipy import ndimage
 
 from astar_planner.errors import PlanError, PlanningError
@@ -49,9 +51,11 @@ _IS_DIAG = (True, False, True, False, False, True, False, True)
 # Search status codes returned by the kernel.
 _FOUND = 0
 _EXHAUSTED = 1
-# Interleaved per-cell fields: cell_f[_NF * v + field] (float64), cell_i[_NI * v + field] (int32).
-_NF, _G, _STEP = 2, 0, 1
-_NI, _STAMP, _POS, _PARENT, _MOVES = 4, 0, 1, 2, 3
+# Every per-cell field of the search in one 32-byte record per cell (one cache line serves a
+# cell): float64 [g, step] at cell_f[4 v + field] and int32 [stamp, slot, parent, moves] at
+# cell_i[8 v + field] of the same buffer.
+_NF, _G, _STEP = 4, 0, 1
+_NI, _STAMP, _POS, _PARENT, _MOVES = 8, 4, 5, 6, 7
 # Stamps are 2*query (open) and 2*query+1 (closed); restart the counter well before int32 overflow.
 _MAX_QUERY = 2**30 - 2
 # Shrink the heuristic by a hair so floating-point rounding can never make it inadmissible.
@@ -105,50 +109,122 @@ class Plan:
     time_s: float  # wall time of the query, excluding map preprocessing
 
 
-def inflate(lethal_mask: np.ndarray, radius_m: float, resolution: float) -> np.ndarray:
-    """Return a bool mask of the cells whose centre is within ``radius_m`` (inclusive) of a lethal centre."""
-    lethal = np.asarray(lethal_mask, dtype=bool)
-    if radius_m < 0.0 or resolution <= 0.0:
-        raise ValueError(f'need radius_m >= 0 and resolution > 0, got {radius_m!r}, {resolution!r}')
-    if not lethal.any():
-        return np.zeros(lethal.shape, dtype=bool)
-    radius_cells = radius_m / resolution
-    if radius_cells < 1.0:
-        return lethal.copy()
-    dist_cells = ndimage.distance_transform_edt(~lethal)
-    # Distances are sqrt of integers; the tolerance keeps e.g. 2 cells <= 0.2 m / 0.1 m exact.
-    return dist_cells <= radius_cells * (1.0 + 1e-9) + 1e-9
-
-
-def _move_mask(free: np.ndarray) -> np.ndarray:
-    """Bit k of cell (r, c) is set when step k from (r, c) stays in the map, enters a free cell and
-    (for diagonals) passes between two free side cells; blocked cells get no moves."""
-    rows, cols = free.shape
-    padded = np.pad(free, 1, constant_values=False)
-
-    def shifted(d_row: int, d_col: int) -> np.ndarray:
-        return padded[1 + d_row:1 + d_row + rows, 1 + d_col:1 + d_col + cols]
-
-    mask = np.zeros((rows, cols), dtype=np.uint8)
-    for k, (d_row, d_col) in enumerate(zip(_D_ROW, _D_COL, strict=True)):
-        ok = free & shifted(d_row, d_col)
-        if _IS_DIAG[k]:
-            ok &= shifted(d_row, 0) & shifted(0, d_col)
-        mask |= ok.astype(np.uint8) << np.uint8(k)
-    return mask
-
-
 @njit(cache=True, inline='always')
 def _ix(i):
     """Index as uint64: numba then skips negative-index wraparound (every index here is >= 0)."""
     return np.uint64(i)
 
 
+def _inflation_offsets(radius_m: float, resolution: float) -> np.ndarray:
+    """Half-widths w[dy] (cells) of the inflation disc: (dy, dx) is within ``radius_m`` of a cell's
+    centre when |dx| <= w[|dy|] (inclusive; the tolerance keeps e.g. 2 cells <= 0.2 m / 0.1 m exact)."""
+    if radius_m < 0.0 or resolution <= 0.0:
+        raise ValueError(f'need radius_m >= 0 and resolution > 0, got {radius_m!r}, {resolution!r}')
+    reach = radius_m / resolution * (1.0 + 1e-9) + 1e-9
+    if radius_m / resolution < 1.0:
+        return np.zeros(1, dtype=np.int32)          # below one cell: the lethal cells alone
+    dy = np.arange(int(math.floor(reach)) + 1)
+    return np.floor(np.sqrt(np.maximum(reach * reach - dy * dy, 0.0))).astype(np.int32)
+
+
+@njit(cache=True, parallel=True)
+def _prepare(prob, lethal_threshold, block_unknown, unknown_p, cost_weight, resolution, widths, blocked, cell_f,
+             cell_i):
+    """One pass per row over the map: the blocked mask (lethal cells, unknown ones if
+    ``block_unknown``, inflated by the disc of half-widths ``widths``) into ``blocked`` (uint8);
+    into each cell's search record the straight-step cost ``resolution * (1 + w p)`` of entering
+    it and its move mask (bit k: step k stays on the map, enters a free cell and, diagonally,
+    passes between two free side cells; blocked cells get none); returns the smallest step cost
+    of a free cell (inf when there is none).
+
+    Inflation is separable: first each cell's distance along its row to the nearest lethal cell,
+    then a cell is blocked when some row dy away holds a lethal cell within widths[|dy|] columns.
+    Rows are independent in both passes, so they run in parallel with a result that does not
+    depend on the thread count."""
+    rows, cols = prob.shape
+    reach = widths.shape[0] - 1
+    far = np.int32(widths[0] + 1)                    # any distance beyond every half-width
+    along = np.empty((rows, cols), dtype=np.int32)
+    for r in prange(rows):
+        last = -1
+        for c in range(cols):
+            p = prob[r, c]
+            unknown = not p >= 0.0
+            if unknown:
+                p = unknown_p
+            cell_f[_ix(_NF * (r * cols + c) + _STEP)] = resolution * (1.0 + cost_weight * p)
+            if (block_unknown and unknown) or (not unknown and p >= lethal_threshold):
+                last = c
+            along[r, c] = c - last if last >= 0 and c - last < far else far
+        nxt = -1
+        for c in range(cols - 1, -1, -1):
+            if along[r, c] == 0:
+                nxt = c
+            elif nxt >= 0 and nxt - c < along[r, c]:
+                along[r, c] = nxt - c
+    row_min = np.full(rows, np.inf)
+    for r in prange(rows):
+        out = blocked[r]
+        w0 = widths[0]
+        for c in range(cols):
+            out[c] = np.uint8(along[r, c] <= w0)
+        for dy in range(1, reach + 1):
+            w = widths[dy]
+            for rr in (r - dy, r + dy):
+                if 0 <= rr < rows:
+                    src = along[rr]
+                    for c in range(cols):
+                        out[c] |= np.uint8(src[c] <= w)
+        best = np.inf
+        for c in range(cols):
+            if out[c] == 0:
+                best = min(best, cell_f[_ix(_NF * (r * cols + c) + _STEP)])
+        row_min[r] = best
+    for r in prange(rows):
+        for c in range(cols):
+            if blocked[r, c]:
+                cell_i[_ix(_NI * (r * cols + c) + _MOVES)] = 0
+                continue
+            up = r > 0 and blocked[r - 1, c] == 0
+            down = r < rows - 1 and blocked[r + 1, c] == 0
+            left = c > 0 and blocked[r, c - 1] == 0
+            right = c < cols - 1 and blocked[r, c + 1] == 0
+            m = (up * 2) | (left * 8) | (right * 16) | (down * 64)
+            if up and left and blocked[r - 1, c - 1] == 0:
+                m |= 1
+            if up and right and blocked[r - 1, c + 1] == 0:
+                m |= 4
+            if down and left and blocked[r + 1, c - 1] == 0:
+                m |= 32
+            if down and right and blocked[r + 1, c + 1] == 0:
+                m |= 128
+            cell_i[_ix(_NI * (r * cols + c) + _MOVES)] = m
+    return row_min.min()
+
+
+def _records(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The search records of ``n`` cells, zeroed (calloc: pages cost nothing until touched), as a
+    float64 and an int32 view of one buffer."""
+    cell_f = np.zeros(_NF * n, dtype=np.float64)
+    return cell_f, cell_f.view(np.int32)
+
+
+def inflate(lethal_mask: np.ndarray, radius_m: float, resolution: float) -> np.ndarray:
+    """Return a bool mask of the cells whose centre is within ``radius_m`` (inclusive) of a lethal centre."""
+    lethal = np.asarray(lethal_mask, dtype=bool)
+    widths = _inflation_offsets(radius_m, resolution)
+    blocked = np.empty(lethal.shape, dtype=np.uint8)
+    cell_f, cell_i = _records(lethal.size)
+    _prepare(np.where(lethal, 1.0, 0.0), 1.0, False, 0.0, 0.0, 1.0, widths, blocked, cell_f, cell_i)
+    return blocked.view(bool)
+
+
 @njit(cache=True, inline='always')
 def _sift_up(heap_f, heap_i, cell_i, slot, f, v):
-    """Place cell ``v`` with key ``f`` at heap ``slot`` or above, moving larger parents down."""
+    """Place cell ``v`` with key ``f`` at heap ``slot`` or above (parent of s: (s - 1) // 4),
+    moving larger parents down."""
     while slot > 0:
-        up = (slot - 1) >> 1
+        up = (slot - 1) >> 2
         up_f = heap_f[_ix(up)]
         if up_f <= f:
             break
@@ -166,23 +242,29 @@ def _sift_up(heap_f, heap_i, cell_i, slot, f, v):
 def _pop_min(heap_f, heap_i, cell_i, size):
     """Remove and return the cell with the smallest key from the heap of ``size`` entries.
 
-    Floyd's variant: walk the hole at the root down to a leaf along the smaller children (one
-    branch-free comparison per level), then sift the former last entry up from there.
+    A 4-ary heap (children of slot s at 4 s + 1 .. 4 s + 4, one cache line of keys), Floyd's
+    variant: walk the hole at the root down to a leaf along the smallest children, then sift the
+    former last entry up from there.
     """
     top = heap_i[0]
     last = size - 1
     slot = 0
     child = 1
     while child < last:
-        right = child + 1
-        if right < last:
-            child += heap_f[_ix(right)] < heap_f[_ix(child)]
-        w = heap_i[_ix(child)]
-        heap_f[_ix(slot)] = heap_f[_ix(child)]
+        best = child
+        best_f = heap_f[_ix(child)]
+        end = min(child + 4, last)
+        for c in range(child + 1, end):
+            c_f = heap_f[_ix(c)]
+            if c_f < best_f:
+                best = c
+                best_f = c_f
+        w = heap_i[_ix(best)]
+        heap_f[_ix(slot)] = best_f
         heap_i[_ix(slot)] = w
         cell_i[_ix(_NI * w + _POS)] = slot
-        slot = child
-        child = 2 * slot + 1
+        slot = best
+        child = 4 * slot + 1
     _sift_up(heap_f, heap_i, cell_i, slot, heap_f[_ix(last)], heap_i[_ix(last)])
     return top
 
@@ -191,13 +273,13 @@ def _pop_min(heap_f, heap_i, cell_i, size):
 def _astar_kernel(cell_f, cell_i, start, goal, cols, h_scale, query, heap_f, heap_i):
     """A* from flat ``start`` to flat ``goal``; returns (status, expansions).
 
-    Per-cell data is interleaved so that one cell's fields share a cache line: ``cell_f`` holds
-    [g, straight-step cost of entering the cell] and ``cell_i`` [stamp, heap slot, parent, move
-    mask] per cell (diagonal steps cost sqrt(2) times the straight one). The buffers are reused
-    across queries: a cell's g/slot/parent are valid only when its stamp is ``2*query`` (open, in
-    the heap) or ``2*query+1`` (closed), so nothing is cleared per query. The open set is an
-    indexed binary min-heap keyed by f = g + h with decrease-key, so a cell is in it at most once
-    and ``heap_f``/``heap_i`` need room for one entry per free cell.
+    Each cell's record holds [g, straight-step cost of entering it] (``cell_f``, float64; a
+    diagonal costs sqrt(2) times the straight step) and [stamp, heap slot, parent, move mask]
+    (``cell_i``, int32; the moves as ``_prepare`` wrote them). The records are reused across
+    queries and never cleared: a cell's g/slot/parent are valid only when its stamp is
+    ``2*query`` (open, in the heap) or ``2*query+1`` (closed). The open set is an indexed
+    4-ary min-heap keyed by f = g + h with decrease-key, so a cell is in it at most once and
+    ``heap_f``/``heap_i`` need room for one entry per cell.
     """
     open_tag = np.int32(2 * query)
     closed_tag = np.int32(2 * query + 1)
@@ -279,7 +361,10 @@ class GridPlanner:
     """
 
     def __init__(self, prob_map: np.ndarray, resolution: float, origin: tuple[float, float] = (0.0, 0.0),
-                 config: PlannerConfig = PlannerConfig()) -> None:
+                 config: PlannerConfig = PlannerConfig(), reuse: GridPlanner | None = None) -> None:
+        """Prepare ``prob_map`` for queries. ``reuse``: a planner of an older map of the same shape
+        whose search buffers this one takes over (saves allocating them; a live planner does so
+        with every new map); ``reuse`` cannot plan afterwards."""
         prob = np.asarray(prob_map, dtype=np.float64)
         if prob.ndim != 2 or prob.size == 0:
             raise ValueError(f'prob_map must be a non-empty 2-D array, got shape {prob.shape}')
@@ -296,38 +381,35 @@ class GridPlanner:
         self.origin = (float(origin[0]), float(origin[1]))
         self.config = config
         self.shape = prob.shape
-        self._blocked, multiplier = self._preprocess(prob)
-        self._blocked.flags.writeable = False
-        free = ~self._blocked
-        min_mult = float(multiplier[free].min()) if free.any() else 1.0
-        self._h_scale = self.resolution * min_mult * _H_SAFETY
-        self._component = ndimage.label(free)[0].ravel()  # 4-connectivity suffices (see the corner rule)
-        self._cell_f, self._cell_i = self._cell_buffers(free, multiplier)
-        capacity = int(free.sum()) + 1  # each free cell is in the heap at most once
-        self._heap_f = np.empty(capacity, dtype=np.float64)  # pages are only touched as the heap grows
-        self._heap_i = np.empty(capacity, dtype=np.int32)
+        cfg = config
+        blocked = np.empty(prob.shape, dtype=np.uint8)
+        n = prob.size
         self._query = 0
+        if reuse is not None and reuse.shape == prob.shape and reuse._cell_f is not None:
+            # stamps of the older queries are all below the next query's: nothing to clear
+            self._cell_f, self._cell_i, self._heap_f, self._heap_i = reuse._cell_f, reuse._cell_i, reuse._heap_f, \
+                reuse._heap_i
+            self._query = reuse._query
+            reuse._cell_f = reuse._cell_i = reuse._heap_f = reuse._heap_i = None
+        else:
+            self._cell_f, self._cell_i = _records(n)
+            self._heap_f = np.empty(n + 1, dtype=np.float64)  # each cell is in the heap at most once; its
+            self._heap_i = np.empty(n + 1, dtype=np.int32)    # pages are only touched as it grows
+        min_step = _prepare(prob, float(cfg.lethal_threshold), not cfg.allow_unknown, float(cfg.unknown_cost_value),
+                            float(cfg.cost_weight), self.resolution,
+                            _inflation_offsets(cfg.robot_radius, self.resolution), blocked, self._cell_f, self._cell_i)
+        self._blocked = blocked.view(bool)
+        self._blocked.flags.writeable = False
+        self._h_scale = (min_step if math.isfinite(min_step) else self.resolution) * _H_SAFETY
+        self._labels: np.ndarray | None = None       # free-space components, computed when first needed
 
-    def _preprocess(self, prob: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Return the inflated blocked mask and the step-cost multiplier ``1 + w * p`` per cell."""
-        cfg = self.config
-        unknown = ~(prob >= 0.0)  # NaN or negative
-        known_p = np.where(unknown, cfg.unknown_cost_value, prob)
-        lethal = ~unknown & (prob >= cfg.lethal_threshold)
-        if not cfg.allow_unknown:
-            lethal |= unknown
-        blocked = inflate(lethal, cfg.robot_radius, self.resolution)
-        multiplier = 1.0 + cfg.cost_weight * np.where(blocked, 0.0, known_p)
-        return blocked, multiplier
-
-    def _cell_buffers(self, free: np.ndarray, multiplier: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Interleaved per-cell search buffers: float64 [g, step cost], int32 [stamp, slot, parent, moves]."""
-        n = free.size
-        cell_f = np.zeros(_NF * n, dtype=np.float64)
-        cell_f[_STEP::_NF] = self.resolution * multiplier.ravel()
-        cell_i = np.zeros(_NI * n, dtype=np.int32)
-        cell_i[_MOVES::_NI] = _move_mask(free).ravel()
-        return cell_f, cell_i
+    @property
+    def _component(self) -> np.ndarray:
+        """Label of each cell's 4-connected free-space component (0 for blocked cells): the corner
+        rule makes 4-connectivity decide reachability. Only a tolerance search needs it."""
+        if self._labels is None:
+            self._labels = ndimage.label(~self._blocked)[0].ravel()
+        return self._labels
 
     @property
     def blocked(self) -> np.ndarray:
@@ -381,21 +463,29 @@ class GridPlanner:
         cols = self.shape[1]
         s_idx = start[0] * cols + start[1]
         g_idx = goal[0] * cols + goal[1]
-        blocked = bool(self._blocked[goal])
-        if blocked or self._component[s_idx] != self._component[g_idx]:
-            near = self._nearest_reachable(s_idx, goal_rc, tolerance) if tolerance > 0.0 else None
-            if near is None:
-                self._check_free(goal, goal_name, PlanError.GOAL_OCCUPIED)
-                raise PlanningError(PlanError.NO_VALID_PATH, f'no path from {start_name} to {goal_name}: '
-                                                             'they are in disconnected free space')
-            g_idx = near
-        if s_idx == g_idx:
-            return self._package(np.array([s_idx], dtype=np.int64), 0.0, 0, t0)
-        status, expansions = self._search(s_idx, g_idx)
-        if status != _FOUND:  # unreachable by construction; kept as a safety net
+        expansions = 0
+        if not self._blocked[goal]:
+            if s_idx == g_idx:
+                return self._package(np.array([s_idx], dtype=np.int64), 0.0, 0, t0)
+            status, expansions = self._search(s_idx, g_idx)
+            if status == _FOUND:
+                return self._found(s_idx, g_idx, expansions, t0)
+        near = self._nearest_reachable(s_idx, goal_rc, tolerance) if tolerance > 0.0 else None
+        if near is None:
+            self._check_free(goal, goal_name, PlanError.GOAL_OCCUPIED)
+            raise PlanningError(PlanError.NO_VALID_PATH, f'no path from {start_name} to {goal_name}: '
+                                                         'they are in disconnected free space')
+        if near == s_idx:
+            return self._package(np.array([s_idx], dtype=np.int64), 0.0, expansions, t0)
+        status, more = self._search(s_idx, near)
+        if status != _FOUND:      # unreachable by construction (same component); kept as a safety net
             raise PlanningError(PlanError.NO_VALID_PATH, f'no path from {start_name} to {goal_name}')
-        path = _trace(self._cell_i, s_idx, g_idx)
-        return self._package(path, float(self._cell_f[_NF * g_idx + _G]), expansions, t0)
+        return self._found(s_idx, near, expansions + more, t0)
+
+    def _found(self, s_idx: int, g_idx: int, expansions: int, t0: float) -> Plan:
+        """The plan the last search found from ``s_idx`` to ``g_idx``."""
+        return self._package(_trace(self._cell_i, s_idx, g_idx), float(self._cell_f[_NF * g_idx + _G]), expansions,
+                             t0)
 
     def _nearest_reachable(self, s_idx: int, goal_rc: tuple[float, float], tolerance: float) -> int | None:
         """Flat index of the free cell reachable from ``s_idx`` whose centre is nearest to the goal
@@ -430,6 +520,8 @@ class GridPlanner:
 
     def _search(self, s_idx: int, g_idx: int) -> tuple[int, int]:
         """Run the numba kernel with the reusable buffers; returns (status, expansions)."""
+        if self._cell_f is None:
+            raise RuntimeError('this planner gave its search buffers to a newer one (reuse=): plan on that')
         self._query += 1
         if self._query > _MAX_QUERY:
             self._cell_i[_STAMP::_NI] = 0

@@ -441,8 +441,7 @@ def test_world_point_errors_name_the_point(walled: GridPlanner) -> None:
 
 
 def test_search_exhaustion_also_reports_no_valid_path(walled: GridPlanner) -> None:
-    """White-box: bypass the connected-component shortcut so the A* kernel itself must give up."""
-    walled._component = np.zeros_like(walled._component)
+    """An unreachable free goal: the kernel floods the start's side of the wall and gives up."""
     with pytest.raises(PlanningError) as err:
         walled.plan_cells((1, 1), (4, 5))
     assert err.value.code is PlanError.NO_VALID_PATH
@@ -526,3 +525,34 @@ def test_kernel_is_compiled_once_for_all_argument_types() -> None:
         planner.plan((0.05, 0.05), (np.float32(0.55), 0.35))
     assert len(astar._astar_kernel.signatures) == 1
     assert len(astar._trace.signatures) == 1
+
+
+def test_a_planner_reusing_older_buffers_plans_exactly_as_a_fresh_one() -> None:
+    """A live planner hands its buffers to the planner of the next map: stale stamps of the old
+    queries must never leak into the new searches."""
+    rng = np.random.default_rng(7)
+    old = None
+    for _ in range(6):
+        prob = rng.random((30, 40)) * 0.6
+        prob[rng.random((30, 40)) < 0.15] = 1.0
+        cfg = PlannerConfig(robot_radius=0.1)
+        fresh = GridPlanner(prob, 0.1, config=cfg)
+        reused = GridPlanner(prob, 0.1, config=cfg, reuse=old)
+        if old is not None:
+            gone = np.argwhere(~old.blocked)
+            with pytest.raises(RuntimeError, match='buffers'):
+                old.plan_cells(tuple(gone[0]), tuple(gone[1]))
+        free = np.argwhere(~fresh.blocked)
+        for a, b in free[rng.integers(len(free), size=(8, 2))]:
+            try:
+                want = fresh.plan_cells(tuple(a), tuple(b))
+            except PlanningError as exc:
+                with pytest.raises(PlanningError) as err:
+                    reused.plan_cells(tuple(a), tuple(b))
+                assert err.value.code == exc.code
+                continue
+            got = reused.plan_cells(tuple(a), tuple(b))
+            np.testing.assert_array_equal(got.cells, want.cells)
+            assert got.cost == want.cost and got.expansions == want.expansions
+        old = reused
+    assert old._query > 8                      # the query counter went on across the maps

@@ -67,6 +67,7 @@ class AstarPlannerNode(Node):
         self.truth = TrueMapDistances(self.world)
         self.map_msg: OccupancyGrid | None = None
         self.planner: GridPlanner | None = None
+        self._stale: GridPlanner | None = None     # the planner of an older map, until a new one is built
         self.rejected_maps = 0
         self._warned: set[str] = set()
         self.create_subscription(OccupancyGrid, 'map', self._on_map, MAP_QOS)
@@ -95,7 +96,7 @@ class AstarPlannerNode(Node):
         if self._checked('map', msg) is None:
             return
         self.map_msg = msg
-        self.planner = None          # rebuilt lazily on the next request
+        self._stale, self.planner = self.planner or self._stale, None   # rebuilt on the next request
 
     def _on_truth(self, msg: OccupancyGrid) -> None:
         checked = self._checked('ground_truth_map', msg)
@@ -110,7 +111,8 @@ class AstarPlannerNode(Node):
         if self.planner is None and self.map_msg is not None:
             values, g = grid_values(self.map_msg)
             self.planner = GridPlanner(map_to_probability(values), g.resolution, (g.origin_x, g.origin_y),
-                                       self.config)
+                                       self.config, reuse=self._stale)    # the older map's buffers, if they fit
+            self._stale = None
         return self.planner
 
     def _on_plan(self, request: GetPlan.Request, response: GetPlan.Response) -> GetPlan.Response:
