@@ -231,7 +231,7 @@ def _print_table(args, live: dict) -> None:
           '(separate processes over DDS; offline core in brackets; handled = readings fused or, for a reason '
           'in the data, not: too close, no echo with clearing off)')
     print(f'{"rule":<16} {"handled":>7} {"lost":>5} {"fitness":>16} {"Sum Len m":>16} {"Sum alpha":>14} '
-          f'{"found":>9} {"collisions":>11} {"fused":>7}')
+          f'{"found":>9} {"collisions":>11} {"unsafe":>9} {"fused":>7}')
     for rule, r in live.items():
         o = offline.get(rule)
 
@@ -240,7 +240,8 @@ def _print_table(args, live: dict) -> None:
         print(f'{rule:<16} {r["handled"]:>7} {r["dropped"]:>5} {r["fitness"]:>7.4f}{br("fitness", ".4f"):>9} '
               f'{r["sum_length_m"]:>7.1f}{br("sum_length_m", ".1f"):>9} {r["sum_alpha"]:>6.0f}'
               f'{br("sum_alpha", ".0f"):>8} {r["found"]:>3}/{r["pairs"]}{br("found", "d"):>5} '
-              f'{r["collisions"]:>4}{br("collisions", "d"):>7} {r["fused"]:>7}')
+              f'{r["collisions"]:>4}{br("collisions", "d"):>7} {r["unsafe_paths"]:>3}{br("unsafe_paths", "d"):>6} '
+              f'{r["fused"]:>7}')
 
 
 if __name__ == '__main__':
