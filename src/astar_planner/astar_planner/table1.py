@@ -20,10 +20,13 @@ import numpy as np
 from scipy import stats
 
 from fusion_mapper.grids import DEFAULT_DOMBI_LAMBDA
+from fusion_mapper.laser import scan_readings
 from fusion_mapper.pipeline import fuse_readings
 from fusion_mapper.readings import Readings
 from fusion_mapper.rules import RULES
 from fusion_mapper.sensor_model import AXIS_FOV_SCALE, SonarModel
+from sonar_sim.geometry import compose
+from sonar_sim.laser import Laser, measure_laser
 from sonar_sim.simulate import Noise, simulate
 from sonar_sim.world import BUNDLED_WORLDS, World, load_world
 
@@ -38,6 +41,9 @@ PAPER = {
     'hospital': {'fuzzy_max': (592.0, 3568.0, 0.7257), 'fuzzy_dombi': (None, None, 0.2374),
                  'dempster_shafer': (552.0, 3492.0, 0.6239), 'bayes': (500.5, 3224.0, 0.8125)},
 }
+SENSORS = ('sonar', 'laser', 'both')
+LASER_STRIDE = 5          # table1 fuses every 5th beam of the 751 (1.8 degree beams): 151 per scan
+LASER_STREAM = 7          # the laser's noise: a random stream apart from the sonar's
 FIELDS = ('fitness', 'fitness_free', 'fitness_perimeter', 'sum_length_m', 'sum_alpha', 'found', 'collisions',
           'unsafe_paths', 'min_clearance_m', 'sum_length_common_m', 'sum_alpha_common', 'common')
 COUNTS = ('found', 'collisions', 'unsafe_paths', 'common')
@@ -53,22 +59,46 @@ class Cell:
 
 def run(worlds: list[World], rules: tuple[str, ...], seeds: list[int], *, points: int, noise: Noise,
         echo_model: str, model: SonarModel | None, dombi_lambda: float, config: PlannerConfig,
-        progress: bool | None = None, readings_for=None) -> dict[str, dict[str, list[Cell]]]:
-    """Every (world, rule, seed): simulate (or take ``readings_for(world, seed)``), fuse, evaluate."""
+        progress: bool | None = None, readings_for=None, sensors: str = 'sonar', laser: Laser | None = None,
+        laser_stride: int = LASER_STRIDE, laser_model: SonarModel | None = None) -> dict[str, dict[str, list[Cell]]]:
+    """Every (world, rule, seed): simulate (or take ``readings_for(world, seed)``), fuse, evaluate.
+
+    ``sensors``: ``sonar`` (the paper's ring), ``laser`` (a scanner at the same sensing points,
+    every ``laser_stride``-th beam) or ``both`` fused into one grid. The sonar readings of a seed
+    are the same whatever ``sensors`` says (the laser draws its noise from a stream of its own)."""
+    if sensors not in SENSORS:
+        raise ValueError(f'sensors must be one of {", ".join(SENSORS)}, got "{sensors}"')
     out: dict[str, dict[str, list[Cell]]] = {w.name: {r: [] for r in rules} for w in worlds}
     model = model if model is not None else SonarModel.for_echo_model(echo_model)
+    laser = laser if laser is not None else Laser()
     with Progress(len(worlds) * len(seeds) * len(rules), 'table1', progress) as bar:
         for world in worlds:
             truth = TrueMapDistances(world)
             for seed in seeds:
-                readings = readings_for(world, seed) if readings_for else Readings.from_scans(
-                    simulate(world, num_points=points, seed=seed, noise=noise, echo_model=echo_model))
-                for rule, res in fuse_readings(readings, world, rules, model, dombi_lambda).items():
+                scans = None if readings_for else simulate(world, num_points=points, seed=seed, noise=noise,
+                                                           echo_model=echo_model)
+                readings = readings_for(world, seed) if readings_for else Readings.from_scans(scans)
+                beams = None
+                if sensors != 'sonar':
+                    if scans is None:
+                        raise ValueError('--sensors laser|both simulates the laser: not with --bag')
+                    beams = simulated_laser_readings(world, scans.poses, laser, seed, laser_stride)
+                fused = fuse_readings(None if sensors == 'laser' else readings, world, rules, model, dombi_lambda,
+                                      laser=beams, laser_model=laser_model)
+                for rule, res in fused.items():
                     ev = evaluate_map(res.map, world, config=config, truth=truth)
                     out[world.name][rule].append(Cell(ev, res.map))
                     bar.step(f'{world.name} {rule} seed {seed}')
                 _common_sums(out[world.name], rules)
     return out
+
+
+def simulated_laser_readings(world: World, poses: np.ndarray, laser: Laser, seed: int, stride: int) -> Readings:
+    """The scanner fired at the sonar's sensing ``poses``: its beams (every ``stride``-th) as readings."""
+    ranges = measure_laser(world, laser, poses, np.random.default_rng([seed, LASER_STREAM]))
+    sensor = compose(poses, laser.mount)[:, 0]
+    return scan_readings(sensor, laser.angle_min, laser.angle_increment, ranges, laser.range_min, laser.range_max,
+                         stride=stride)
 
 
 def _common_sums(cells: dict[str, list[Cell]], rules: tuple[str, ...]) -> None:
@@ -234,10 +264,16 @@ def main(argv: list[str] | None = None) -> int:
                         help='w in step cost = length x (1 + w p)')
     parser.add_argument('--bag', default=None,
                         help='comma-separated bags, one per --world, to map from instead of simulating')
+    parser.add_argument('--sensors', choices=SENSORS, default='sonar',
+                        help='sonar (the paper\'s ring), laser (a Hokuyo-like scanner at the same points) or both')
+    parser.add_argument('--laser-stride', type=int, default=LASER_STRIDE,
+                        help='fuse every n-th of the 751 laser beams (the beam widens to n steps)')
     parser.add_argument('--no-figures', action='store_true')
     args = parser.parse_args(argv)
-    if args.seeds < 1 or args.points < 1:
-        parser.error('--seeds and --points must be >= 1')
+    if args.seeds < 1 or args.points < 1 or args.laser_stride < 1:
+        parser.error('--seeds, --points and --laser-stride must be >= 1')
+    if args.bag and args.sensors != 'sonar':
+        parser.error('--sensors laser|both simulates the laser, --bag reads sonar readings: choose one')
     rules = tuple(r for r in args.rules.split(',') if r)
     bad = [r for r in rules if r not in RULES]
     if bad:
@@ -275,9 +311,11 @@ def main(argv: list[str] | None = None) -> int:
             return by_world[world.name]
     t0 = time.perf_counter()
     results = run(worlds, rules, seeds, points=args.points, noise=noise, echo_model=args.echo_model, model=model,
-                  dombi_lambda=args.dombi_lambda, config=config, readings_for=readings_for)
+                  dombi_lambda=args.dombi_lambda, config=config, readings_for=readings_for, sensors=args.sensors,
+                  laser_stride=args.laser_stride)
     doc = summarise(results, seeds)
     doc['settings'] = {'bag': args.bag, 'points': args.points, 'echo_model': args.echo_model,
+                       'sensors': args.sensors, 'laser_stride': args.laser_stride,
                        'range_noise_m': args.range_noise,
                        'bearing_noise_deg': args.bearing_noise, 'dombi_lambda': args.dombi_lambda,
                        'sensor_model': asdict(model), 'planner': asdict(config)}

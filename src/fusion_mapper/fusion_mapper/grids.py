@@ -356,12 +356,14 @@ class FusionGrid:
         """The Dombi lambda (only meaningful for fuzzy_dombi)."""
         return 1.0
 
-    def fuse(self, readings: Readings) -> FuseStats:
-        """Fuse a batch of readings (in order); returns this batch's counts."""
+    def fuse(self, readings: Readings, model: SonarModel | None = None) -> FuseStats:
+        """Fuse a batch of readings (in order) with the grid's model, or with ``model`` (e.g. the
+        laser's, :func:`fusion_mapper.laser.laser_model`); returns this batch's counts."""
+        m = self.model if model is None else model
         kinds = readings.kinds()
         echo = kinds == Kind.ECHO
         no_echo = kinds == Kind.NO_ECHO
-        use = echo | (no_echo & self.model.clear_on_max_reading)
+        use = echo | (no_echo & m.clear_on_max_reading)
         stats = FuseStats(fused=int(use.sum()), echo=int(echo.sum()), no_echo=int(no_echo.sum()),
                           too_close=int((kinds == Kind.TOO_CLOSE).sum()),
                           invalid=int((kinds == Kind.INVALID).sum()),
@@ -369,8 +371,7 @@ class FusionGrid:
         if stats.fused:
             sel = readings if stats.fused == len(readings) else readings.subset(np.flatnonzero(use))
             g = self.geometry
-            m = self.model
-            r = self._clamped_range(sel, echo[use])
+            r = self._clamped_range(sel, echo[use], m.delta_r)
             yaw = (sel.yaw + np.pi) % (2.0 * np.pi) - np.pi
             scan = sel.scan - sel.scan[0]
             ax, ay, col0, row0 = lattice(g)
@@ -385,7 +386,7 @@ class FusionGrid:
         self.stats.add(stats)
         return stats
 
-    def _clamped_range(self, sel: Readings, echo: np.ndarray) -> np.ndarray:
+    def _clamped_range(self, sel: Readings, echo: np.ndarray, delta_r: float) -> np.ndarray:
         """Each beam's range (max_range for no-echo beams), cut where it cannot matter: no cell of
         the grid lies farther from the sensor than its farthest corner, so a beam reaching beyond
         that changes nothing by being shortened to it (an echo stays an echo, its band beyond
@@ -396,7 +397,7 @@ class FusionGrid:
         far = np.hypot(np.maximum(np.abs(sel.x - x0), np.abs(sel.x - x1)),
                        np.maximum(np.abs(sel.y - y0), np.abs(sel.y - y1))) + g.resolution
         r = np.where(echo, sel.range, sel.max_range)
-        return np.minimum(r, far + np.where(echo, 2.0 * self.model.delta_r, 0.0))
+        return np.minimum(r, far + np.where(echo, 2.0 * delta_r, 0.0))
 
     def move(self, geometry: GridGeometry) -> None:
         """Put a grid that holds no evidence yet somewhere else (ValueError if it holds some)."""

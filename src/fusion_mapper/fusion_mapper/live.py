@@ -18,6 +18,7 @@ from sonar_sim.ring import POLAROID_FOV, POLAROID_MAX_RANGE, POLAROID_MIN_RANGE
 
 from .extent import CHUNK_CELLS, DEFAULT_MAX_CELLS, cells, cone_bounds, grown, snap_to_lattice
 from .grids import FusionGrid, make_grid
+from .laser import laser_model, scan_readings
 from .pending import PendingReadings
 from .pose_buffer import OK, TOO_OLD, WAIT, FixedPose, PoseBuffer
 from .readings import Kind, Readings
@@ -28,6 +29,28 @@ READING_DROPS = ('unknown_frame', 'no_pose', 'stale_pose', 'invalid')
 DROP_REASONS = (*READING_DROPS, 'out_of_order_pose', 'invalid_pose', 'future_pose')   # the rest count poses
 
 EXTENTS = ('auto', 'fixed')
+
+
+@dataclass(frozen=True, eq=False)
+class PendingScan:
+    """A laser scan waiting for its pose: the beams kept (after the stride) and their geometry."""
+
+    topic: int
+    laser: int                 # row of the ring's laser mounts
+    stamp: int
+    arrival: int
+    angle_min: float
+    angle_increment: float     # between the beams of the message
+    ranges: np.ndarray         # every beam of the message
+    range_min: float
+    range_max: float
+    width: float
+    stride: int
+
+    @property
+    def beams(self) -> int:
+        """How many beams are readings (every stride-th)."""
+        return -(-len(self.ranges) // self.stride)
 
 
 @dataclass
@@ -82,7 +105,8 @@ class LiveMapper:
                  pose_timeout_ns: int | None = 500_000_000, scan_hold_ns: int = 50_000_000,
                  pose_horizon_ns: int = 10_000_000_000, keep_evidence: bool = True, extent: str = 'auto',
                  max_cells: int = DEFAULT_MAX_CELLS, fixed_pose: tuple[float, float, float] | None = None,
-                 max_kept_readings: int | None = None):
+                 max_kept_readings: int | None = None, laser: SonarModel | None = None,
+                 beam_stride: int = 1, laser_beam_width: float | None = None):
         if extent not in EXTENTS:
             raise ValueError(f'map_extent must be one of {", ".join(EXTENTS)}, got "{extent}"')
         if extent == 'auto':
@@ -91,6 +115,13 @@ class LiveMapper:
             raise ValueError(f'a {geometry.width} x {geometry.height} grid has more than max_cells = {max_cells} cells')
         self.ring = ring
         self.model = model if model is not None else SonarModel()
+        self.laser_model = laser if laser is not None else laser_model()
+        if beam_stride < 1:
+            raise ValueError(f'beam_stride must be >= 1, got {beam_stride}')
+        if laser_beam_width is not None and not (math.isfinite(laser_beam_width) and 0 < laser_beam_width <= math.pi):
+            raise ValueError(f'laser_beam_width must be in (0, pi] rad, got {laser_beam_width}')
+        self.beam_stride = int(beam_stride)
+        self.laser_beam_width = laser_beam_width
         self.neighbour_safe = neighbour_safe
         self.pose_timeout_ns = pose_timeout_ns
         self.scan_hold_ns = scan_hold_ns
@@ -104,7 +135,8 @@ class LiveMapper:
         self._queue = PendingReadings()
         self._topics: list[str] = []            # topic id -> name
         self._topic_id: dict[str, int] = {}
-        self._kept: list[Readings] = []
+        self._kept: list[tuple[Readings, bool]] = []      # (batch, is laser)
+        self._scans: list[PendingScan] = []
         self.max_kept_readings = max_kept_readings     # None: keep every reading for re-fusion
         self.kept_readings = 0
         self.forgotten_readings = 0                    # fused, but no longer kept for re-fusion
@@ -124,7 +156,15 @@ class LiveMapper:
         mounts = dict(self.ring.mounts)
         mounts[frame_id] = mount
         self._set_ring(SensorRing(mounts=mounts, robot_radius=self.ring.robot_radius, source=self.ring.source,
-                                  topics=self.ring.topics))
+                                  topics=self.ring.topics, lasers=self.ring.lasers))
+        self.unknown_frames.discard(frame_id)
+
+    def set_laser_mount(self, frame_id: str, mount: Mount) -> None:
+        """Add or move a laser scanner (e.g. from TF)."""
+        lasers = dict(self.ring.lasers)
+        lasers[frame_id] = mount
+        self._set_ring(SensorRing(mounts=self.ring.mounts, robot_radius=self.ring.robot_radius,
+                                  source=self.ring.source, topics=self.ring.topics, lasers=lasers))
         self.unknown_frames.discard(frame_id)
 
     def _set_ring(self, ring: SensorRing) -> None:
@@ -132,6 +172,11 @@ class LiveMapper:
         self._index = ring.index()
         self._mounts = ring.mount_array()
         self._overrides = [(m.fov, m.min_range, m.max_range) for m in ring.mounts.values()]
+        self._laser_index = {f: i for i, f in enumerate(ring.lasers)}
+        for f, i in list(self._laser_index.items()):
+            self._laser_index.setdefault(f.lstrip('/'), i)
+        self._laser_mounts = np.array([[m.x, m.y, m.yaw] for m in ring.lasers.values()],
+                                      dtype=np.float64).reshape(-1, 3)
 
     def _sensor(self, topic: str, frame_id: str) -> int | None:
         """The ring's row for a message: by frame_id (with or without a leading '/'), else by topic."""
@@ -201,6 +246,39 @@ class LiveMapper:
                    float(min_range), float(max_range))
         return None
 
+    def add_scan(self, topic: str, frame_id: str, stamp_ns: int, angle_min: float, angle_increment: float,
+                 ranges: np.ndarray, range_min: float, range_max: float, now_ns: int) -> str | None:
+        """Queue a laser scan (sensor_msgs/LaserScan's fields); every ``beam_stride``-th beam is a
+        reading, counted per topic like a Range. Returns a drop reason if the whole scan is
+        rejected at once (unknown frame, impossible geometry), else None."""
+        every = np.asarray(ranges, dtype=np.float64).ravel()
+        beams = every[::self.beam_stride]
+        self.counters.received[topic] += len(beams)
+        laser = self._laser_index.get(frame_id, self._laser_index.get(frame_id.lstrip('/')))
+        if laser is None and topic in self.ring.topics:
+            laser = self._laser_index.get(self.ring.topics[topic])
+        if laser is None:
+            self.unknown_frames.add(frame_id)
+            return self._drop(topic, 'unknown_frame', len(beams))
+        width = abs(angle_increment) * self.beam_stride if self.laser_beam_width is None else self.laser_beam_width
+        if not (math.isfinite(angle_min) and math.isfinite(angle_increment) and angle_increment != 0.0
+                and 0.0 < width <= math.pi and math.isfinite(range_min) and math.isfinite(range_max)
+                and range_max > 0.0):
+            return self._drop(topic, 'invalid', len(beams))
+        if len(beams) == 0:
+            return None
+        self._scans.append(PendingScan(self._topic(topic), laser, int(stamp_ns), int(now_ns), float(angle_min),
+                                       float(angle_increment), every, float(range_min), float(range_max),
+                                       float(width), self.beam_stride))
+        hold = self.poses.hold_ns
+        if hold is None or stamp_ns < hold:
+            self.poses.hold_ns = int(stamp_ns)
+        return None
+
+    def knows_laser(self, frame_id: str) -> bool:
+        """True if the ring has a laser mount for this frame."""
+        return frame_id in self._laser_index or frame_id.lstrip('/') in self._laser_index
+
     def _wait(self, topic: int, sensor: int, stamp: int, arrival: int, value: float, fov: float, lo: float,
               hi: float) -> None:
         """Queue a reading; the pose buffer keeps every pose it may need until it is fused."""
@@ -262,11 +340,17 @@ class LiveMapper:
             self._count(topic_ids, self.counters.dropped_by_topic)
 
     def process(self, now_ns: int, flush: bool = False) -> int:
-        """Fuse every pending reading whose pose is known; drop those that waited too long.
+        """Fuse every pending reading (and laser scan) whose pose is known; drop those that waited
+        too long.
 
         ``flush`` fuses held-back scans at once and gives up on readings still without a pose
-        (end of a stream). Returns the number fused.
+        (end of a stream). Returns the number of readings (laser beams included) fused.
         """
+        done = self._process_ranges(now_ns, flush) + self._process_scans(now_ns, flush)
+        self._hold()
+        return done
+
+    def _process_ranges(self, now_ns: int, flush: bool) -> int:
         if not len(self._queue):
             return 0
         q = self._queue.arrays()
@@ -281,33 +365,71 @@ class LiveMapper:
         expired = wait & (flush or (self.pose_timeout_ns is not None and waited >= self.pose_timeout_ns))
         self._drop_many(q['topic'][codes == TOO_OLD], 'stale_pose')
         self._drop_many(q['topic'][expired], 'no_pose')
-        self._retain(q, held | (wait & ~expired))
+        self._queue.retain(q, held | (wait & ~expired))
         if not ready.any():
             return 0
         idx = np.flatnonzero(ready)
         idx = idx[np.lexsort((q['sensor'][idx], q['stamp'][idx]))]
-        readings = self._to_readings(q, poses, idx)
+        self._fuse_batch(self._to_readings(q, poses, idx), q['topic'][idx], laser=False)
+        return len(idx)
+
+    def _process_scans(self, now_ns: int, flush: bool) -> int:
+        """Fuse the laser scans whose pose is known, all of them in one call of the kernel."""
+        if not self._scans:
+            return 0
+        stamps = np.array([sc.stamp for sc in self._scans], dtype=np.int64)
+        codes, poses = self.poses.lookup_many(stamps)
+        waited = now_ns - np.array([sc.arrival for sc in self._scans], dtype=np.int64)
+        expired = (codes == WAIT) & (flush or (self.pose_timeout_ns is not None and waited >= self.pose_timeout_ns))
+        ready, keep = [], []
+        for sc, code, gone in zip(self._scans, codes.tolist(), expired.tolist(), strict=True):
+            if code == TOO_OLD or gone:
+                self._drop(self._topics[sc.topic], 'stale_pose' if code == TOO_OLD else 'no_pose', sc.beams)
+            elif code == OK:
+                ready.append(sc)
+            else:
+                keep.append(sc)
+        ok = np.flatnonzero(codes == OK)
+        self._scans = keep
+        if not ready:
+            return 0
+        order = np.argsort(stamps[ok], kind='stable')
+        ready = [ready[i] for i in order]
+        sensor = compose_pairs(poses[ok][order], self._laser_mounts[[sc.laser for sc in ready]])
+        batches = [scan_readings(sensor[i], sc.angle_min, sc.angle_increment, sc.ranges[None, :], sc.range_min,
+                                 sc.range_max, beam_width=sc.width, stride=sc.stride) for i, sc in enumerate(ready)]
+        readings = Readings.concatenate(batches)
+        topics = np.concatenate([np.full(sc.beams, sc.topic, dtype=np.int64) for sc in ready])
+        self._fuse_batch(readings, topics, laser=True)
+        return len(readings)
+
+    def _fuse_batch(self, readings: Readings, topic_ids: np.ndarray, laser: bool) -> None:
+        """Grow the map for, fuse and count one batch of readings (sonar or laser)."""
+        model = self.laser_model if laser else self.model
         kinds = readings.kinds()
-        changes = self._fit(readings, kinds)
-        stats = self.grid.fuse(readings)
+        changes = self._fit(readings, kinds, model)
+        stats = self.grid.fuse(readings, model)
         c = self.counters
         c.no_echo += int((changes & (kinds == Kind.NO_ECHO)).sum())
         c.too_close += stats.too_close
         c.no_echo_ignored += stats.no_echo_skipped
         c.off_map += int(((kinds == Kind.ECHO) | (kinds == Kind.NO_ECHO)).sum()) - stats.no_echo_skipped - \
             int(changes.sum())
-        self._drop_many(q['topic'][idx][kinds == Kind.INVALID], 'invalid')
-        self._count(q['topic'][idx][changes], c.fused)
+        self._drop_many(topic_ids[kinds == Kind.INVALID], 'invalid')
+        self._count(topic_ids[changes], c.fused)
         if self.keep_evidence:
-            self._keep(readings)
+            self._keep(readings, laser)
         self.version += 1
-        return len(idx)
 
     def limit_pending(self, most: int) -> int:
         """Give up the oldest readings still waiting for a pose beyond ``most`` (counted as
         no_pose): a stream whose poses stopped must not grow memory without bound."""
+        while self._scans and sum(sc.beams for sc in self._scans) > most:
+            old = self._scans.pop(0)
+            self._drop(self._topics[old.topic], 'no_pose', old.beams)
         extra = len(self._queue) - most
         if extra <= 0:
+            self._hold()
             return 0
         q = self._queue.arrays()
         order = np.argsort(q['stamp'], kind='stable')
@@ -318,29 +440,35 @@ class LiveMapper:
         return extra
 
     def _retain(self, q: dict[str, np.ndarray], keep: np.ndarray) -> None:
-        """Keep the queued readings where ``keep``; the pose buffer holds on for the oldest of them."""
+        """Keep the queued readings where ``keep``; the pose buffer holds on for the oldest."""
         self._queue.retain(q, keep)
-        self.poses.hold_ns = int(q['stamp'][keep].min()) if keep.any() else None
+        self._hold()
 
-    def _reach(self, readings: Readings, kinds: np.ndarray) -> np.ndarray:
+    def _hold(self) -> None:
+        """The pose buffer keeps every pose that a waiting reading or scan may still need."""
+        stamps = list(self._queue.stamp) + [sc.stamp for sc in self._scans]
+        self.poses.hold_ns = min(stamps) if stamps else None
+
+    @staticmethod
+    def _reach(readings: Readings, kinds: np.ndarray, model: SonarModel) -> np.ndarray:
         """How far each reading's cone reaches (0 for readings that change no cell)."""
         echo = kinds == Kind.ECHO
-        clears = (kinds == Kind.NO_ECHO) & self.model.clear_on_max_reading
+        clears = (kinds == Kind.NO_ECHO) & model.clear_on_max_reading
         with np.errstate(invalid='ignore'):
-            return np.where(echo, readings.range + self.model.delta_r, np.where(clears, readings.max_range, 0.0))
+            return np.where(echo, readings.range + model.delta_r, np.where(clears, readings.max_range, 0.0))
 
-    def _fit(self, readings: Readings, kinds: np.ndarray) -> np.ndarray:
+    def _fit(self, readings: Readings, kinds: np.ndarray, model: SonarModel) -> np.ndarray:
         """Grow an ``auto`` grid to hold the batch's cones (in whole chunks, up to max_cells),
         count the readings whose cones still reach off the map; returns which readings change
         evidence (a cone to fuse that meets the map)."""
-        reach = self._reach(readings, kinds)
+        reach = self._reach(readings, kinds, model)
         use = reach > 0
         changes = use.copy()
         if not use.any():
             return changes
         res = self.geometry.resolution
         xmin, xmax, ymin, ymax = cone_bounds(readings.x[use], readings.y[use], readings.yaw[use],
-                                             readings.fov[use] / 2.0 * self.model.fov_scale, reach[use])
+                                             readings.fov[use] / 2.0 * model.fov_scale, reach[use])
         # one cell of margin: the kernel's own bounds may differ from these in the last bit
         xmin, xmax, ymin, ymax = xmin - res, xmax + res, ymin - res, ymax + res
         g = self.geometry
@@ -391,12 +519,12 @@ class LiveMapper:
         return Readings.build(world[:, 0], world[:, 1], world[:, 2], q['value'][idx], q['fov'][idx],
                               q['min_range'][idx], q['max_range'][idx], scans)
 
-    def _keep(self, readings: Readings) -> None:
+    def _keep(self, readings: Readings, laser: bool = False) -> None:
         """Keep a fused batch for re-fusion, the oldest batches given up beyond max_kept_readings."""
-        self._kept.append(readings)
+        self._kept.append((readings, laser))
         self.kept_readings += len(readings)
         while self.max_kept_readings is not None and self.kept_readings > self.max_kept_readings and self._kept:
-            old = self._kept.pop(0)
+            old, _ = self._kept.pop(0)
             self.kept_readings -= len(old)
             self.forgotten_readings += len(old)
 
@@ -405,8 +533,8 @@ class LiveMapper:
         returns how many fused readings were no longer kept and so are missing from the new map."""
         grid = make_grid(rule, self.geometry, self.model, dombi_lambda=dombi_lambda,
                          neighbour_safe=self.neighbour_safe)
-        for batch in self._kept:
-            grid.fuse(batch)
+        for batch, laser in self._kept:
+            grid.fuse(batch, self.laser_model if laser else None)
         self.grid = grid
         self.version += 1
         return self.forgotten_readings
@@ -433,7 +561,12 @@ class LiveMapper:
 
     @property
     def kept(self) -> list[Readings]:
-        """The batches fused so far (kept for re-fusion), oldest first."""
-        return list(self._kept)
+        """The sonar batches fused so far (kept for re-fusion), oldest first."""
+        return [b for b, laser in self._kept if not laser]
+
+    @property
+    def kept_laser(self) -> list[Readings]:
+        """The laser batches fused so far (kept for re-fusion), oldest first."""
+        return [b for b, laser in self._kept if laser]
 
 

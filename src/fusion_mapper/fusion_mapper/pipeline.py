@@ -10,6 +10,7 @@ from sonar_sim.world import World
 
 from .fitness import Fitness, fitness
 from .grids import DEFAULT_DOMBI_LAMBDA, FusionGrid, make_grid
+from .laser import laser_model as default_laser_model
 from .readings import Readings
 from .rules import RULES
 from .sensor_model import SonarModel
@@ -25,14 +26,22 @@ class RuleResult:
     fitness: Fitness
 
 
-def fuse_readings(readings: Readings, world: World, rules: tuple[str, ...] = RULES,
+def fuse_readings(readings: Readings | None, world: World, rules: tuple[str, ...] = RULES,
                   model: SonarModel | None = None, dombi_lambda: float = DEFAULT_DOMBI_LAMBDA,
-                  neighbour_safe: bool = True) -> dict[str, RuleResult]:
-    """Fuse the same readings with every rule (same sensor model) and score each map."""
+                  neighbour_safe: bool = True, laser: Readings | None = None,
+                  laser_model: SonarModel | None = None) -> dict[str, RuleResult]:
+    """Fuse the same readings with every rule (same sensor model) and score each map.
+
+    ``laser``: laser beams fused into the same grids with ``laser_model`` (default
+    :func:`fusion_mapper.laser.laser_model`); ``readings`` may then be None (laser alone)."""
+    laser_model = laser_model if laser_model is not None else default_laser_model()
     out = {}
     for rule in rules:
         grid = make_grid(rule, world.geometry, model, dombi_lambda=dombi_lambda, neighbour_safe=neighbour_safe)
-        grid.fuse(readings)
+        if readings is not None:
+            grid.fuse(readings)
+        if laser is not None:
+            grid.fuse(laser, laser_model)
         prob = grid.map()
         out[rule] = RuleResult(rule=rule, grid=grid, map=prob, fitness=fitness(prob, world))
     return out

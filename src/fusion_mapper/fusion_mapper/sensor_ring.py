@@ -7,7 +7,9 @@ A ring YAML looks like::
       - {frame_id: sonar_0_link, x: 0.25, y: 0.0, yaw: 0.0}       # metres, radians
       - {frame_id: sonar_1_link, x: 0.177, y: 0.177, yaw: 0.785, fov: 0.5236, min_range: 0.15, max_range: 5.0}
 
-fov / min_range / max_range are optional overrides of what each Range message says. A driver that
+fov / min_range / max_range are optional overrides of what each Range message says. Laser
+scanners go in a list of their own, ``lasers:`` (frame_id, x, y, yaw), so that no sonar reading
+is ever taken for a laser's. A driver that
 leaves frame_id empty is served by naming the sensor's topic instead (``topic: /sonar/front``,
 with or without a frame_id). A leading '/' (ROS 1 style frame ids) does not matter. Presets
 shipped in ``fusion_mapper/rings/``: ``sim_ring8`` (the simulator's default ring),
@@ -46,6 +48,7 @@ class SensorRing:
     robot_radius: float = 0.25
     source: str = ''
     topics: dict[str, str] = field(default_factory=dict)    # topic -> key in mounts (drivers without frame_id)
+    lasers: dict[str, Mount] = field(default_factory=dict)  # frame_id -> mount of each laser scanner
 
     def index(self) -> dict[str, int]:
         """frame_id -> row of :meth:`mount_array` (each frame also without a leading '/')."""
@@ -66,11 +69,25 @@ def preset_path(name: str) -> Path:
 
 def parse_ring(spec: dict, source: str = '') -> SensorRing:
     """A SensorRing from a parsed ring YAML mapping; ValueError names the problem."""
-    if not isinstance(spec, dict) or not isinstance(spec.get('sensors'), list) or not spec['sensors']:
-        raise ValueError(f'{source}: a sensor ring needs a non-empty "sensors" list')
-    mounts: dict[str, Mount] = {}
+    if not isinstance(spec, dict) or not (isinstance(spec.get('sensors'), list) and spec['sensors']
+                                          or isinstance(spec.get('lasers'), list) and spec['lasers']):
+        raise ValueError(f'{source}: a sensor ring needs a non-empty "sensors" (or "lasers") list')
     topics: dict[str, str] = {}
-    for i, s in enumerate(spec['sensors']):
+    mounts = _parse_mounts(spec.get('sensors') or [], 'sensor', source, topics)
+    lasers = _parse_mounts(spec.get('lasers') or [], 'laser', source, topics)
+    both = set(mounts) & set(lasers)
+    if both:
+        raise ValueError(f'{source}: frame_id "{sorted(both)[0]}" is both a sensor and a laser')
+    return SensorRing(mounts=mounts, robot_radius=float(spec.get('robot_radius', 0.25)), source=source,
+                      topics=topics, lasers=lasers)
+
+
+def _parse_mounts(entries: list, kind: str, source: str, topics: dict[str, str]) -> dict[str, Mount]:
+    """frame_id -> Mount of a "sensors" or "lasers" list (topics of frame-less drivers into ``topics``)."""
+    if not isinstance(entries, list):
+        raise ValueError(f'{source}: "{kind}s" must be a list')
+    mounts: dict[str, Mount] = {}
+    for i, s in enumerate(entries):
         try:
             if not (s.get('frame_id') or s.get('topic')):
                 raise KeyError('frame_id')
@@ -78,17 +95,16 @@ def parse_ring(spec: dict, source: str = '') -> SensorRing:
             mount = Mount(float(s['x']), float(s['y']), float(s['yaw']),
                           *(None if s.get(k) is None else float(s[k]) for k in ('fov', 'min_range', 'max_range')))
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
-            raise ValueError(f'{source}: sensor {i} needs frame_id (or topic), x, y, yaw (metres, radians): '
+            raise ValueError(f'{source}: {kind} {i} needs frame_id (or topic), x, y, yaw (metres, radians): '
                              f'{exc}') from None
         if s.get('topic'):
             topics[str(s['topic'])] = frame
         if frame in mounts:
             raise ValueError(f'{source}: frame_id "{frame}" appears twice')
         if not all(np.isfinite([mount.x, mount.y, mount.yaw])):
-            raise ValueError(f'{source}: sensor "{frame}" has a non-finite pose')
+            raise ValueError(f'{source}: {kind} "{frame}" has a non-finite pose')
         mounts[frame] = mount
-    return SensorRing(mounts=mounts, robot_radius=float(spec.get('robot_radius', 0.25)), source=source,
-                      topics=topics)
+    return mounts
 
 
 def load_ring(spec: str) -> SensorRing:

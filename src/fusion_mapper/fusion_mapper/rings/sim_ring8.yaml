@@ -10,3 +10,5 @@ sensors:
 - {frame_id: sonar_5_link, x: -0.17677669529663692, y: -0.17677669529663687, yaw: 3.9269908169872414}
 - {frame_id: sonar_6_link, x: -4.592425496802574e-17, y: -0.25, yaw: 4.71238898038469}
 - {frame_id: sonar_7_link, x: 0.17677669529663684, y: -0.17677669529663692, yaw: 5.497787143782138}
+lasers:                               # the simulator's scanner (sonar_sim_node laser: true)
+- {frame_id: laser_link, x: 0.1, y: 0.0, yaw: 0.0}
