@@ -26,7 +26,7 @@ from fusion_mapper.readings import Readings
 from fusion_mapper.rules import RULES
 from fusion_mapper.sensor_model import AXIS_FOV_SCALE, SonarModel
 from sonar_sim.geometry import compose
-from sonar_sim.laser import Laser, measure_laser
+from sonar_sim.laser import Laser, laser_rng, measure_laser
 from sonar_sim.simulate import Noise, simulate
 from sonar_sim.world import BUNDLED_WORLDS, World, load_world
 
@@ -43,7 +43,6 @@ PAPER = {
 }
 SENSORS = ('sonar', 'laser', 'both')
 LASER_STRIDE = 5          # table1 fuses every 5th beam of the 751 (1.8 degree beams): 151 per scan
-LASER_STREAM = 7          # the laser's noise: a random stream apart from the sonar's
 FIELDS = ('fitness', 'fitness_free', 'fitness_perimeter', 'sum_length_m', 'sum_alpha', 'found', 'collisions',
           'unsafe_paths', 'min_clearance_m', 'sum_length_common_m', 'sum_alpha_common', 'common')
 COUNTS = ('found', 'collisions', 'unsafe_paths', 'common')
@@ -95,7 +94,7 @@ def run(worlds: list[World], rules: tuple[str, ...], seeds: list[int], *, points
 
 def simulated_laser_readings(world: World, poses: np.ndarray, laser: Laser, seed: int, stride: int) -> Readings:
     """The scanner fired at the sonar's sensing ``poses``: its beams (every ``stride``-th) as readings."""
-    ranges = measure_laser(world, laser, poses, np.random.default_rng([seed, LASER_STREAM]))
+    ranges = measure_laser(world, laser, poses, laser_rng(seed))
     sensor = compose(poses, laser.mount)[:, 0]
     return scan_readings(sensor, laser.angle_min, laser.angle_increment, ranges, laser.range_min, laser.range_max,
                          stride=stride)

@@ -16,6 +16,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 RANGE = 'sensor_msgs/msg/Range'
+SCAN = 'sensor_msgs/msg/LaserScan'
 ODOMETRY = 'nav_msgs/msg/Odometry'
 POSE_COV = 'geometry_msgs/msg/PoseWithCovarianceStamped'
 GRID = 'nav_msgs/msg/OccupancyGrid'

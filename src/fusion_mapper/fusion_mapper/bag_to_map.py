@@ -29,6 +29,7 @@ from .bag_replay import (
     ODOMETRY,
     POSE_COV,
     RANGE,
+    SCAN,
     TYPESTORE,
     BagError,
     BagStream,
@@ -40,6 +41,7 @@ from .bag_replay import (
 from .cdr import parse_pose, parse_range
 from .extent import DEFAULT_MAX_CELLS
 from .grids import DEFAULT_DOMBI_LAMBDA
+from .laser import LASER_DELTA_R, LASER_K_E, LASER_K_O, laser_model
 from .live import EXTENTS, LiveMapper
 from .readings import Readings
 from .rules import RULES
@@ -73,6 +75,10 @@ class ReplayOptions:
     resolution: float | None = None
     map_extent: str = 'auto'
     max_cells: int = DEFAULT_MAX_CELLS
+    scan_topics: list[str] | None = None       # sensor_msgs/LaserScan topics (mounts: the ring's lasers, TF)
+    laser_model: SonarModel | None = None      # default fusion_mapper.laser.laser_model()
+    beam_stride: int = 1
+    laser_beam_width: float | None = None
 
 
 def replay(bag: str | Path, *, progress: bool = False, keep_evidence: bool = False, **options) -> LiveMapper:
@@ -93,17 +99,20 @@ def replay(bag: str | Path, *, progress: bool = False, keep_evidence: bool = Fal
         stream.close()
 
 
-def _check_topics(stream: BagStream, opts: ReplayOptions) -> tuple[list[str], str | None]:
+def _check_topics(stream: BagStream, opts: ReplayOptions) -> tuple[list[str], list[str], str | None]:
+    scan_topics = list(opts.scan_topics or [])
     range_topics = opts.range_topics
     if range_topics is None:
         range_topics = sorted(t for t, ty in stream.topics.items() if ty == RANGE)
-        if not range_topics:
-            raise BagError(f'{stream.path}: no {RANGE} topics (topics: {", ".join(sorted(stream.topics)) or "none"})')
-    for topic in range_topics:
-        if topic not in stream.topics:
-            raise BagError(f'{stream.path}: no topic {topic}')
-        if stream.topics[topic] != RANGE:
-            raise BagError(f'{stream.path}: topic {topic} is {stream.topics[topic]}, not {RANGE}')
+        if not range_topics and not scan_topics:
+            raise BagError(f'{stream.path}: no {RANGE} topics (topics: {", ".join(sorted(stream.topics)) or "none"}; '
+                           f'a laser: --scan-topics)')
+    for topics, kind in ((range_topics, RANGE), (scan_topics, SCAN)):
+        for topic in topics:
+            if topic not in stream.topics:
+                raise BagError(f'{stream.path}: no topic {topic}')
+            if stream.topics[topic] != kind:
+                raise BagError(f'{stream.path}: topic {topic} is {stream.topics[topic]}, not {kind}')
     pose_topic = None
     if opts.pose_source == 'topic':
         pose_type = stream.topics.get(opts.pose_topic)
@@ -115,7 +124,7 @@ def _check_topics(stream: BagStream, opts: ReplayOptions) -> tuple[list[str], st
         pose_topic = opts.pose_topic
     elif opts.pose_source == 'tf' and stream.topics.get(TF) != TF_TYPE:
         raise BagError(f'{stream.path}: --pose-source tf needs a {TF} topic of {TF_TYPE}')
-    return range_topics, pose_topic
+    return range_topics, scan_topics, pose_topic
 
 
 def _start_geometry(stream: BagStream, opts: ReplayOptions) -> GridGeometry:
@@ -154,6 +163,13 @@ def _mount_from_tf(live: LiveMapper, static: StaticTree, base_frame: str, frame:
         live.set_mount(frame, Mount(*pose) if old is None else replace(old, x=pose[0], y=pose[1], yaw=pose[2]))
 
 
+def _laser_mount_from_tf(live: LiveMapper, static: StaticTree, base_frame: str, frame: str) -> None:
+    """A LaserScan frame with a static chain from the base frame gets its TF mount."""
+    pose = static.chain(base_frame.lstrip('/'), frame.lstrip('/'))
+    if pose is not None:
+        live.set_laser_mount(frame, Mount(*pose))
+
+
 def _decode(raw: bytes, msgtype: str, topic: str, undecodable: Counter):
     """A CDR message decoded by rosbags, or None (counted) if its bytes are not that type."""
     try:
@@ -175,13 +191,15 @@ def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidenc
     for w in stream.warnings:
         warn(w)
     shown = len(stream.warnings)
-    range_topics, pose_topic = _check_topics(stream, opts)
+    range_topics, scan_topics, pose_topic = _check_topics(stream, opts)
     static, dynamic = _tf(stream, opts)
     live = LiveMapper(_start_geometry(stream, opts), load_ring(opts.ring), rule=opts.rule, model=opts.model,
                       dombi_lambda=opts.dombi_lambda, pose_timeout_ns=None, scan_hold_ns=0,
                       keep_evidence=keep_evidence, extent=opts.map_extent, max_cells=opts.max_cells,
-                      fixed_pose=opts.fixed_pose if opts.pose_source == 'fixed' else None)
-    wanted = set(range_topics) | ({pose_topic} if pose_topic else set()) | ({TF} if dynamic else set())
+                      fixed_pose=opts.fixed_pose if opts.pose_source == 'fixed' else None, laser=opts.laser_model,
+                      beam_stride=opts.beam_stride, laser_beam_width=opts.laser_beam_width)
+    scans = frozenset(scan_topics)
+    wanted = set(range_topics) | scans | ({pose_topic} if pose_topic else set()) | ({TF} if dynamic else set())
     # CDR bytes of these topics go to the fixed-layout parsers (ROS 1 bags are decoded by rosbags)
     raw = (frozenset(range_topics) | ({pose_topic} if pose_topic else set())) if stream.cdr else frozenset()
     child_frame = stream.topics.get(pose_topic) == ODOMETRY
@@ -210,6 +228,23 @@ def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidenc
                 stamp, pose = fields[0], (fields[1], fields[2], quaternion_to_yaw(*fields[3:]))
             p_lo, p_hi = _extend(p_lo, p_hi, stamp)
             live.add_pose(stamp, pose)
+            continue
+        if topic in scans:             # decoded by rosbags (its float32 ranges arrive as one array)
+            m = msg
+            stamp, frame = stamp_ns(m.header) or t, m.header.frame_id
+            if frame not in frames:
+                frames.add(frame)
+                _laser_mount_from_tf(live, static, opts.base_frame, frame)
+            r_lo, r_hi = _extend(r_lo, r_hi, stamp)
+            live.add_scan(topic, frame, stamp, float(m.angle_min), float(m.angle_increment), m.ranges,
+                          float(m.range_min), float(m.range_max), t)
+            if pending == 0:
+                first_t = t
+            pending += 1
+            if pending >= BATCH or t - first_t >= BATCH_SPAN_NS:
+                live.process(t)
+                live.limit_pending(MAX_PENDING)
+                pending = 0
             continue
         fields = parse_range(msg) if topic in raw else None
         if fields is None:
@@ -261,7 +296,7 @@ def _check_result(stream: BagStream, live: LiveMapper, opts: ReplayOptions, read
         frames = ', '.join(f or empty for f in sorted(live.unknown_frames))
         text = (f'{stream.path}: the sensor ring "{opts.ring}" has no mount for frame_id {frames} '
                 f'({c["dropped_unknown_frame"]} readings dropped; '
-                f'ring frames: {", ".join(live.ring.mounts)})')
+                f'ring frames: {", ".join([*live.ring.mounts, *live.ring.lasers])})')
         if c['fused'] == 0:
             raise BagError(text)
         warn(text)
@@ -326,6 +361,11 @@ def _extent_geometry(extent: tuple[float, ...], resolution: float | None) -> Gri
                         origin_y=ymin)
 
 
+def _topics(text: str) -> list[str]:
+    """Comma-separated topic names (empty ones left out)."""
+    return [t for t in text.split(',') if t]
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point (``ros2 run fusion_mapper bag_to_map``)."""
     parser = argparse.ArgumentParser(prog='bag_to_map', description=__doc__.splitlines()[0].strip('`'))
@@ -335,7 +375,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--dombi-lambda', type=float, default=DEFAULT_DOMBI_LAMBDA)
     parser.add_argument('--ring', default='sim_ring8', help='sensor ring preset or YAML (TF mounts, where the bag '
                         'has /tf_static, take precedence)')
-    parser.add_argument('--range-topics', default=None, help='comma-separated (default: every Range topic)')
+    parser.add_argument('--range-topics', default=None,
+                        help='comma-separated (default: every Range topic; "" for none, a laser alone)')
+    parser.add_argument('--scan-topics', default='', help='comma-separated sensor_msgs/LaserScan topics to fuse too '
+                        '(mounts: the ring YAML\'s lasers, or static TF)')
+    parser.add_argument('--beam-stride', type=int, default=1, help='fuse every n-th laser beam')
+    parser.add_argument('--laser-k-e', type=float, default=LASER_K_E, help='laser model k_E')
+    parser.add_argument('--laser-k-o', type=float, default=LASER_K_O, help='laser model k_O')
+    parser.add_argument('--laser-delta-r', type=float, default=LASER_DELTA_R, help='laser model delta_r (m)')
     parser.add_argument('--pose-topic', default='/odom', help='nav_msgs/Odometry or PoseWithCovarianceStamped')
     parser.add_argument('--pose-source', choices=POSE_SOURCES, default=None,
                         help='topic (default), tf (/tf: --tf-map-frame -> --base-frame) or fixed (--fixed-pose)')
@@ -365,11 +412,19 @@ def main(argv: list[str] | None = None) -> int:
         model = SonarModel(clear_on_max_reading=args.clear_on_max == 'on', fov_scale=args.fov_scale)
     except ValueError as exc:
         parser.exit(2, f'bag_to_map: --fov-scale: {exc}\n')
+    try:
+        lasers = laser_model(args.laser_k_e, args.laser_k_o, args.laser_delta_r)
+    except ValueError as exc:
+        parser.exit(2, f'bag_to_map: --laser-*: {exc}\n')
+    if args.beam_stride < 1:
+        parser.exit(2, f'bag_to_map: --beam-stride must be >= 1, got {args.beam_stride}\n')
     t0 = time.perf_counter()
     try:
         geometry = _extent_geometry(args.extent, args.resolution) if args.extent else None
         live = replay(args.bag, rule=args.rule, model=model, dombi_lambda=args.dombi_lambda, ring=args.ring,
-                      range_topics=args.range_topics.split(',') if args.range_topics else None,
+                      range_topics=None if args.range_topics is None else _topics(args.range_topics),
+                      scan_topics=_topics(args.scan_topics), laser_model=lasers,
+                      beam_stride=args.beam_stride,
                       pose_topic=args.pose_topic, pose_source=pose_source, fixed_pose=args.fixed_pose,
                       base_frame=args.base_frame, tf_map_frame=args.tf_map_frame, geometry=geometry,
                       resolution=args.resolution, map_extent=args.map_extent, max_cells=args.max_cells,

@@ -1,7 +1,8 @@
 """``record_bag``: simulate straight into a rosbag2 MCAP bag, no middleware.
 
 The bag holds exactly what ``sonar_sim_node`` publishes: ``/sonar/range_<i>`` (sensor_msgs/Range),
-``/odom`` (nav_msgs/Odometry) and one ``/ground_truth_map`` (nav_msgs/OccupancyGrid) recorded with
+``/odom`` (nav_msgs/Odometry), with ``--laser`` ``/scan`` (sensor_msgs/LaserScan), and one
+``/ground_truth_map`` (nav_msgs/OccupancyGrid) recorded with
 transient_local offered QoS, so a player re-latches it. Sensing instant i is stamped
 ``start + i / rate``; same seed, same bytes.
 """
@@ -18,12 +19,14 @@ from rosbags.rosbag2.metadata import Qos, QosDurability, QosHistory, QosLiveline
 from rosbags.typesys import Stores, get_typestore
 
 from .geometry import yaw_to_quaternion
+from .laser import Laser, laser_rng, measure_laser
 from .simulate import Noise, Scans, simulate
 from .world import DEFAULT_WORLD, World, load_world
 
 START_NS = 1_700_000_000_000_000_000   # a fixed start time keeps recordings byte-identical
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 RANGE, ODOM, GRID = 'sensor_msgs/msg/Range', 'nav_msgs/msg/Odometry', 'nav_msgs/msg/OccupancyGrid'
+SCAN = 'sensor_msgs/msg/LaserScan'
 
 
 def _qos(durability: QosDurability, depth: int) -> Qos:
@@ -64,9 +67,19 @@ def odom_message(pose: np.ndarray, ns: int, frame: str = 'odom', child: str = 'b
                        twist=t['geometry_msgs/msg/Twist'](linear=zero3, angular=zero3), covariance=np.zeros(36)))
 
 
+def scan_message(ranges: np.ndarray, ns: int, laser: Laser):
+    """One laser scan as a rosbags LaserScan."""
+    return TYPESTORE.types[SCAN](header=_header(ns, laser.frame_id), angle_min=float(laser.angle_min),
+                                 angle_max=float(laser.angle_min + (laser.beams - 1) * laser.angle_increment),
+                                 angle_increment=float(laser.angle_increment), time_increment=0.0, scan_time=0.0,
+                                 range_min=float(laser.range_min), range_max=float(laser.range_max),
+                                 ranges=np.asarray(ranges, dtype=np.float32), intensities=np.zeros(0, np.float32))
+
+
 def write_bag(out: Path, world: World, scans: Scans, rate: float = 100.0, *, compress: bool = True,
-              start_ns: int = START_NS) -> Path:
-    """Write scans as a rosbag2 MCAP directory (replaced if it exists); returns its path."""
+              start_ns: int = START_NS, laser: Laser | None = None, laser_ranges: np.ndarray | None = None) -> Path:
+    """Write scans as a rosbag2 MCAP directory (replaced if it exists); returns its path. With
+    ``laser`` and its ``laser_ranges`` (N, beams) also ``/scan`` at each sensing instant."""
     if rate <= 0:
         raise ValueError(f'rate must be > 0, got {rate}')
     out = Path(out)
@@ -85,6 +98,9 @@ def write_bag(out: Path, world: World, scans: Scans, rate: float = 100.0, *, com
         ranges = [writer.add_connection(f'/sonar/range_{i}', RANGE, typestore=TYPESTORE,
                                         offered_qos_profiles=[_qos(QosDurability.VOLATILE, 1000)])
                   for i in range(len(ring))]
+        scan = writer.add_connection('/scan', SCAN, typestore=TYPESTORE,
+                                     offered_qos_profiles=[_qos(QosDurability.VOLATILE, 1000)]) \
+            if laser is not None else None
         writer.write(latched, start_ns, TYPESTORE.serialize_cdr(grid_message(world, start_ns), GRID))
         for i in range(len(scans)):
             ns = start_ns + round(i * 1e9 / rate)
@@ -94,6 +110,8 @@ def write_bag(out: Path, world: World, scans: Scans, rate: float = 100.0, *, com
                                field_of_view=float(ring.fov[s]), min_range=float(ring.min_range[s]),
                                max_range=float(ring.max_range[s]), range=float(scans.ranges[i, s]), variance=0.0)
                 writer.write(conn, ns, TYPESTORE.serialize_cdr(msg, RANGE))
+            if scan is not None:
+                writer.write(scan, ns, TYPESTORE.serialize_cdr(scan_message(laser_ranges[i], ns, laser), SCAN))
     return out
 
 
@@ -107,6 +125,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--echo-model', choices=('axis', 'cone'), default='axis')
     parser.add_argument('--range-noise', type=float, default=Noise().range_std)
     parser.add_argument('--bearing-noise', type=float, default=math.degrees(Noise().bearing_std), help='deg')
+    parser.add_argument('--laser', action='store_true',
+                        help='also record /scan, a Hokuyo-like scanner at laser_link (as sonar_sim_node laser:=true)')
     parser.add_argument('--no-compress', action='store_true', help='plain MCAP chunks (default: zstd)')
     parser.add_argument('--out', type=Path, required=True, help='bag directory to write')
     args = parser.parse_args(argv)
@@ -114,10 +134,14 @@ def main(argv: list[str] | None = None) -> int:
         world = load_world(args.world)
         scans = simulate(world, num_points=args.points, seed=args.seed, echo_model=args.echo_model,
                          noise=Noise(args.range_noise, math.radians(args.bearing_noise)))
-        path = write_bag(args.out, world, scans, args.rate, compress=not args.no_compress)
+        laser = Laser() if args.laser else None
+        beams = measure_laser(world, laser, scans.poses, laser_rng(args.seed)) if laser else None
+        path = write_bag(args.out, world, scans, args.rate, compress=not args.no_compress, laser=laser,
+                         laser_ranges=beams)
     except (ValueError, OSError) as exc:
         parser.exit(2, f'record_bag: {exc}\n')
-    print(f'wrote {path} ({len(scans)} sensing points, {scans.ranges.size} Range messages)')
+    print(f'wrote {path} ({len(scans)} sensing points, {scans.ranges.size} Range messages'
+          + (f', {len(scans)} LaserScans of {laser.beams} beams)' if laser else ')'))
     return 0
 
 

@@ -17,6 +17,7 @@ from .raytrace import trace
 from .world import World
 
 LASER_FRAME = 'laser_link'
+NOISE_STREAM = 7          # the laser's noise of seed s: default_rng([s, NOISE_STREAM]), apart from the sonar's
 
 
 @dataclass(frozen=True)
@@ -78,3 +79,8 @@ def measure_laser(world: World, laser: Laser, poses: np.ndarray, rng: np.random.
     out[dist >= laser.range_max] = np.inf
     out[dist < laser.range_min] = -np.inf
     return out
+
+
+def laser_rng(seed: int) -> np.random.Generator:
+    """The laser noise's random stream of ``seed`` (the sonar readings of a seed never change)."""
+    return np.random.default_rng([seed, NOISE_STREAM])

@@ -11,7 +11,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from nav_msgs.msg import OccupancyGrid, Odometry
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import Range
+from sensor_msgs.msg import LaserScan, Range
 
 from .geometry import GridGeometry, from_float32, pose_2d, yaw_to_quaternion
 
@@ -115,4 +115,18 @@ def range_message(value: float, stamp: Time, frame_id: str, fov: float, min_rang
     msg.min_range = float(min_range)
     msg.max_range = float(max_range)
     msg.range = float(value) if not math.isnan(value) else math.nan
+    return msg
+
+
+def laser_scan_message(ranges: np.ndarray, stamp: Time, laser) -> LaserScan:
+    """sensor_msgs/LaserScan of one scan of a :class:`sonar_sim.laser.Laser` (REP-117 infinities kept)."""
+    msg = LaserScan()
+    msg.header.frame_id = laser.frame_id
+    msg.header.stamp = stamp
+    msg.angle_min = float(laser.angle_min)
+    msg.angle_max = float(laser.angle_min + (laser.beams - 1) * laser.angle_increment)
+    msg.angle_increment = float(laser.angle_increment)
+    msg.range_min = float(laser.range_min)
+    msg.range_max = float(laser.range_max)
+    msg.ranges = array.array('f', np.asarray(ranges, dtype=np.float32).tobytes())
     return msg

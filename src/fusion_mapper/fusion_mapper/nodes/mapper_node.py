@@ -1,6 +1,7 @@
 """``fusion_mapper_node``: fuse Range readings into nav_msgs/OccupancyGrid with a selectable rule.
 
-Subscribes ``range_topics`` (sensor_msgs/Range) and ``odom`` (nav_msgs/Odometry, or
+Subscribes ``range_topics`` (sensor_msgs/Range), ``scan_topics`` (sensor_msgs/LaserScan, each beam
+a narrow cone fused with the laser's model constants) and ``odom`` (nav_msgs/Odometry, or
 geometry_msgs/PoseWithCovarianceStamped with ``pose_source: pose``). Publishes ``map``
 (0..100, -1 never seen; KeepLast(1), reliable, transient_local) at ``publish_rate``, for
 dempster_shafer also ``map_ignorance`` (m_I as 0..100), and counters on ``/diagnostics`` once a
@@ -10,6 +11,7 @@ change re-fuses every reading kept so far with the new rule (nothing is lost).
 """
 from __future__ import annotations
 
+import array
 import math
 from pathlib import Path
 
@@ -22,7 +24,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import PointCloud, PointCloud2, PointField, Range
+from sensor_msgs.msg import LaserScan, PointCloud, PointCloud2, PointField, Range
 from std_srvs.srv import Trigger
 
 from sonar_sim.geometry import GridGeometry, pose_2d, quaternion_to_yaw
@@ -35,6 +37,7 @@ from ..checkpoint import load_checkpoint, save_checkpoint
 from ..extent import DEFAULT_MAX_CELLS
 from ..gaps import GapCounter
 from ..grids import MAX_GRID_LAMBDA, warm_up
+from ..laser import LASER_DELTA_R, LASER_K_E, LASER_K_O, laser_model
 from ..live import EXTENTS, LiveMapper
 from ..rules import RULES
 from ..sensor_model import PROFILES, SonarModel
@@ -67,6 +70,8 @@ class FusionMapperNode(Node):
         ro = {'read_only': True}
         topics = [t for t in declare(self, 'range_topics', DEFAULT_TOPICS, 'sensor_msgs/Range topics to fuse',
                                      **ro) if t]
+        scan_topics = [t for t in declare(self, 'scan_topics', [''], 'sensor_msgs/LaserScan topics to fuse '
+                                          '(mounts: the ring YAML\'s lasers, or TF)', **ro) if t]
         odom_topic = declare(self, 'odom_topic', 'odom', 'robot pose topic', **ro)
         clouds = self.declare_parameter('pointcloud_topics', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
             description='sensor_msgs/PointCloud sonar topics (RosAria /RosAria/sonar)', read_only=True)).value or []
@@ -114,6 +119,12 @@ class FusionMapperNode(Node):
         fov_scale = declare(self, 'fov_scale', defaults.fov_scale,
                             'the model spreads a reading over this fraction of the sensor\'s field of view (1 for '
                             'a real sonar; 0.3 for the simulator\'s axis echoes)', lo=0.01, hi=1.0, **ro)
+        laser_k_e = declare(self, 'laser_k_e', LASER_K_E, 'laser model k_E', lo=0.0, hi=1.0, **ro)
+        laser_k_o = declare(self, 'laser_k_o', LASER_K_O, 'laser model k_O', lo=0.0, hi=1.0, **ro)
+        laser_dr = declare(self, 'laser_delta_r', LASER_DELTA_R, 'laser model delta_r (m)', lo=1e-3, hi=10.0, **ro)
+        beam_width = declare(self, 'laser_beam_width', 0.0, 'width of a laser beam (rad); 0: angle_increment times '
+                             'beam_stride (the beams tile the scan)', lo=0.0, hi=math.pi, **ro)
+        beam_stride = declare(self, 'beam_stride', 1, 'fuse every n-th beam of a scan', lo=1, hi=100000, **ro)
         safe = declare(self, 'neighbour_safe', True,
                        'free space of one sonar never erases an obstacle a sonar of the same scan sees', **ro)
         reliable = declare(self, 'sensor_qos', 'best_effort', 'best_effort (matches any driver) | reliable',
@@ -141,7 +152,8 @@ class FusionMapperNode(Node):
         self.live = LiveMapper(geometry, self.ring, rule=rule, model=model, dombi_lambda=lam, neighbour_safe=safe,
                                pose_timeout_ns=int(timeout * 1e9), extent=extent, max_cells=max_cells,
                                fixed_pose=tuple(fixed_pose) if self.pose_source == 'fixed' else None,
-                               max_kept_readings=max_kept)
+                               max_kept_readings=max_kept, laser=laser_model(laser_k_e, laser_k_o, laser_dr),
+                               beam_stride=beam_stride, laser_beam_width=beam_width or None)
         self.checkpoint_path = self._file_in_save_dir('.checkpoint.npz') if checkpoint_period or resume else None
         resumed = ''
         if resume and self.checkpoint_path.exists():
@@ -157,6 +169,8 @@ class FusionMapperNode(Node):
             # raw bytes, parsed by a fixed-layout CDR reader: about 15 times cheaper than a message object
             self._range_subs[topic] = self.create_subscription(
                 Range, topic, lambda raw, t=topic: self._on_range(t, raw), qos, raw=True)
+        for topic in scan_topics:
+            self.create_subscription(LaserScan, topic, lambda msg, t=topic: self._on_scan(t, msg), qos)
         for topic in clouds:
             self.create_subscription(PointCloud, topic, lambda msg, t=topic: self._on_cloud(
                 t, msg.header, np.array([[p.x, p.y] for p in msg.points], dtype=np.float64).reshape(-1, 2)), qos)
@@ -187,7 +201,8 @@ class FusionMapperNode(Node):
         if checkpoint_period:
             self.create_timer(checkpoint_period, self._checkpoint, clock=self._steady)
         self.get_logger().info(
-            f'rule {rule}, {len(topics)} range topics, ring "{ring_spec}" ({len(self.ring.mounts)} sensors), '
+            f'rule {rule}, {len(topics)} range topics, {len(scan_topics)} scan topics, {len(clouds) + len(clouds2)} '
+            f'cloud topics, ring "{ring_spec}" ({len(self.ring.mounts)} sensors, {len(self.ring.lasers)} lasers), '
             f'mounts from {"TF, the ring YAML as fallback" if self.tf else "the ring YAML (tf2 not in use)"}, '
             f'poses from {self._pose_text(odom_topic, fixed_pose)}, grid {width}x{height} at {resolution} m '
             f'({extent} extent), input QoS {"reliable" if reliable else "best effort"}; ready (kernel loaded in '
@@ -264,6 +279,31 @@ class FusionMapperNode(Node):
             hint = ' (an empty frame_id: give the sensor\'s topic in the ring YAML, topic: ...)' if not frame else ''
             self.get_logger().warning(f'{topic}: frame_id "{frame}"{hint} is not in the sensor ring '
                                       f'"{self.ring.source}"; its readings are dropped and counted')
+
+    def _on_scan(self, topic: str, msg: LaserScan) -> None:
+        """A LaserScan: every beam_stride-th beam a reading of the scanner's mount (ring YAML or TF)."""
+        stamp, frame = stamp_to_ns(msg.header.stamp), msg.header.frame_id
+        if self.tf is not None:
+            if frame not in self._tf_mounts:
+                mount = self.tf.mount(frame)
+                if mount is not None:
+                    self._tf_mounts.add(frame)
+                    self.live.set_laser_mount(frame, mount)
+            if self.pose_source == 'tf':
+                pose = self.tf.pose(msg.header.stamp)
+                if pose is not None:
+                    self.live.add_pose(stamp, pose)
+        ranges = np.frombuffer(msg.ranges, dtype=np.float32) if isinstance(msg.ranges, array.array) else \
+            np.asarray(msg.ranges, dtype=np.float32)
+        reason = self.live.add_scan(topic, frame, stamp, msg.angle_min, msg.angle_increment, ranges, msg.range_min,
+                                    msg.range_max, self._now_ns())
+        if reason and frame not in self._warned:
+            self._warned.add(frame)
+            why = (f'frame_id "{frame}" is not a laser of the sensor ring "{self.ring.source}"'
+                   if reason == 'unknown_frame' else f'its geometry is impossible (angle_increment '
+                   f'{msg.angle_increment}, range_max {msg.range_max})')
+            self.get_logger().warning(f'{topic}: {why}; its scans are dropped and counted')
+        self._drain()
 
     def _on_cloud(self, topic: str, header, points: np.ndarray) -> None:
         self.live.add_cloud(topic, stamp_to_ns(header.stamp), points, self._now_ns())

@@ -1,7 +1,9 @@
 """``sonar_sim_node``: a robot with a sonar ring in a world, publishing REP-117 Range readings.
 
 Publishes ``sonar/range_<i>`` (sensor_msgs/Range), ``odom`` (nav_msgs/Odometry, odom -> base_link)
-and ``ground_truth_map`` (nav_msgs/OccupancyGrid, reliable + transient_local). Modes:
+and ``ground_truth_map`` (nav_msgs/OccupancyGrid, reliable + transient_local); with ``laser: true``
+also ``scan`` (sensor_msgs/LaserScan of a Hokuyo-like scanner in ``laser_link``, mounted at
+``laser_mount``), stamped as the sonars of the same sensing instant. Modes:
 ``random_points`` (the paper: the ring fires at num_points random free poses), ``wander``
 (drives with reactive obstacle avoidance) and ``teleop`` (follows geometry_msgs/Twist on
 ``cmd_vel``). When num_points sensing instants are published it logs so and publishes their
@@ -15,14 +17,23 @@ import numpy as np
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import OccupancyGrid, Odometry
 from rclpy.node import Node
-from sensor_msgs.msg import Range
+from sensor_msgs.msg import LaserScan, Range
 from std_msgs.msg import UInt64
 
 from ..errors import SonarSimError
+from ..laser import Laser, laser_rng, measure_laser
 from ..motion import Clearance, step_safely, wander_command
 from ..raytrace import ECHO_MODELS
 from ..ring import make_ring
-from ..ros_messages import MAP_QOS, occupancy_grid, odometry, publish_lossless, range_message, sensor_qos
+from ..ros_messages import (
+    MAP_QOS,
+    laser_scan_message,
+    occupancy_grid,
+    odometry,
+    publish_lossless,
+    range_message,
+    sensor_qos,
+)
 from ..simulate import Noise, free_pose_cells, measure, simulate
 from ..world import load_world
 from .params import declare, run_node
@@ -54,18 +65,32 @@ class SonarSimNode(Node):
         self.wait_for = declare(self, 'wait_for_subscribers', 0,
                                 'start sensing once every Range topic and odom have this many subscribers',
                                 lo=0, hi=1000, read_only=True)
+        use_laser = declare(self, 'laser', False, 'also publish a laser scanner on scan (sensor_msgs/LaserScan)',
+                            read_only=True)
+        defaults = Laser()
+        mount = declare(self, 'laser_mount', [defaults.x, defaults.y, defaults.yaw],
+                        'x, y (m), yaw (rad) of laser_link in the base frame', read_only=True)
+        laser_std = declare(self, 'laser_range_noise_std', defaults.range_std, 'std dev of laser range noise (m)',
+                            lo=0.0, hi=10.0, read_only=True)
         self.odom_frame = declare(self, 'odom_frame', 'odom', 'frame of odom and of the world', read_only=True)
         self.base_frame = declare(self, 'base_frame', 'base_link', 'robot body frame', read_only=True)
         if self.mode not in MODES:
             raise SonarSimError(f'mode must be one of {", ".join(MODES)}, got "{self.mode}"')
         self.world = load_world(world)
         self.ring = make_ring(int(sonars))
+        if len(mount) != 3:
+            raise SonarSimError(f'laser_mount must be [x, y, yaw], got {list(mount)}')
+        self.laser = Laser(x=float(mount[0]), y=float(mount[1]), yaw=float(mount[2]), range_std=laser_std) \
+            if use_laser else None
         self.noise = Noise(range_std=range_std, bearing_std=math.radians(bearing_deg))
         self.echo_model = echo_model
         self.rng = np.random.default_rng(seed + 1_000_003)  # wander/teleop noise; random_points uses seed
         self.scans = simulate(self.world, self.ring, self.num_points, seed, self.noise, echo_model) \
             if self.mode == 'random_points' else None
+        self.laser_ranges = measure_laser(self.world, self.laser, self.scans.poses, laser_rng(seed)) \
+            if self.laser is not None and self.scans is not None else None
         qos = sensor_qos(reliable)
+        self.scan_pub = self.create_publisher(LaserScan, 'scan', qos) if self.laser is not None else None
         self.range_pubs = [self.create_publisher(Range, f'sonar/range_{i}', qos) for i in range(len(self.ring))]
         self.odom_pub = self.create_publisher(Odometry, 'odom', qos)
         self.map_pub = self.create_publisher(OccupancyGrid, 'ground_truth_map', MAP_QOS)
@@ -82,7 +107,7 @@ class SonarSimNode(Node):
         self.get_logger().info(
             f'world "{self.world.name}" ({self.world.geometry.width}x{self.world.geometry.height} cells), '
             f'{len(self.ring)} sonars, mode {self.mode}, {self.num_points} points at {self.rate:g} Hz, '
-            f'echo model {echo_model}')
+            f'echo model {echo_model}' + (f', laser on scan ({self.laser.beams} beams)' if self.laser else ''))
 
     def _start_pose(self) -> np.ndarray:
         if self.scans is not None and len(self.scans):
@@ -98,7 +123,7 @@ class SonarSimNode(Node):
     def _ready(self) -> bool:
         if self.wait_for <= 0:
             return True
-        pubs = [*self.range_pubs, self.odom_pub]
+        pubs = [*self.range_pubs, self.odom_pub, *([self.scan_pub] if self.scan_pub else [])]
         if all(p.get_subscription_count() >= self.wait_for for p in pubs):
             self.get_logger().info(f'{self.wait_for} subscriber(s) on every topic: sensing starts')
             self.wait_for = 0
@@ -112,9 +137,11 @@ class SonarSimNode(Node):
         if not self._ready():
             return
         dt = 1.0 / self.rate
+        beams = None
         if self.scans is not None:
             pose = self.scans.poses[self.published]
             ranges = self.scans.ranges[self.published]
+            beams = self.laser_ranges[self.published] if self.laser_ranges is not None else None
         else:
             if self.published:
                 if self.mode == 'teleop':
@@ -125,12 +152,16 @@ class SonarSimNode(Node):
             pose = self.pose
             ranges = measure(self.world, self.ring, pose[None], self.rng, self.noise, self.echo_model)[0]
             self._last_ranges = ranges
+            if self.laser is not None:
+                beams = measure_laser(self.world, self.laser, pose[None], self.rng)[0]
         stamp = self.get_clock().now().to_msg()
         publish_lossless(self.odom_pub, odometry(pose, stamp, self.odom_frame, self.base_frame))
         ring = self.ring
         for i, pub in enumerate(self.range_pubs):
             publish_lossless(pub, range_message(float(ranges[i]), stamp, ring.frame_ids[i], ring.fov[i],
                                                 ring.min_range[i], ring.max_range[i]))
+        if beams is not None:
+            publish_lossless(self.scan_pub, laser_scan_message(beams, stamp, self.laser))
         self.published += 1
         if self.published >= self.num_points:
             self._finish()
