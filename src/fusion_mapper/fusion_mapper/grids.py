@@ -195,6 +195,55 @@ def _row_update(state, count, rule, lam, iy, c0, n, buf_o, buf_e):
         crow[c0 + k] += 1 if (buf_o[k] > 0.0) | (buf_e[k] > 0.0) else 0
 
 
+_SPAN_LIMIT = math.radians(80.0)     # cones up to 160 degrees get per-row spans, wider ones whole rows
+
+
+@njit(cache=True, inline='always')
+def _row_span(dy, c, s, t, reach2, bx, gx, res, n):
+    """Local columns (k0, k1) of a row, offset dy from the sensor, that a cone along (c, s) of
+    half-angle atan(t) and squared reach reach2 can cover: the x offsets u with along > 0,
+    |across| <= along t and u^2 + dy^2 <= reach2, widened by a cell each side (floating point)
+    and clipped to [0, n - 1]; k1 < k0 when none. t < 0 gives the whole row."""
+    lo = -math.inf
+    hi = math.inf
+    if t >= 0.0:
+        half2 = reach2 - dy * dy
+        if half2 < 0.0:
+            return 0, -1
+        half = math.sqrt(half2)
+        lo = -half
+        hi = half
+        # along = u c + dy s > 0
+        if c > 0.0:
+            lo = max(lo, -dy * s / c)
+        elif c < 0.0:
+            hi = min(hi, -dy * s / c)
+        elif dy * s <= 0.0:
+            return 0, -1
+        # across - along t <= 0:  u (s + t c) >= dy (c - t s)
+        k = s + t * c
+        b = dy * (c - t * s)
+        if k > 0.0:
+            lo = max(lo, b / k)
+        elif k < 0.0:
+            hi = min(hi, b / k)
+        elif b > 0.0:
+            return 0, -1
+        # -across - along t <= 0:  u (s - t c) <= dy (c + t s)
+        k = s - t * c
+        b = dy * (c + t * s)
+        if k > 0.0:
+            hi = min(hi, b / k)
+        elif k < 0.0:
+            lo = max(lo, b / k)
+        elif b < 0.0:
+            return 0, -1
+    # u = (gx + k) res + bx  ->  k = (u - bx) / res - gx, clamped in floating point before int()
+    f0 = min(max((lo - bx) / res - gx - 1.0, -1.0), float(n))
+    f1 = min(max((hi - bx) / res - gx + 1.0, -1.0), float(n))
+    return max(int(math.ceil(f0)), 0), min(int(math.floor(f1)), n - 1)
+
+
 @njit(cache=True)
 def _beam(state, count, rule, lam, j, sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0,
           k_e, k_o, dr, profile, rho_v, mode, scan_id, mark_scan, mark_owner, buf_o, buf_e, buf_t,
@@ -234,14 +283,22 @@ def _beam(state, count, rule, lam, j, sx, sy, syaw, r, echo, half_fov, ox, oy, r
     gx = col0 + c0 + 0.5
     bx = ox - x0
     by = oy - y0
+    t_span = tan_hf if not wide else (math.tan(hf) if hf < _SPAN_LIMIT else -1.0)
+    reach2 = reach * reach
     for iy in range(r0, r1 + 1):
         dy = (row0 + iy + 0.5) * res + by
-        _row_evidence(buf_o, buf_e, buf_t, n, gx, bx, dy, res, c, s, hf, tan_hf, wide, reach * reach, inner2,
+        # only the columns the cone can cover in this row (a superset: the cells are tested exactly)
+        k0, k1 = _row_span(dy, c, s, t_span, reach2, bx, gx, res, n)
+        if k1 < k0:
+            continue
+        m = k1 - k0 + 1
+        _row_evidence(buf_o, buf_e, buf_t, m, gx + k0, bx, dy, res, c, s, hf, tan_hf, wide, reach2, inner2,
                       rj, ej, k_e, k_o, dr, profile, rho_v)
+        first = c0 + k0
         if mode == 1:
-            for k in range(n):
+            for k in range(m):
                 if buf_o[k] > 0.0:
-                    ix = c0 + k
+                    ix = first + k
                     if mark_scan[iy, ix] != scan_id:
                         mark_scan[iy, ix] = scan_id
                         mark_owner[iy, ix] = j
@@ -249,17 +306,19 @@ def _beam(state, count, rule, lam, j, sx, sy, syaw, r, echo, half_fov, ox, oy, r
                         mark_owner[iy, ix] = -1
             continue
         if mode == 2:
-            for k in range(n):
-                ix = c0 + k
+            for k in range(m):
+                ix = first + k
                 if mark_scan[iy, ix] == scan_id and mark_owner[iy, ix] != j:
                     buf_e[k] = 0.0
-        _row_update(state, count, rule, lam, iy, c0, n, buf_o, buf_e)
+        _row_update(state, count, rule, lam, iy, first, m, buf_o, buf_e)
 
 
 @njit(cache=True)
 def _fuse_band(state, count, rule, lam, sx, sy, syaw, r, echo, half_fov, scan, ox, oy, res, col0, row0,
-               k_e, k_o, dr, profile, rho_v, neighbour_safe, scan_base, mark_scan, mark_owner, row_lo, row_hi):
-    """Fuse every reading, in order, into the cells of rows [row_lo, row_hi)."""
+               k_e, k_o, dr, profile, rho_v, neighbour_safe, scan_base, mark_scan, mark_owner, row_lo, row_hi,
+               beam_rows):
+    """Fuse every reading, in order, into the cells of rows [row_lo, row_hi) (``beam_rows``: each
+    beam's first and last row, so that a band passes over the beams that miss it at once)."""
     n = sx.shape[0]
     buf_o = np.zeros(count.shape[1])
     buf_e = np.zeros(count.shape[1])
@@ -274,10 +333,14 @@ def _fuse_band(state, count, rule, lam, sx, sy, syaw, r, echo, half_fov, scan, o
         if neighbour_safe and end - i > 1:
             mode = 2
             for j in range(i, end):
+                if beam_rows[j, 1] < row_lo or beam_rows[j, 0] >= row_hi:
+                    continue
                 _beam(state, count, rule, lam, j, sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0,
                       k_e, k_o, dr, profile, rho_v, 1, scan_id, mark_scan, mark_owner, buf_o, buf_e, buf_t,
                       row_lo, row_hi)
         for j in range(i, end):
+            if beam_rows[j, 1] < row_lo or beam_rows[j, 0] >= row_hi:
+                continue
             _beam(state, count, rule, lam, j, sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0,
                   k_e, k_o, dr, profile, rho_v, mode, scan_id, mark_scan, mark_owner, buf_o, buf_e, buf_t,
                   row_lo, row_hi)
@@ -292,11 +355,19 @@ def _fuse_kernel(state, count, rule, lam, sx, sy, syaw, r, echo, half_fov, scan,
     Each band sees every reading in the same order, so every cell gets exactly the updates, in
     exactly the order, of a serial run: the result is bitwise independent of the thread count.
     """
-    rows = count.shape[0]
+    rows, cols = count.shape
+    n = sx.shape[0]
+    beam_rows = np.empty((n, 2), dtype=np.int64)
+    for j in prange(n):
+        reach = r[j] + dr if echo[j] else r[j]
+        r0, r1, _, _ = _beam_box(ox, oy, res, col0, row0, rows, cols, sx[j], sy[j], syaw[j], half_fov[j], 0.0,
+                                 reach)
+        beam_rows[j, 0] = r0
+        beam_rows[j, 1] = r1
     for b in prange(bands):
         _fuse_band(state, count, rule, lam, sx, sy, syaw, r, echo, half_fov, scan, ox, oy, res, col0, row0,
                    k_e, k_o, dr, profile, rho_v, neighbour_safe, scan_base, mark_scan, mark_owner,
-                   rows * b // bands, rows * (b + 1) // bands)
+                   rows * b // bands, rows * (b + 1) // bands, beam_rows)
 
 
 @dataclass
@@ -356,9 +427,12 @@ class FusionGrid:
         """The Dombi lambda (only meaningful for fuzzy_dombi)."""
         return 1.0
 
-    def fuse(self, readings: Readings, model: SonarModel | None = None) -> FuseStats:
+    def fuse(self, readings: Readings, model: SonarModel | None = None,
+             neighbour_safe: bool | None = None) -> FuseStats:
         """Fuse a batch of readings (in order) with the grid's model, or with ``model`` (e.g. the
-        laser's, :func:`fusion_mapper.laser.laser_model`); returns this batch's counts."""
+        laser's, :func:`fusion_mapper.laser.laser_model`); ``neighbour_safe`` overrides the grid's
+        (a laser's beams tile their scan: there is no neighbour's cone to protect). Returns this
+        batch's counts."""
         m = self.model if model is None else model
         kinds = readings.kinds()
         echo = kinds == Kind.ECHO
@@ -380,7 +454,8 @@ class FusionGrid:
                          np.ascontiguousarray(sel.fov / 2.0 * m.fov_scale), np.ascontiguousarray(scan),
                          ax, ay, float(g.resolution), col0, row0,
                          float(m.k_e), float(m.k_o), float(m.delta_r), m.profile_id, m.rho_v,
-                         bool(self.neighbour_safe), self._scan_base, self._mark_scan, self._mark_owner,
+                         bool(self.neighbour_safe if neighbour_safe is None else neighbour_safe), self._scan_base,
+                         self._mark_scan, self._mark_owner,
                          self._bands(stats.fused))
             self._scan_base += int(scan[-1]) + 1
         self.stats.add(stats)

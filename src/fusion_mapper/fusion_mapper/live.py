@@ -408,7 +408,7 @@ class LiveMapper:
         model = self.laser_model if laser else self.model
         kinds = readings.kinds()
         changes = self._fit(readings, kinds, model)
-        stats = self.grid.fuse(readings, model)
+        stats = self.grid.fuse(readings, model, neighbour_safe=False if laser else None)
         c = self.counters
         c.no_echo += int((changes & (kinds == Kind.NO_ECHO)).sum())
         c.too_close += stats.too_close
@@ -534,7 +534,7 @@ class LiveMapper:
         grid = make_grid(rule, self.geometry, self.model, dombi_lambda=dombi_lambda,
                          neighbour_safe=self.neighbour_safe)
         for batch, laser in self._kept:
-            grid.fuse(batch, self.laser_model if laser else None)
+            grid.fuse(batch, self.laser_model if laser else None, neighbour_safe=False if laser else None)
         self.grid = grid
         self.version += 1
         return self.forgotten_readings

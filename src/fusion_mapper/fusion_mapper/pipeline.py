@@ -41,7 +41,7 @@ def fuse_readings(readings: Readings | None, world: World, rules: tuple[str, ...
         if readings is not None:
             grid.fuse(readings)
         if laser is not None:
-            grid.fuse(laser, laser_model)
+            grid.fuse(laser, laser_model, neighbour_safe=False)
         prob = grid.map()
         out[rule] = RuleResult(rule=rule, grid=grid, map=prob, fitness=fitness(prob, world))
     return out
