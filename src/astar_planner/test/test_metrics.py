@@ -148,3 +148,22 @@ def test_table1_writes_figures(tmp_path):
     assert (out / 'lab_true.png').exists() and (out / 'lab_bayes.png').stat().st_size > 5_000
     with pytest.raises(SystemExit):
         table1_main(['--out', str(out), '--rules', 'fuzzy_min'])
+
+
+def test_table1_per_sensor_set(tmp_path):
+    """--sensors laser and both: the same pairs and metrics; the sonar readings of a seed are the
+    same whatever the sensor set, so sonar-only rows equal the default run's."""
+    docs = {}
+    for sensors in ('sonar', 'laser', 'both'):
+        out = tmp_path / sensors
+        assert table1_main(['--out', str(out), '--points', '150', '--world', 'lab', '--rules', 'bayes',
+                            '--sensors', sensors, '--no-figures']) == 0
+        docs[sensors] = json.loads((out / 'table1.json').read_text())
+        assert docs[sensors]['settings']['sensors'] == sensors
+    fit = {k: d['worlds']['lab']['bayes']['fitness'] for k, d in docs.items()}
+    assert fit['laser'] > fit['sonar'] and fit['both'] > fit['sonar']   # narrow, precise beams map more
+    default = tmp_path / 'default'
+    table1_main(['--out', str(default), '--points', '150', '--world', 'lab', '--rules', 'bayes', '--no-figures'])
+    assert json.loads((default / 'table1.json').read_text())['worlds'] == docs['sonar']['worlds']
+    with pytest.raises(SystemExit):
+        table1_main(['--out', str(tmp_path / 'x'), '--sensors', 'radar'])
