@@ -88,8 +88,9 @@ def test_a_mapper_killed_with_sigkill_resumes_from_its_checkpoint(ros, tmp_path)
     client.spin_until(checkpointed_all, 30, lambda: f'a checkpoint holding every reading (last {restored[-1:]}, '
                       f'counters {counters})\n' + procs.logs())
     load_checkpoint(probe, checkpoint)
-    client.spin_until(lambda: maps and grid_values(maps[-1])[1] == probe.geometry, 30, 'the last map')
-    before = grid_values(maps[-1])[0]
+    before = probe.occupancy()          # every reading: wait for the map that shows them all
+    client.spin_until(lambda: maps and grid_values(maps[-1])[1] == probe.geometry and
+                      np.array_equal(grid_values(maps[-1])[0], before), 30, 'the map of every reading')
     os.killpg(mapper.pid, signal.SIGKILL)
     mapper.wait(timeout=30)
     assert not list((tmp_path / 'maps').glob('.*.tmp'))            # no half-written file left behind
