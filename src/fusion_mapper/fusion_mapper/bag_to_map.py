@@ -179,6 +179,27 @@ def _decode(raw: bytes, msgtype: str, topic: str, undecodable: Counter):
         return None
 
 
+class _Batches:
+    """Hands the queued readings to the grid every BATCH messages or BATCH_SPAN_NS of bag time."""
+
+    def __init__(self, live: LiveMapper) -> None:
+        self.live = live
+        self.pending = 0
+        self.first_t = 0
+
+    def note(self, t: int) -> bool:
+        """One more message logged at ``t``; True when it closed a batch."""
+        if self.pending == 0:
+            self.first_t = t
+        self.pending += 1
+        if self.pending < BATCH and t - self.first_t < BATCH_SPAN_NS:
+            return False
+        self.live.process(t)
+        self.live.limit_pending(MAX_PENDING)
+        self.pending = 0
+        return True
+
+
 def _extend(lo: int | None, hi: int | None, stamp: int) -> tuple[int, int]:
     return (stamp, stamp) if lo is None else (min(lo, stamp), max(hi, stamp))
 
@@ -207,7 +228,8 @@ def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidenc
     undecodable: Counter = Counter()
     unstamped = 0                     # readings stamped 0: their log time stands in
     r_lo = r_hi = p_lo = p_hi = None  # stamp spans of readings and poses, to explain a bag where nothing fused
-    pending, first_t, last_t = 0, 0, 0
+    batch = _Batches(live)
+    last_t = 0
     t0 = time.perf_counter()
     stream.messages_read = 0
     for topic, t, msg in messages(stream, wanted, raw):
@@ -238,13 +260,7 @@ def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidenc
             r_lo, r_hi = _extend(r_lo, r_hi, stamp)
             live.add_scan(topic, frame, stamp, float(m.angle_min), float(m.angle_increment), m.ranges,
                           float(m.range_min), float(m.range_max), t)
-            if pending == 0:
-                first_t = t
-            pending += 1
-            if pending >= BATCH or t - first_t >= BATCH_SPAN_NS:
-                live.process(t)
-                live.limit_pending(MAX_PENDING)
-                pending = 0
+            batch.note(t)
             continue
         fields = parse_range(msg) if topic in raw else None
         if fields is None:
@@ -262,16 +278,9 @@ def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidenc
             _mount_from_tf(live, static, opts.base_frame, frame)
         r_lo, r_hi = _extend(r_lo, r_hi, stamp)
         live.add_range(topic, frame, stamp, value, fov, lo, hi, t)
-        if pending == 0:
-            first_t = t
-        pending += 1
-        if pending >= BATCH or t - first_t >= BATCH_SPAN_NS:
-            live.process(t)
-            live.limit_pending(MAX_PENDING)
-            pending = 0
-            if progress:
-                print(f'\r  {stream.messages_read} messages, {time.perf_counter() - t0:.1f} s', end='', flush=True,
-                      file=sys.stderr)
+        if batch.note(t) and progress:
+            print(f'\r  {stream.messages_read} messages, {time.perf_counter() - t0:.1f} s', end='', flush=True,
+                  file=sys.stderr)
     live.process(last_t, flush=True)
     if progress:
         print(f'\r  {stream.messages_read} messages, {time.perf_counter() - t0:.1f} s', file=sys.stderr)

@@ -262,15 +262,7 @@ class FusionMapperNode(Node):
                       msg.max_range, msg.range)
         stamp, frame, fov, lo, hi, value = fields
         if self.tf is not None:
-            if frame not in self._tf_mounts:
-                mount = self.tf.mount(frame)
-                if mount is not None:
-                    self._tf_mounts.add(frame)
-                    self.live.set_mount(frame, mount)
-            if self.pose_source == 'tf':
-                pose = self.tf.pose(ns_to_stamp(stamp))
-                if pose is not None:
-                    self.live.add_pose(stamp, pose)
+            self._from_tf(frame, stamp, self.live.set_mount)
         if self.gaps is not None:
             self.gaps.note(topic, stamp)
         reason = self.live.add_range(topic, frame, stamp, value, fov, lo, hi, self._now_ns())
@@ -280,19 +272,24 @@ class FusionMapperNode(Node):
             self.get_logger().warning(f'{topic}: frame_id "{frame}"{hint} is not in the sensor ring '
                                       f'"{self.ring.source}"; its readings are dropped and counted')
 
+    def _from_tf(self, frame: str, stamp: int, set_mount) -> None:
+        """TF's mount of a sensor frame the first time it is seen, and with pose_source tf the
+        robot pose at the reading's stamp."""
+        if frame not in self._tf_mounts:
+            mount = self.tf.mount(frame)
+            if mount is not None:
+                self._tf_mounts.add(frame)
+                set_mount(frame, mount)
+        if self.pose_source == 'tf':
+            pose = self.tf.pose(ns_to_stamp(stamp))
+            if pose is not None:
+                self.live.add_pose(stamp, pose)
+
     def _on_scan(self, topic: str, msg: LaserScan) -> None:
         """A LaserScan: every beam_stride-th beam a reading of the scanner's mount (ring YAML or TF)."""
         stamp, frame = stamp_to_ns(msg.header.stamp), msg.header.frame_id
         if self.tf is not None:
-            if frame not in self._tf_mounts:
-                mount = self.tf.mount(frame)
-                if mount is not None:
-                    self._tf_mounts.add(frame)
-                    self.live.set_laser_mount(frame, mount)
-            if self.pose_source == 'tf':
-                pose = self.tf.pose(msg.header.stamp)
-                if pose is not None:
-                    self.live.add_pose(stamp, pose)
+            self._from_tf(frame, stamp, self.live.set_laser_mount)
         ranges = np.frombuffer(msg.ranges, dtype=np.float32) if isinstance(msg.ranges, array.array) else \
             np.asarray(msg.ranges, dtype=np.float32)
         reason = self.live.add_scan(topic, frame, stamp, msg.angle_min, msg.angle_increment, ranges, msg.range_min,
