@@ -5,6 +5,7 @@
     dombi_lambda: 4.0             # (0, 64], settable at run time
     range_topics: [sonar/range_0, sonar/range_1, sonar/range_2, sonar/range_3,
                    sonar/range_4, sonar/range_5, sonar/range_6, sonar/range_7]
+    scan_topics: ['']             # sensor_msgs/LaserScan topics, e.g. [scan] ('' entries are ignored)
     odom_topic: odom
     pose_source: odometry         # odometry | pose (geometry_msgs/PoseWithCovarianceStamped) | tf | fixed
     fixed_pose: [0.0, 0.0, 0.0]   # pose_source fixed: x, y, yaw of a stationary rig
@@ -26,6 +27,11 @@
     clear_on_max_reading: true    # +inf (no echo) clears the cone; off for the simulator's axis echoes
     fov_scale: 1.0                # the model's cone / the sensor's field of view; 0.3 for the axis echoes
     neighbour_safe: true
+    laser_k_e: 0.6                # the laser's inverse model
+    laser_k_o: 0.9
+    laser_delta_r: 0.1            # m
+    laser_beam_width: 0.0         # rad; 0: angle_increment x beam_stride (the beams tile the scan)
+    beam_stride: 1                # fuse every n-th beam of a scan
     pose_timeout: 2.0             # s a reading waits for a pose at or after its stamp
     max_kept_readings: 2000000    # readings kept to re-fuse on a rule change
     checkpoint_period: 0.0        # s between checkpoints into save_dir (0: none)

@@ -10,5 +10,8 @@
     range_noise_std: 0.05         # m
     bearing_noise_std_deg: 2.0    # deg
     num_sonars: 8
+    laser: false                  # true: also a laser scanner on scan (sensor_msgs/LaserScan, laser_link)
+    laser_mount: [0.1, 0.0, 0.0]  # x, y (m), yaw (rad) of laser_link in the base frame
+    laser_range_noise_std: 0.01   # m
     reliable: true
     wait_for_subscribers: 0       # start once every topic has this many subscribers
