@@ -147,3 +147,50 @@ def test_bad_rule_and_lambda():
         make_grid('fuzzy_min', g)
     with pytest.raises(ValueError, match='dombi_lambda'):
         make_grid('fuzzy_dombi', g, dombi_lambda=0.0)
+
+
+_THREADS_PROBE = """
+import hashlib, sys
+import numpy as np
+from numba import get_num_threads
+from fusion_mapper.grids import make_grid
+from fusion_mapper.laser import laser_model, scan_readings
+from fusion_mapper.readings import Readings
+from fusion_mapper.rules import RULES
+from sonar_sim.geometry import compose
+from sonar_sim.laser import Laser, laser_rng, measure_laser
+from sonar_sim.simulate import simulate
+from sonar_sim.world import load_world
+world = load_world('lab')
+scans = simulate(world, num_points=600, seed=9)
+sonar = Readings.from_scans(scans)
+laser = Laser()
+beams = scan_readings(compose(scans.poses[:60], laser.mount)[:, 0], laser.angle_min, laser.angle_increment,
+                      measure_laser(world, laser, scans.poses[:60], laser_rng(9)), laser.range_min,
+                      laser.range_max, stride=2)
+print(get_num_threads())
+for rule in RULES:
+    grid = make_grid(rule, world.geometry)
+    print(grid._bands(len(sonar)))
+    grid.fuse(sonar)
+    grid.fuse(beams, laser_model(), neighbour_safe=False)
+    print(rule, hashlib.sha256(grid._state.tobytes() + grid.count.tobytes()).hexdigest())
+"""
+
+
+def test_the_thread_count_changes_no_bit():
+    """The kernel splits the grid into one band of rows per thread; every band sees every reading
+    in order, so one thread and two give bitwise the same state, sonar and laser batches, every
+    rule (each run in a process of its own with NUMBA_NUM_THREADS set, whatever the cores)."""
+    import os
+    import subprocess
+    import sys
+    out = {}
+    for threads in (1, 2):
+        env = dict(os.environ, NUMBA_NUM_THREADS=str(threads))
+        lines = subprocess.run([sys.executable, '-c', _THREADS_PROBE], env=env, check=True, capture_output=True,
+                               text=True).stdout.split()
+        assert lines[0] == str(threads) and set(lines[1:][0::3]) == {str(threads)}    # threads, then bands
+        out[threads] = lines[1:]
+    hashes = {threads: [v for i, v in enumerate(lines) if i % 3 == 2] for threads, lines in out.items()}
+    assert len(hashes[1]) == len(RULES) and hashes[1] == hashes[2]
