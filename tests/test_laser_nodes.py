@@ -77,4 +77,5 @@ def test_the_simulator_publishes_scans_the_mapper_fuses_and_an_unknown_scanner_i
                       lambda: f'the scans handled (counters {counters})\n' + procs.logs())
     assert int(counters['dropped_unknown_frame']) == 3 * 201 and int(counters['stray_scan/dropped']) == 603
     assert int(counters['scan/fused']) > 0.9 * 40 * 751
-    assert procs.logs().count('lidar_rear') == 1                     # named once, then only counted
+    mapper_log = procs.procs[0][1].read_text()
+    assert mapper_log.count('lidar_rear') == 1                       # named once, then only counted
