@@ -2,15 +2,23 @@
 
 Prints readings/s and cell updates/s of the compiled grids, and the same for the straightforward
 per-cell Python loop (fusion_mapper.reference) on a subset, measured in the same run, as a ratio.
+Then the floor: the workload's (cell, m_O, m_E) updates, collected once with the kernel's own
+row spans and evidence, applied as a scattered list by a compiled loop (state[cell] += value),
+and each rule's time over it, with one thread and with all.
 
     python bench/bench_fusion.py [--subset 40]
 """
 from __future__ import annotations
 
 import argparse
+import math
 import time
 
-from fusion_mapper.grids import make_grid
+import numpy as np
+from numba import get_num_threads, njit, prange, set_num_threads
+
+from fusion_mapper.extent import lattice
+from fusion_mapper.grids import _SMALL_ATAN_LIMIT, _SPAN_LIMIT, _beam_box, _row_evidence, _row_span, make_grid
 from fusion_mapper.readings import Readings
 from fusion_mapper.reference import reference_fuse
 from fusion_mapper.rules import RULES
@@ -26,6 +34,99 @@ def best_of(fn, repeat: int) -> float:
         fn()
         times.append(time.perf_counter() - t0)
     return min(times)
+
+
+@njit(cache=True)
+def _collect(sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0, rows, cols, k_e, k_o, dr, profile, rho_v,
+             cell, m_o, m_e, fill):
+    """Every (flat cell, m_O, m_E) the readings give (their count when ``fill`` is False)."""
+    buf_o = np.zeros(cols)
+    buf_e = np.zeros(cols)
+    buf_t = np.zeros(cols)
+    n = 0
+    for j in range(sx.shape[0]):
+        reach = r[j] + dr if echo[j] else r[j]
+        hf = half_fov[j]
+        c = math.cos(syaw[j])
+        s = math.sin(syaw[j])
+        wide = hf > _SMALL_ATAN_LIMIT
+        tan_hf = math.tan(min(hf, _SMALL_ATAN_LIMIT))
+        r0, r1, c0, c1 = _beam_box(ox, oy, res, col0, row0, rows, cols, sx[j], sy[j], syaw[j], hf, 0.0, reach)
+        width = c1 - c0 + 1
+        if width <= 0:
+            continue
+        t_span = tan_hf if not wide else (math.tan(hf) if hf < _SPAN_LIMIT else -1.0)
+        gx = col0 + c0 + 0.5
+        bx = ox - sx[j]
+        for iy in range(r0, r1 + 1):
+            dy = (row0 + iy + 0.5) * res + oy - sy[j]
+            k0, k1 = _row_span(dy, c, s, t_span, reach * reach, bx, gx, res, width)
+            if k1 < k0:
+                continue
+            m = k1 - k0 + 1
+            _row_evidence(buf_o, buf_e, buf_t, m, gx + k0, bx, dy, res, c, s, hf, tan_hf, wide, reach * reach, 0.0,
+                          r[j], echo[j], k_e, k_o, dr, profile, rho_v)
+            for k in range(m):
+                if buf_o[k] > 0.0 or buf_e[k] > 0.0:
+                    if fill:
+                        cell[n] = iy * cols + c0 + k0 + k
+                        m_o[n] = buf_o[k]
+                        m_e[n] = buf_e[k]
+                    n += 1
+    return n
+
+
+@njit(cache=True)
+def _scatter(state, cell, value):
+    """The floor, one thread: state[cell[i]] += value[i] over the list."""
+    for i in range(cell.shape[0]):
+        state[cell[i]] += value[i]
+
+
+@njit(cache=True, parallel=True)
+def _scatter_bands(state, cell, value, starts):
+    """The floor, all threads: the list sorted into row bands, one band per thread."""
+    for b in prange(starts.shape[0] - 1):
+        for i in range(starts[b], starts[b + 1]):
+            state[cell[i]] += value[i]
+
+
+def update_list(readings: Readings, world, model: SonarModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The workload's updates in reading order: flat cell, m_O, m_E (the kernel's own membership)."""
+    from fusion_mapper.readings import Kind
+    kinds = readings.kinds()
+    echo = kinds == Kind.ECHO
+    use = echo | ((kinds == Kind.NO_ECHO) & model.clear_on_max_reading)
+    sel = readings.subset(np.flatnonzero(use))
+    g = world.geometry
+    ax, ay, col0, row0 = lattice(g)
+    r = np.where(echo[use], sel.range, sel.max_range)
+    yaw = (sel.yaw + np.pi) % (2.0 * np.pi) - np.pi
+    args = (sel.x, sel.y, np.ascontiguousarray(yaw), np.ascontiguousarray(r), np.ascontiguousarray(echo[use]),
+            np.ascontiguousarray(sel.fov / 2.0 * model.fov_scale), ax, ay, float(g.resolution), col0, row0,
+            g.height, g.width, float(model.k_e), float(model.k_o), float(model.delta_r), model.profile_id,
+            model.rho_v)
+    empty_i, empty_f = np.zeros(0, dtype=np.int64), np.zeros(0)
+    n = _collect(*args, empty_i, empty_f, empty_f, False)
+    cell, m_o, m_e = np.empty(n, dtype=np.int64), np.empty(n), np.empty(n)
+    _collect(*args, cell, m_o, m_e, True)
+    return cell, m_o, m_e
+
+
+def floor(world, cell: np.ndarray, value: np.ndarray, repeat: int) -> tuple[float, float]:
+    """Best-of times of the scattered updates with one thread and with all (row bands)."""
+    rows, cols = world.geometry.shape
+    state = np.zeros(rows * cols)
+    _scatter(state, cell[:10], value[:10])
+    one = best_of(lambda: _scatter(state, cell, value), repeat)
+    bands = get_num_threads()
+    band = (cell // cols) * bands // rows
+    order = np.argsort(band, kind='stable')
+    c_sorted, v_sorted = cell[order], value[order]
+    starts = np.searchsorted(band[order], np.arange(bands + 1)).astype(np.int64)
+    _scatter_bands(state, c_sorted[:10], v_sorted[:10], np.array([0, 10], dtype=np.int64))
+    every = best_of(lambda: _scatter_bands(state, c_sorted, v_sorted, starts), repeat)
+    return one, every
 
 
 def main() -> int:
@@ -55,6 +156,23 @@ def main() -> int:
         per_reading_py = t_py / len(sub)
         print(f'{rule:<16} {t:10.3f} {len(readings) / t:11.0f} {updates / t:11.3g} '
               f'{per_reading_py:11.4f} {per_reading_py / per_reading_fast:8.0f}x')
+    cell, m_o, m_e = update_list(readings, world, model)
+    threads = get_num_threads()
+    f1, fall = floor(world, cell, m_o - m_e, args.repeat)
+    print(f'\nfloor: {len(cell):,} scattered updates (float64): {f1:.3f} s on 1 thread, {fall:.3f} s on {threads}')
+    print(f'{"rule":<16} {"1 thread s":>10} {"/ floor":>8} {f"{threads} threads s":>12} {"/ floor":>8}')
+    for rule in RULES:
+        row = []
+        for n in (1, threads):
+            set_num_threads(n)
+            grid = make_grid(rule, world.geometry, model)
+
+            def run(grid=grid):
+                grid.reset()
+                grid.fuse(readings)
+            row.append(best_of(run, args.repeat))
+        set_num_threads(threads)
+        print(f'{rule:<16} {row[0]:10.3f} {row[0] / f1:8.1f} {row[1]:12.3f} {row[1] / fall:8.1f}')
     return 0
 
 
