@@ -196,13 +196,14 @@ def _row_update(state, count, rule, lam, iy, c0, n, buf_o, buf_e):
 
 
 _SPAN_LIMIT = math.radians(80.0)     # cones up to 160 degrees get per-row spans, wider ones whole rows
+_SPAN_MARGIN = 1e-3                  # cells added each side of a span: far beyond its rounding error
 
 
 @njit(cache=True, inline='always')
 def _row_span(dy, c, s, t, reach2, bx, gx, res, n):
     """Local columns (k0, k1) of a row, offset dy from the sensor, that a cone along (c, s) of
     half-angle atan(t) and squared reach reach2 can cover: the x offsets u with along > 0,
-    |across| <= along t and u^2 + dy^2 <= reach2, widened by a cell each side (floating point)
+    |across| <= along t and u^2 + dy^2 <= reach2, widened by _SPAN_MARGIN cells each side
     and clipped to [0, n - 1]; k1 < k0 when none. t < 0 gives the whole row."""
     lo = -math.inf
     hi = math.inf
@@ -239,8 +240,8 @@ def _row_span(dy, c, s, t, reach2, bx, gx, res, n):
         elif b < 0.0:
             return 0, -1
     # u = (gx + k) res + bx  ->  k = (u - bx) / res - gx, clamped in floating point before int()
-    f0 = min(max((lo - bx) / res - gx - 1.0, -1.0), float(n))
-    f1 = min(max((hi - bx) / res - gx + 1.0, -1.0), float(n))
+    f0 = min(max((lo - bx) / res - gx - _SPAN_MARGIN, -1.0), float(n))
+    f1 = min(max((hi - bx) / res - gx + _SPAN_MARGIN, -1.0), float(n))
     return max(int(math.ceil(f0)), 0), min(int(math.floor(f1)), n - 1)
 
 
