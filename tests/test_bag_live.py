@@ -40,8 +40,18 @@ def test_live_replay_of_a_bundled_bag_equals_bag_to_map(ros):
                       lambda: f'all readings fused (counters {counters})\n' + procs.logs())
     maps: list[OccupancyGrid] = []
     client.node.create_subscription(OccupancyGrid, 'map', maps.append, MAP_QOS)
+
+    def difference() -> str:
+        if not maps:
+            return 'no map'
+        values, g = grid_values(maps[-1])
+        if values.shape != expected.shape:
+            return f'a {values.shape} map, bag_to_map {expected.shape}'
+        d = values.astype(int) - expected.astype(int)
+        return f'{int((d != 0).sum())} cells differ (at most {int(abs(d).max())}) at {np.argwhere(d)[:5].tolist()}'
     client.spin_until(lambda: maps and np.array_equal(grid_values(maps[-1])[0], expected), 30,
-                      'the live map to equal bag_to_map')
+                      lambda: f'the live map to equal bag_to_map: {difference()}; counters {counters}\n' + procs.logs())
+    assert counters['poses'] == '4500'
     truth: list[OccupancyGrid] = []
     client.node.create_subscription(OccupancyGrid, '/ground_truth_map', truth.append, MAP_QOS)
     client.spin_until(lambda: truth, 20, 'the re-latched ground_truth_map')

@@ -215,7 +215,7 @@ def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidenc
     range_topics, scan_topics, pose_topic = _check_topics(stream, opts)
     static, dynamic = _tf(stream, opts)
     live = LiveMapper(_start_geometry(stream, opts), load_ring(opts.ring), rule=opts.rule, model=opts.model,
-                      dombi_lambda=opts.dombi_lambda, pose_timeout_ns=None, scan_hold_ns=0,
+                      dombi_lambda=opts.dombi_lambda, pose_timeout_ns=None, scan_hold_ns=None,
                       keep_evidence=keep_evidence, extent=opts.map_extent, max_cells=opts.max_cells,
                       fixed_pose=opts.fixed_pose if opts.pose_source == 'fixed' else None, laser=opts.laser_model,
                       beam_stride=opts.beam_stride, laser_beam_width=opts.laser_beam_width)

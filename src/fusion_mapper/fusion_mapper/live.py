@@ -1,8 +1,12 @@
 """The mapper's live state without ROS: pending readings, poses, the grid, evidence and counters.
 
 ``fusion_mapper_node`` feeds it messages; tests and tools can drive it directly.
-Scans: readings with equal stamps form one scan (one firing of the ring); the newest stamp's
-readings are held back for ``scan_hold_ns`` so a scan split across callbacks is fused whole.
+Scans: readings with equal stamps form one scan (one firing of the ring), fused whole (the
+neighbour-safe marking needs every reading of a scan at once). Live, a reading of stamp S waits
+until every Range topic heard within ``scan_hold_ns`` has delivered a stamp >= S (each topic
+arrives in order, so then its scan is complete), at most ``scan_hold_ns``: no latency while all
+topics flow, a silent topic costs one hold and then no longer counts. Offline
+(``scan_hold_ns=None``) the newest stamp's readings wait for the next batch or the end.
 """
 from __future__ import annotations
 
@@ -102,7 +106,7 @@ class LiveMapper:
 
     def __init__(self, geometry: GridGeometry, ring: SensorRing, *, rule: str = 'bayes',
                  model: SonarModel | None = None, dombi_lambda: float = 4.0, neighbour_safe: bool = True,
-                 pose_timeout_ns: int | None = 500_000_000, scan_hold_ns: int = 50_000_000,
+                 pose_timeout_ns: int | None = 500_000_000, scan_hold_ns: int | None = 500_000_000,
                  pose_horizon_ns: int = 10_000_000_000, keep_evidence: bool = True, extent: str = 'auto',
                  max_cells: int = DEFAULT_MAX_CELLS, fixed_pose: tuple[float, float, float] | None = None,
                  max_kept_readings: int | None = None, laser: SonarModel | None = None,
@@ -125,6 +129,8 @@ class LiveMapper:
         self.neighbour_safe = neighbour_safe
         self.pose_timeout_ns = pose_timeout_ns
         self.scan_hold_ns = scan_hold_ns
+        self._newest: dict[int, int] = {}       # topic id -> its newest Range stamp
+        self._heard: dict[int, int] = {}        # topic id -> when (now_ns) it last delivered
         self.keep_evidence = keep_evidence
         self.extent = extent
         self.max_cells = int(max_cells)
@@ -283,6 +289,9 @@ class LiveMapper:
               hi: float) -> None:
         """Queue a reading; the pose buffer keeps every pose it may need until it is fused."""
         self._queue.append(topic, sensor, stamp, arrival, value, fov, lo, hi)
+        if stamp > self._newest.get(topic, -1):
+            self._newest[topic] = stamp
+        self._heard[topic] = arrival
         hold = self.poses.hold_ns
         if hold is None or stamp < hold:
             self.poses.hold_ns = stamp
@@ -358,8 +367,10 @@ class LiveMapper:
         ok = codes == OK
         waited = now_ns - q['arrival']
         held = np.zeros_like(ok)
-        if not flush and self.scan_hold_ns > 0:
-            held = ok & (q['stamp'] == q['stamp'].max()) & (waited < self.scan_hold_ns)   # its scan may be arriving
+        if not flush and self.scan_hold_ns is None:
+            held = ok & (q['stamp'] == q['stamp'].max())          # offline: its scan may go on in the next batch
+        elif not flush and self.scan_hold_ns > 0:
+            held = ok & (q['stamp'] > self._complete_through(now_ns)) & (waited < self.scan_hold_ns)
         ready = ok & ~held
         wait = codes == WAIT
         expired = wait & (flush or (self.pose_timeout_ns is not None and waited >= self.pose_timeout_ns))
@@ -372,6 +383,12 @@ class LiveMapper:
         idx = idx[np.lexsort((q['sensor'][idx], q['stamp'][idx]))]
         self._fuse_batch(self._to_readings(q, poses, idx), q['topic'][idx], laser=False)
         return len(idx)
+
+    def _complete_through(self, now_ns: int) -> int:
+        """The newest stamp whose scan is complete: every topic heard within scan_hold_ns has
+        delivered that stamp or a later one."""
+        active = [self._newest[t] for t, heard in self._heard.items() if now_ns - heard < self.scan_hold_ns]
+        return min(active) if active else np.iinfo(np.int64).max
 
     def _process_scans(self, now_ns: int, flush: bool) -> int:
         """Fuse the laser scans whose pose is known, all of them in one call of the kernel."""
