@@ -25,6 +25,13 @@ def laser_model(k_e: float = LASER_K_E, k_o: float = LASER_K_O, delta_r: float =
     return SonarModel(k_e=k_e, k_o=k_o, delta_r=delta_r, clear_on_max_reading=True, fov_scale=1.0)
 
 
+def fuse_beams(grid, beams: Readings, model: SonarModel | None = None):
+    """Fuse laser beams into a grid with the laser's model (default :func:`laser_model`) and no
+    neighbour-safe marking: a laser's beams tile their scan, there is no neighbour's cone to
+    protect. Returns the grid's FuseStats."""
+    return grid.fuse(beams, model if model is not None else laser_model(), neighbour_safe=False)
+
+
 def beam_angles(angle_min: float, angle_increment: float, beams: int, stride: int = 1) -> np.ndarray:
     """Angles of the beams kept with ``stride`` (every stride-th, from the first)."""
     return angle_min + np.arange(0, beams, stride) * angle_increment

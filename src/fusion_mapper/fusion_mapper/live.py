@@ -22,7 +22,7 @@ from sonar_sim.ring import POLAROID_FOV, POLAROID_MAX_RANGE, POLAROID_MIN_RANGE
 
 from .extent import CHUNK_CELLS, DEFAULT_MAX_CELLS, cells, cone_bounds, grown, snap_to_lattice
 from .grids import FusionGrid, make_grid
-from .laser import laser_model, scan_readings
+from .laser import fuse_beams, laser_model, scan_readings
 from .pending import PendingReadings
 from .pose_buffer import OK, TOO_OLD, WAIT, FixedPose, PoseBuffer
 from .readings import Kind, Readings
@@ -178,19 +178,18 @@ class LiveMapper:
         self._index = ring.index()
         self._mounts = ring.mount_array()
         self._overrides = [(m.fov, m.min_range, m.max_range) for m in ring.mounts.values()]
-        self._laser_index = {f: i for i, f in enumerate(ring.lasers)}
-        for f, i in list(self._laser_index.items()):
-            self._laser_index.setdefault(f.lstrip('/'), i)
-        self._laser_mounts = np.array([[m.x, m.y, m.yaw] for m in ring.lasers.values()],
-                                      dtype=np.float64).reshape(-1, 3)
+        self._laser_index = ring.index(lasers=True)
+        self._laser_mounts = ring.mount_array(lasers=True)
 
-    def _sensor(self, topic: str, frame_id: str) -> int | None:
-        """The ring's row for a message: by frame_id (with or without a leading '/'), else by topic."""
-        sensor = self._index.get(frame_id)
+    def _sensor(self, topic: str, frame_id: str, index: dict[str, int] | None = None) -> int | None:
+        """The ring's row for a message (of ``index``, the sonars' by default): by frame_id (with or
+        without a leading '/'), else by topic."""
+        index = self._index if index is None else index
+        sensor = index.get(frame_id)
         if sensor is None:
-            sensor = self._index.get(frame_id.lstrip('/'))
+            sensor = index.get(frame_id.lstrip('/'))
         if sensor is None and topic in self.ring.topics:
-            sensor = self._index.get(self.ring.topics[topic])
+            sensor = index.get(self.ring.topics[topic])
         return sensor
 
     def _topic(self, topic: str) -> int:
@@ -260,9 +259,7 @@ class LiveMapper:
         every = np.asarray(ranges, dtype=np.float64).ravel()
         beams = every[::self.beam_stride]
         self.counters.received[topic] += len(beams)
-        laser = self._laser_index.get(frame_id, self._laser_index.get(frame_id.lstrip('/')))
-        if laser is None and topic in self.ring.topics:
-            laser = self._laser_index.get(self.ring.topics[topic])
+        laser = self._sensor(topic, frame_id, self._laser_index)
         if laser is None:
             self.unknown_frames.add(frame_id)
             return self._drop(topic, 'unknown_frame', len(beams))
@@ -276,14 +273,8 @@ class LiveMapper:
         self._scans.append(PendingScan(self._topic(topic), laser, int(stamp_ns), int(now_ns), float(angle_min),
                                        float(angle_increment), every, float(range_min), float(range_max),
                                        float(width), self.beam_stride))
-        hold = self.poses.hold_ns
-        if hold is None or stamp_ns < hold:
-            self.poses.hold_ns = int(stamp_ns)
+        self._hold_for(int(stamp_ns))
         return None
-
-    def knows_laser(self, frame_id: str) -> bool:
-        """True if the ring has a laser mount for this frame."""
-        return frame_id in self._laser_index or frame_id.lstrip('/') in self._laser_index
 
     def _wait(self, topic: int, sensor: int, stamp: int, arrival: int, value: float, fov: float, lo: float,
               hi: float) -> None:
@@ -292,6 +283,10 @@ class LiveMapper:
         if stamp > self._newest.get(topic, -1):
             self._newest[topic] = stamp
         self._heard[topic] = arrival
+        self._hold_for(stamp)
+
+    def _hold_for(self, stamp: int) -> None:
+        """The pose buffer keeps the poses a reading (or scan) queued at ``stamp`` needs."""
         hold = self.poses.hold_ns
         if hold is None or stamp < hold:
             self.poses.hold_ns = stamp
@@ -422,10 +417,9 @@ class LiveMapper:
 
     def _fuse_batch(self, readings: Readings, topic_ids: np.ndarray, laser: bool) -> None:
         """Grow the map for, fuse and count one batch of readings (sonar or laser)."""
-        model = self.laser_model if laser else self.model
         kinds = readings.kinds()
-        changes = self._fit(readings, kinds, model)
-        stats = self.grid.fuse(readings, model, neighbour_safe=False if laser else None)
+        changes = self._fit(readings, kinds, self.laser_model if laser else self.model)
+        stats = self._fuse_into(self.grid, readings, laser)
         c = self.counters
         c.no_echo += int((changes & (kinds == Kind.NO_ECHO)).sum())
         c.too_close += stats.too_close
@@ -437,6 +431,10 @@ class LiveMapper:
         if self.keep_evidence:
             self._keep(readings, laser)
         self.version += 1
+
+    def _fuse_into(self, grid: FusionGrid, readings: Readings, laser: bool):
+        """Fuse a batch into ``grid`` with its sensor's model."""
+        return fuse_beams(grid, readings, self.laser_model) if laser else grid.fuse(readings)
 
     def limit_pending(self, most: int) -> int:
         """Give up the oldest readings still waiting for a pose beyond ``most`` (counted as
@@ -551,7 +549,7 @@ class LiveMapper:
         grid = make_grid(rule, self.geometry, self.model, dombi_lambda=dombi_lambda,
                          neighbour_safe=self.neighbour_safe)
         for batch, laser in self._kept:
-            grid.fuse(batch, self.laser_model if laser else None, neighbour_safe=False if laser else None)
+            self._fuse_into(grid, batch, laser)
         self.grid = grid
         self.version += 1
         return self.forgotten_readings

@@ -10,7 +10,7 @@ from sonar_sim.world import World
 
 from .fitness import Fitness, fitness
 from .grids import DEFAULT_DOMBI_LAMBDA, FusionGrid, make_grid
-from .laser import laser_model as default_laser_model
+from .laser import fuse_beams
 from .readings import Readings
 from .rules import RULES
 from .sensor_model import SonarModel
@@ -34,14 +34,13 @@ def fuse_readings(readings: Readings | None, world: World, rules: tuple[str, ...
 
     ``laser``: laser beams fused into the same grids with ``laser_model`` (default
     :func:`fusion_mapper.laser.laser_model`); ``readings`` may then be None (laser alone)."""
-    laser_model = laser_model if laser_model is not None else default_laser_model()
     out = {}
     for rule in rules:
         grid = make_grid(rule, world.geometry, model, dombi_lambda=dombi_lambda, neighbour_safe=neighbour_safe)
         if readings is not None:
             grid.fuse(readings)
         if laser is not None:
-            grid.fuse(laser, laser_model, neighbour_safe=False)
+            fuse_beams(grid, laser, laser_model)
         prob = grid.map()
         out[rule] = RuleResult(rule=rule, grid=grid, map=prob, fitness=fitness(prob, world))
     return out

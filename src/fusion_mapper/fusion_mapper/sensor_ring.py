@@ -50,16 +50,18 @@ class SensorRing:
     topics: dict[str, str] = field(default_factory=dict)    # topic -> key in mounts (drivers without frame_id)
     lasers: dict[str, Mount] = field(default_factory=dict)  # frame_id -> mount of each laser scanner
 
-    def index(self) -> dict[str, int]:
-        """frame_id -> row of :meth:`mount_array` (each frame also without a leading '/')."""
-        index = {f: i for i, f in enumerate(self.mounts)}
+    def index(self, lasers: bool = False) -> dict[str, int]:
+        """frame_id -> row of :meth:`mount_array` (each frame also without a leading '/'); of the
+        sonars, or of the lasers."""
+        index = {f: i for i, f in enumerate(self.lasers if lasers else self.mounts)}
         for f, i in list(index.items()):
             index.setdefault(f.lstrip('/'), i)
         return index
 
-    def mount_array(self) -> np.ndarray:
-        """(S, 3) x, y, yaw of the sensors in file order."""
-        return np.array([[m.x, m.y, m.yaw] for m in self.mounts.values()], dtype=np.float64).reshape(-1, 3)
+    def mount_array(self, lasers: bool = False) -> np.ndarray:
+        """(S, 3) x, y, yaw of the sensors (or the lasers) in file order."""
+        mounts = self.lasers if lasers else self.mounts
+        return np.array([[m.x, m.y, m.yaw] for m in mounts.values()], dtype=np.float64).reshape(-1, 3)
 
 
 def preset_path(name: str) -> Path:
