@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sonar_sim.geometry import GridGeometry, from_float32, pose_2d, quaternion_to_yaw
+from sonar_sim.geometry import GridGeometry, from_float32, pose_2d, quaternion_to_yaw, quaternions_to_yaw
 from sonar_sim.mapio import save_map
 
 from .bag_replay import (
@@ -33,6 +33,7 @@ from .bag_replay import (
     TYPESTORE,
     BagError,
     BagStream,
+    _mcap_file,
     inspect_bag,
     messages,
     stamp_ns,
@@ -43,6 +44,7 @@ from .extent import DEFAULT_MAX_CELLS
 from .grids import DEFAULT_DOMBI_LAMBDA
 from .laser import LASER_DELTA_R, LASER_K_E, LASER_K_O, laser_model
 from .live import EXTENTS, LiveMapper
+from .mcap_bulk import Block, DamagedChunkError, McapSummary, blocks, parse_poses, parse_ranges, read_summary
 from .readings import Readings
 from .rules import RULES
 from .sensor_model import AXIS_FOV_SCALE, SonarModel
@@ -81,11 +83,13 @@ class ReplayOptions:
     laser_beam_width: float | None = None
 
 
-def replay(bag: str | Path, *, progress: bool = False, keep_evidence: bool = False, **options) -> LiveMapper:
+def replay(bag: str | Path, *, progress: bool = False, keep_evidence: bool = False, bulk: bool = True,
+           **options) -> LiveMapper:
     """Fuse a bag; returns the LiveMapper holding the map and the counters. BagError on bad input.
 
     Options are the fields of :class:`ReplayOptions`. Memory stays flat whatever the bag's size
-    unless ``keep_evidence`` keeps every reading.
+    unless ``keep_evidence`` keeps every reading. ``bulk``: read an MCAP file with an intact
+    summary a chunk at a time (False: message by message, as every other bag; same result).
     """
     opts = ReplayOptions(**options)
     if opts.pose_source not in POSE_SOURCES:
@@ -94,7 +98,7 @@ def replay(bag: str | Path, *, progress: bool = False, keep_evidence: bool = Fal
         raise ValueError('pose_source "fixed" needs fixed_pose (x, y, yaw)')
     stream = inspect_bag(bag)
     try:
-        return _replay(stream, opts, progress, keep_evidence)
+        return _replay(stream, opts, progress, keep_evidence, bulk)
     finally:
         stream.close()
 
@@ -194,10 +198,30 @@ class _Batches:
         self.pending += 1
         if self.pending < BATCH and t - self.first_t < BATCH_SPAN_NS:
             return False
+        self.close(t)
+        return True
+
+    def closing(self, times: np.ndarray) -> int | None:
+        """Of the next messages (logged at ``times``), the index of the one that closes a batch,
+        as :meth:`note` would find it; None if none does (they are then noted as pending)."""
+        if not len(times):
+            return None
+        first = self.first_t if self.pending else int(times[0])
+        by_count = BATCH - self.pending - 1
+        by_time = int(np.searchsorted(times, first + BATCH_SPAN_NS, side='left'))
+        end = min(by_count, by_time)
+        if end >= len(times):
+            if self.pending == 0:
+                self.first_t = first
+            self.pending += len(times)
+            return None
+        return end
+
+    def close(self, t: int) -> None:
+        """Fuse what is queued (at bag time ``t``) and start a new batch."""
         self.live.process(t)
         self.live.limit_pending(MAX_PENDING)
         self.pending = 0
-        return True
 
 
 def _extend(lo: int | None, hi: int | None, stamp: int) -> tuple[int, int]:
@@ -208,7 +232,204 @@ def _span(stamps: list[int]) -> str:
     return f'{min(stamps) / 1e9:.3f} .. {max(stamps) / 1e9:.3f} s' if stamps else 'none'
 
 
-def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidence: bool) -> LiveMapper:
+class _Feed:
+    """Hands a bag's messages to the LiveMapper: one at a time (:meth:`message`) or a block of
+    MCAP messages at once (:meth:`block`), with the same result."""
+
+    def __init__(self, stream: BagStream, opts: ReplayOptions, live: LiveMapper, static: StaticTree,
+                 dynamic: DynamicPoses | None, range_topics: list[str], scan_topics: list[str],
+                 pose_topic: str | None, progress: bool) -> None:
+        self.stream, self.opts, self.live, self.static, self.dynamic = stream, opts, live, static, dynamic
+        self.range_topics = frozenset(range_topics)
+        self.scans = frozenset(scan_topics)
+        self.pose_topic = pose_topic
+        self.child_frame = stream.topics.get(pose_topic) == ODOMETRY
+        self.frames: set[str] = set()          # frames already looked up in the static tree
+        self.undecodable: Counter = Counter()
+        self.unstamped = 0                     # readings stamped 0: their log time stands in
+        self.r_lo = self.r_hi = self.p_lo = self.p_hi = None   # stamp spans, to explain an empty map
+        self.batch = _Batches(live)
+        self.last_t = 0
+        self.progress = progress
+        self.t0 = time.perf_counter()
+
+    def _show(self, end: str = '') -> None:
+        if self.progress:
+            print(f'\r  {self.stream.messages_read} messages, {time.perf_counter() - self.t0:.1f} s', end=end,
+                  flush=True, file=sys.stderr)
+
+    def message(self, topic: str, t: int, msg, raw: bool) -> None:
+        """One message (``raw``: its CDR bytes, else a decoded message); a Range or scan message
+        counts towards the batch."""
+        self.last_t = t
+        if self._one(topic, t, msg, raw) and self.batch.note(t):
+            self._show()
+
+    def _one(self, topic: str, t: int, msg, raw: bool) -> bool:
+        """Hand one message to the mapper; True if it was a usable Range or scan message."""
+        live = self.live
+        if topic == TF:
+            m = _decode(msg, TF_TYPE, topic, self.undecodable) if raw else msg
+            for stamp, pose in self.dynamic.poses(m.transforms) if m is not None else ():
+                self.p_lo, self.p_hi = _extend(self.p_lo, self.p_hi, stamp)
+                live.add_pose(stamp, pose)
+            return False
+        if topic == self.pose_topic:
+            fields = parse_pose(msg, self.child_frame) if raw else None
+            if fields is None:                 # not the usual layout, or a ROS 1 bag: a decoded message
+                m = _decode(msg, self.stream.topics[topic], topic, self.undecodable) if raw else msg
+                if m is None:
+                    return False
+                stamp, pose = stamp_ns(m.header), pose_2d(m.pose.pose)   # Odometry, PoseWithCovarianceStamped
+            else:
+                stamp, pose = fields[0], (fields[1], fields[2], quaternion_to_yaw(*fields[3:]))
+            self.p_lo, self.p_hi = _extend(self.p_lo, self.p_hi, stamp)
+            live.add_pose(stamp, pose)
+            return False
+        if topic in self.scans:             # decoded by rosbags (its float32 ranges arrive as one array)
+            m = _decode(msg, SCAN, topic, self.undecodable) if raw else msg
+            if m is None:
+                return False
+            stamp, frame = stamp_ns(m.header) or t, m.header.frame_id
+            if frame not in self.frames:
+                self.frames.add(frame)
+                _laser_mount_from_tf(live, self.static, self.opts.base_frame, frame)
+            self.r_lo, self.r_hi = _extend(self.r_lo, self.r_hi, stamp)
+            live.add_scan(topic, frame, stamp, float(m.angle_min), float(m.angle_increment), m.ranges,
+                          float(m.range_min), float(m.range_max), t)
+            return True
+        fields = parse_range(msg) if raw else None
+        if fields is None:
+            m = _decode(msg, RANGE, topic, self.undecodable) if raw else msg
+            if m is None:
+                live.reject(topic, 'invalid')
+                return False
+            fields = (stamp_ns(m.header), m.header.frame_id, m.field_of_view, m.min_range, m.max_range, m.range)
+        stamp, frame, fov, lo, hi, value = fields
+        if stamp == 0:                    # a driver that never stamps (rosserial without time, say)
+            stamp = t
+            self.unstamped += 1
+        self._new_frame(frame)
+        self.r_lo, self.r_hi = _extend(self.r_lo, self.r_hi, stamp)
+        live.add_range(topic, frame, stamp, value, fov, lo, hi, t)
+        return True
+
+    def _raw(self, block: Block, i: int) -> bytes:
+        return block.data[block.offset[i]:block.offset[i] + block.length[i]].tobytes()
+
+    def _new_frame(self, frame: str) -> None:
+        if frame not in self.frames:
+            self.frames.add(frame)
+            _mount_from_tf(self.live, self.static, self.opts.base_frame, frame)
+
+    def block(self, block: Block, topic_of: dict[int, str]) -> None:
+        """The messages of a block, in order; a batch closes where :meth:`message` would close it."""
+        kind = np.array([0 if topic_of.get(c) in self.range_topics else 1 if topic_of.get(c) in self.scans else 2
+                         for c in range(max(topic_of, default=0) + 1)], dtype=np.int8)[block.channel]
+        counted = np.flatnonzero(kind < 2)        # Range and scan messages count towards a batch
+        start = 0                                  # first message of the open segment
+        k = 0                                      # first counted message not yet noted
+        while True:
+            close = self.batch.closing(block.log_time[counted[k:]])
+            end = len(block) if close is None else int(counted[k + close]) + 1
+            self._segment(block, kind, start, end, topic_of)
+            if close is None:
+                return
+            self.batch.close(int(block.log_time[end - 1]))
+            self._show()
+            start, k = end, k + close + 1
+
+    def _segment(self, block: Block, kind: np.ndarray, start: int, end: int, topic_of: dict[int, str]) -> None:
+        """Messages start..end-1 of a block: its Range readings queued first (in bulk), then its
+        poses and scans in order."""
+        if end <= start:
+            return
+        sl = slice(start, end)
+        self.stream.messages_read += end - start
+        self.last_t = int(block.log_time[end - 1])
+        is_range = kind[sl] == 0
+        if is_range.any():
+            self._ranges(block, np.flatnonzero(is_range) + start, topic_of)
+        rest = np.flatnonzero(~is_range) + start
+        if not len(rest):
+            return
+        is_pose = np.array([topic_of[c] == self.pose_topic for c in block.channel[rest].tolist()], dtype=bool)
+        poses = rest[is_pose]
+        if len(poses):
+            self._poses(block, poses)
+        for i in rest[~is_pose].tolist():
+            self._one(topic_of[int(block.channel[i])], int(block.log_time[i]), self._raw(block, i), raw=True)
+
+    def _ranges(self, block: Block, rows: np.ndarray, topic_of: dict[int, str]) -> None:
+        channel = block.channel[rows]
+        ok, stamp, frame_of, f_start, f_len, vals = parse_ranges(block.data, block.offset[rows], block.length[rows],
+                                                                 channel)
+        t = block.log_time[rows]
+        # each row's frame_id is that of row frame_of[row]: decode those few rows only
+        heads, head_of = np.unique(np.where(ok, frame_of, -1), return_inverse=True)
+        names: list[str | None] = []
+        for i in heads.tolist():
+            try:
+                names.append(None if i < 0 else block.data[f_start[i]:f_start[i] + f_len[i]].tobytes().decode())
+            except UnicodeDecodeError:
+                names.append(None)
+        frames = sorted({n for n in names if n is not None})
+        code = np.array([-1 if n is None else frames.index(n) for n in names], dtype=np.int64)
+        frame = code[head_of]
+        bad = frame < 0
+        for i in np.flatnonzero(bad).tolist():     # not the usual layout: decoded one by one
+            self._one(topic_of[int(channel[i])], int(t[i]), self._raw(block, int(rows[i])), raw=True)
+        good = ~bad
+        if not good.any():
+            return
+        unstamped = good & (stamp == 0)
+        if unstamped.any():
+            stamp = np.where(unstamped, t, stamp)
+            self.unstamped += int(unstamped.sum())
+        for f in frames:
+            self._new_frame(f)
+        self.r_lo, self.r_hi = _extend(self.r_lo, self.r_hi, int(stamp[good].min()))
+        self.r_lo, self.r_hi = _extend(self.r_lo, self.r_hi, int(stamp[good].max()))
+        for cid in np.unique(channel[good]).tolist():
+            sel = good & (channel == cid)
+            self.live.add_ranges(topic_of[cid], frames, frame[sel], stamp[sel], vals[sel, 3], vals[sel, 0],
+                                 vals[sel, 1], vals[sel, 2], t[sel])
+
+    def _poses(self, block: Block, rows: np.ndarray) -> None:
+        ok, stamp, vals = parse_poses(block.data, block.offset[rows], block.length[rows], self.child_frame)
+        if not ok.all():                           # not the usual layout: everything in order, one by one
+            for i in rows.tolist():
+                self._one(self.pose_topic, int(block.log_time[i]), self._raw(block, i), raw=True)
+            return
+        yaw = quaternions_to_yaw(vals[:, 2:])
+        self.p_lo, self.p_hi = _extend(self.p_lo, self.p_hi, int(stamp.min()))
+        self.p_lo, self.p_hi = _extend(self.p_lo, self.p_hi, int(stamp.max()))
+        self.live.add_poses(stamp, np.column_stack([vals[:, 0], vals[:, 1], yaw]))
+
+    def finish(self) -> None:
+        """Fuse what is left and report what the bag's data made the replay do."""
+        stream, live = self.stream, self.live
+        live.process(self.last_t, flush=True)
+        self._show('\n')
+        if self.unstamped:
+            warn(f'{stream.path}: {self.unstamped} readings had no stamp (0); their log time stood in')
+        for topic, n in sorted(self.undecodable.items()):
+            warn(f'{stream.path}: {n} messages on {topic} cannot be decoded as {stream.topics[topic]}; skipped'
+                 + (' (counted as dropped_invalid)' if topic in self.range_topics else ''))
+
+
+def _bulk_summary(stream: BagStream, bulk: bool) -> McapSummary | None:
+    """The MCAP summary to read the bag in blocks, or None to read it message by message."""
+    if not bulk or stream.warnings or not stream.cdr:
+        return None
+    mcap = _mcap_file(stream.path)
+    if mcap is None or (stream.path.is_dir() and len(list(stream.path.glob('*.mcap'))) != 1):
+        return None
+    return read_summary(mcap)
+
+
+def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidence: bool,
+            bulk: bool = True) -> LiveMapper:
     for w in stream.warnings:
         warn(w)
     shown = len(stream.warnings)
@@ -219,80 +440,29 @@ def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidenc
                       keep_evidence=keep_evidence, extent=opts.map_extent, max_cells=opts.max_cells,
                       fixed_pose=opts.fixed_pose if opts.pose_source == 'fixed' else None, laser=opts.laser_model,
                       beam_stride=opts.beam_stride, laser_beam_width=opts.laser_beam_width)
-    scans = frozenset(scan_topics)
-    wanted = set(range_topics) | scans | ({pose_topic} if pose_topic else set()) | ({TF} if dynamic else set())
-    # CDR bytes of these topics go to the fixed-layout parsers (ROS 1 bags are decoded by rosbags)
-    raw = (frozenset(range_topics) | ({pose_topic} if pose_topic else set())) if stream.cdr else frozenset()
-    child_frame = stream.topics.get(pose_topic) == ODOMETRY
-    frames: set[str] = set()          # Range frames already looked up in the static tree
-    undecodable: Counter = Counter()
-    unstamped = 0                     # readings stamped 0: their log time stands in
-    r_lo = r_hi = p_lo = p_hi = None  # stamp spans of readings and poses, to explain a bag where nothing fused
-    batch = _Batches(live)
-    last_t = 0
-    t0 = time.perf_counter()
+    wanted = set(range_topics) | set(scan_topics) | ({pose_topic} if pose_topic else set()) | \
+        ({TF} if dynamic else set())
+    feed = _Feed(stream, opts, live, static, dynamic, range_topics, scan_topics, pose_topic, progress)
     stream.messages_read = 0
-    for topic, t, msg in messages(stream, wanted, raw):
-        last_t = t
-        if topic == TF:
-            for stamp, pose in dynamic.poses(msg.transforms):
-                p_lo, p_hi = _extend(p_lo, p_hi, stamp)
-                live.add_pose(stamp, pose)
-            continue
-        if topic == pose_topic:
-            fields = parse_pose(msg, child_frame) if topic in raw else None
-            if fields is None:                 # not the usual layout, or a ROS 1 bag: a decoded message
-                m = _decode(msg, stream.topics[topic], topic, undecodable) if topic in raw else msg
-                if m is None:
-                    continue
-                stamp, pose = stamp_ns(m.header), pose_2d(m.pose.pose)   # Odometry, PoseWithCovarianceStamped
-            else:
-                stamp, pose = fields[0], (fields[1], fields[2], quaternion_to_yaw(*fields[3:]))
-            p_lo, p_hi = _extend(p_lo, p_hi, stamp)
-            live.add_pose(stamp, pose)
-            continue
-        if topic in scans:             # decoded by rosbags (its float32 ranges arrive as one array)
-            m = msg
-            stamp, frame = stamp_ns(m.header) or t, m.header.frame_id
-            if frame not in frames:
-                frames.add(frame)
-                _laser_mount_from_tf(live, static, opts.base_frame, frame)
-            r_lo, r_hi = _extend(r_lo, r_hi, stamp)
-            live.add_scan(topic, frame, stamp, float(m.angle_min), float(m.angle_increment), m.ranges,
-                          float(m.range_min), float(m.range_max), t)
-            batch.note(t)
-            continue
-        fields = parse_range(msg) if topic in raw else None
-        if fields is None:
-            m = _decode(msg, RANGE, topic, undecodable) if topic in raw else msg
-            if m is None:
-                live.reject(topic, 'invalid')
-                continue
-            fields = (stamp_ns(m.header), m.header.frame_id, m.field_of_view, m.min_range, m.max_range, m.range)
-        stamp, frame, fov, lo, hi, value = fields
-        if stamp == 0:                    # a driver that never stamps (rosserial without time, say)
-            stamp = t
-            unstamped += 1
-        if frame not in frames:
-            frames.add(frame)
-            _mount_from_tf(live, static, opts.base_frame, frame)
-        r_lo, r_hi = _extend(r_lo, r_hi, stamp)
-        live.add_range(topic, frame, stamp, value, fov, lo, hi, t)
-        if batch.note(t) and progress:
-            print(f'\r  {stream.messages_read} messages, {time.perf_counter() - t0:.1f} s', end='', flush=True,
-                  file=sys.stderr)
-    live.process(last_t, flush=True)
-    if progress:
-        print(f'\r  {stream.messages_read} messages, {time.perf_counter() - t0:.1f} s', file=sys.stderr)
+    summary = _bulk_summary(stream, bulk)
+    if summary is not None:
+        topic_of = {c: t for c, (t, _) in summary.channels.items() if t in wanted}
+        try:
+            for block in blocks(summary, set(topic_of)):
+                feed.block(block, topic_of)
+        except DamagedChunkError as exc:        # keep what came before it, as the message reader does
+            stream.warnings.append(f'{stream.path}: stopped at a damaged record ({exc}); '
+                                   f'used the {stream.messages_read} messages before it')
+    else:
+        # CDR bytes of these topics go to the fixed-layout parsers (ROS 1 bags are decoded by rosbags)
+        raw = (frozenset(range_topics) | ({pose_topic} if pose_topic else set())) if stream.cdr else frozenset()
+        for topic, t, msg in messages(stream, wanted, raw):
+            feed.message(topic, t, msg, topic in raw)
     for w in stream.warnings[shown:]:
         warn(w)
-    if unstamped:
-        warn(f'{stream.path}: {unstamped} readings had no stamp (0); their log time stood in')
-    for topic, n in sorted(undecodable.items()):
-        warn(f'{stream.path}: {n} messages on {topic} cannot be decoded as {stream.topics[topic]}; skipped'
-             + (' (counted as dropped_invalid)' if topic in range_topics else ''))
-    _check_result(stream, live, opts, [v for v in (r_lo, r_hi) if v is not None],
-                  [v for v in (p_lo, p_hi) if v is not None], undecodable)
+    feed.finish()
+    _check_result(stream, live, opts, [v for v in (feed.r_lo, feed.r_hi) if v is not None],
+                  [v for v in (feed.p_lo, feed.p_hi) if v is not None], feed.undecodable)
     return live
 
 

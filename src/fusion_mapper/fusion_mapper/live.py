@@ -178,6 +178,8 @@ class LiveMapper:
         self._index = ring.index()
         self._mounts = ring.mount_array()
         self._overrides = [(m.fov, m.min_range, m.max_range) for m in ring.mounts.values()]
+        self._override_array = np.array([[np.nan if v is None else v for v in o] for o in self._overrides],
+                                        dtype=np.float64).reshape(-1, 3)
         self._laser_index = ring.index(lasers=True)
         self._laser_mounts = ring.mount_array(lasers=True)
 
@@ -250,6 +252,55 @@ class LiveMapper:
         self._wait(self._topic(topic), sensor, int(stamp_ns), int(now_ns), float(value), float(fov),
                    float(min_range), float(max_range))
         return None
+
+    def add_ranges(self, topic: str, frames: list[str], frame: np.ndarray, stamp: np.ndarray, value: np.ndarray,
+                   fov: np.ndarray, min_range: np.ndarray, max_range: np.ndarray, arrival: np.ndarray) -> None:
+        """Queue many readings of one topic at once, each exactly as :meth:`add_range` would:
+        ``frame`` indexes ``frames`` (the frame_ids), the rest are per-reading columns."""
+        n = len(stamp)
+        if n == 0:
+            return
+        self.counters.received[topic] += n
+        rows = [self._sensor(topic, f) for f in frames]
+        for f, row in zip(frames, rows, strict=True):
+            if row is None and (frame == frames.index(f)).any():
+                self.unknown_frames.add(f)
+        sensor = np.array([-1 if row is None else row for row in rows], dtype=np.int64)[frame]
+        known = sensor >= 0
+        if not known.all():
+            self._drop(topic, 'unknown_frame', int((~known).sum()))
+        sensor = sensor[known]
+        over = self._override_array[sensor]
+        value = value[known].astype(np.float64)
+        fov = np.where(np.isnan(over[:, 0]), fov[known], over[:, 0])
+        lo = np.where(np.isnan(over[:, 1]), min_range[known], over[:, 1])
+        hi = np.where(np.isnan(over[:, 2]), max_range[known], over[:, 2])
+        valid = ~np.isnan(value) & np.isfinite(fov) & (fov > 0) & (fov <= math.pi) & np.isfinite(hi) & (hi > 0) & \
+            np.isfinite(lo)
+        if not valid.all():
+            self._drop(topic, 'invalid', int((~valid).sum()))
+        fixed = valid & (lo == hi) & (value == -math.inf)        # REP-117 fixed-distance ranger (add_range)
+        value = np.where(fixed, np.nextafter(hi, 0.0), value)
+        lo = np.where(fixed, 0.0, lo)
+        stamp = stamp[known][valid]
+        arrival = arrival[known][valid]
+        if not len(stamp):
+            return
+        tid = self._topic(topic)
+        self._queue.extend(tid, sensor[valid], stamp, arrival, value[valid], fov[valid], lo[valid], hi[valid])
+        newest = int(stamp.max())
+        if newest > self._newest.get(tid, -1):
+            self._newest[tid] = newest
+        self._heard[tid] = int(arrival[-1])
+        self._hold_for(int(stamp.min()))
+
+    def add_poses(self, stamps: np.ndarray, poses: np.ndarray) -> None:
+        """Store many poses (n, 3) in order, each exactly as :meth:`add_pose` would."""
+        if isinstance(self.poses, PoseBuffer) and self.poses.extend(stamps, poses):
+            self.counters.poses += len(stamps)
+            return
+        for stamp, pose in zip(stamps.tolist(), poses.tolist(), strict=True):
+            self.add_pose(stamp, tuple(pose))
 
     def add_scan(self, topic: str, frame_id: str, stamp_ns: int, angle_min: float, angle_increment: float,
                  ranges: np.ndarray, range_min: float, range_max: float, now_ns: int) -> str | None:

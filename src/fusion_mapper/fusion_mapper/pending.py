@@ -39,6 +39,14 @@ class PendingReadings:
         self.min_range.append(min_range)
         self.max_range.append(max_range)
 
+    def extend(self, topic: int, sensor: np.ndarray, stamp: np.ndarray, arrival: np.ndarray, value: np.ndarray,
+               fov: np.ndarray, min_range: np.ndarray, max_range: np.ndarray) -> None:
+        """Queue many readings of one topic (columns of equal length)."""
+        self.topic.extend([topic] * len(stamp))
+        for name, column in (('sensor', sensor), ('stamp', stamp), ('arrival', arrival), ('value', value),
+                             ('fov', fov), ('min_range', min_range), ('max_range', max_range)):
+            getattr(self, name).extend(column.tolist())
+
     def arrays(self) -> dict[str, np.ndarray]:
         """Every column as an array (int64 ids and times, float64 values)."""
         return {c: np.array(getattr(self, c), dtype=np.int64 if c in _INTS else np.float64) for c in COLUMNS}

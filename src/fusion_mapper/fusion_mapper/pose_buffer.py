@@ -58,6 +58,24 @@ class PoseBuffer:
             del self._poses[:cut]
         return True, withdrawn
 
+    def extend(self, stamps: np.ndarray, poses: np.ndarray) -> bool:
+        """Append many finite poses (n, 3) whose stamps rise strictly from beyond the newest:
+        the same buffer as adding them one by one. False (nothing done) if they are not that."""
+        n = len(stamps)
+        if n == 0 or not np.isfinite(poses).all() or (n > 1 and (np.diff(stamps) <= 0).any()) or \
+                (self._stamps and stamps[0] <= self._stamps[-1]):
+            return False
+        self._stamps.extend(stamps.tolist())
+        self._poses.extend(map(tuple, poses.tolist()))
+        floor = self._stamps[-1] - self.horizon_ns       # the cuts of single adds only ever rise
+        if self.hold_ns is not None:
+            floor = min(floor, self.hold_ns)
+        cut = bisect.bisect_left(self._stamps, floor) - 1
+        if cut > 0:
+            del self._stamps[:cut]
+            del self._poses[:cut]
+        return True
+
     def _last_jump(self) -> int | None:
         """Index of the newest pose that came more than JUMP_NS after the one before it."""
         for i in range(len(self._stamps) - 1, 0, -1):

@@ -3,10 +3,12 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sonar_sim.simulate import Scans
+if TYPE_CHECKING:                    # the mapper runs without the simulator
+    from sonar_sim.simulate import Scans
 
 
 class Kind(enum.IntEnum):

@@ -111,3 +111,16 @@ def quaternion_to_yaw(x: float, y: float, z: float, w: float) -> float:
         s = 1.0 / np.sqrt(n2)
         x, y, z, w = x * s, y * s, z * s, w * s
     return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+
+
+def quaternions_to_yaw(q: np.ndarray) -> np.ndarray:
+    """:func:`quaternion_to_yaw` of each row (x, y, z, w) of ``q`` (n, 4), bitwise the same."""
+    q = np.asarray(q, dtype=np.float64)
+    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    n2 = x * x + y * y + z * z + w * w
+    with np.errstate(invalid='ignore', divide='ignore'):
+        far = np.abs(n2 - 1.0) > 1e-9            # normalised first, as one at a time
+        s = 1.0 / np.sqrt(n2)
+        x, y, z, w = (np.where(far, v * s, v) for v in (x, y, z, w))
+        yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.where(np.isfinite(n2) & (n2 > 1e-12), yaw, np.nan)
