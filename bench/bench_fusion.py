@@ -18,7 +18,8 @@ import numpy as np
 from numba import get_num_threads, njit, prange, set_num_threads
 
 from fusion_mapper.extent import lattice
-from fusion_mapper.grids import _SMALL_ATAN_LIMIT, _SPAN_LIMIT, _beam_box, _row_evidence, _row_span, make_grid
+from fusion_mapper.grids import make_grid
+from fusion_mapper.kernel import SMALL_ATAN_LIMIT, SPAN_LIMIT, beam_box, columns, list_evidence, row_bounds
 from fusion_mapper.readings import Readings
 from fusion_mapper.reference import reference_fuse
 from fusion_mapper.rules import RULES
@@ -43,28 +44,34 @@ def _collect(sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0, rows, col
     buf_o = np.zeros(cols)
     buf_e = np.zeros(cols)
     buf_t = np.zeros(cols)
+    gxs = np.zeros(cols)
+    dys = np.zeros(cols)
     n = 0
     for j in range(sx.shape[0]):
         reach = r[j] + dr if echo[j] else r[j]
         hf = half_fov[j]
         c = math.cos(syaw[j])
         s = math.sin(syaw[j])
-        wide = hf > _SMALL_ATAN_LIMIT
-        tan_hf = math.tan(min(hf, _SMALL_ATAN_LIMIT))
-        r0, r1, c0, c1 = _beam_box(ox, oy, res, col0, row0, rows, cols, sx[j], sy[j], syaw[j], hf, 0.0, reach)
+        wide = hf > SMALL_ATAN_LIMIT
+        tan_hf = math.tan(min(hf, SMALL_ATAN_LIMIT))
+        r0, r1, c0, c1 = beam_box(ox, oy, res, col0, row0, rows, cols, sx[j], sy[j], syaw[j], hf, 0.0, reach)
         width = c1 - c0 + 1
         if width <= 0:
             continue
-        t_span = tan_hf if not wide else (math.tan(hf) if hf < _SPAN_LIMIT else -1.0)
+        t_span = tan_hf if not wide else (math.tan(hf) if hf < SPAN_LIMIT else -1.0)
         gx = col0 + c0 + 0.5
         bx = ox - sx[j]
         for iy in range(r0, r1 + 1):
             dy = (row0 + iy + 0.5) * res + oy - sy[j]
-            k0, k1 = _row_span(dy, c, s, t_span, reach * reach, bx, gx, res, width)
+            lo, hi = row_bounds(dy, c, s, t_span, reach * reach)
+            k0, k1 = columns(lo, hi, bx, gx, res, width)
             if k1 < k0:
                 continue
             m = k1 - k0 + 1
-            _row_evidence(buf_o, buf_e, buf_t, m, gx + k0, bx, dy, res, c, s, hf, tan_hf, wide, reach * reach, 0.0,
+            for k in range(m):
+                gxs[k] = gx + k0 + k
+                dys[k] = dy
+            list_evidence(buf_o, buf_e, buf_t, m, gxs, dys, res, bx, c, s, hf, tan_hf, wide, reach * reach, 0.0,
                           r[j], echo[j], k_e, k_o, dr, profile, rho_v)
             for k in range(m):
                 if buf_o[k] > 0.0 or buf_e[k] > 0.0:

@@ -1,0 +1,435 @@
+"""The compiled fusion kernel: every reading's cone rasterised into a list of cells, the sensor
+model evaluated over the list, the rule's update applied cell by cell (numba, cached on disk).
+
+Work per reading, in order:
+
+1. the cone's bounding rows; for each row the columns the cone can cover (a superset: cells
+   are tested exactly afterwards), appended to a list of cells;
+2. m_O, m_E of every listed cell (:func:`cell_evidence` of :mod:`.sensor_model`, in loops the
+   compiler vectorises: long lists, whatever the cone's direction or width);
+3. the rule's update of each listed cell (:mod:`.grids` explains the state each rule keeps).
+
+A list holds at most ``CELLS`` cells; a longer cone is done in pieces (each cell is in one).
+No fast-math: every operation is IEEE, so a cell's value depends only on its reading and its
+position, never on where the vectoriser puts it in a list, on list pieces or on threads.
+
+Threads: the grid is cut into bands of rows, one per thread; each band sees every reading in
+the same order, so every cell gets the same updates in the same order as in a serial run (the
+result is bitwise independent of the thread count).
+
+Neighbour-safe scans (readings with one scan id): first each echo's occupied band
+[r - dr, r + dr] is marked, cell by cell, with the reading that marked it (-1 when two did);
+then every reading of the scan is fused, with no emptiness where another reading marked.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from sonar_sim.raytrace import annulus_bounds
+
+FUZZY_MAX, FUZZY_DOMBI, BAYES, DEMPSTER_SHAFER = range(4)
+CELLS = 1024                    # cells listed at once (per thread)
+_EPS = 2.0 ** -53               # 1 - _EPS is the largest double below 1
+_LOGIT_MAX = 36.7368005696771   # logit(1 - 2^-53)
+_TINY = 1e-300
+_RATIO_MAX = math.exp(_LOGIT_MAX)
+_RATIO_MIN = 1.0 / _RATIO_MAX
+SMALL_ATAN_LIMIT = math.radians(20.0)  # cones up to 40 degrees: the off-axis angle from a series
+SPAN_LIMIT = math.radians(80.0)     # cones up to 160 degrees get per-row spans, wider ones whole rows
+_SPAN_MARGIN = 1e-3                 # cells added each side of a span: far beyond its rounding error
+FUSE, MARK, FUSE_SAFE = range(3)    # what a pass over a beam does
+
+
+@njit(cache=True, inline='always')
+def beam_box(ox, oy, res, col0, row0, rows, cols, sx, sy, yaw, half_fov, inner, reach):
+    """Local (r0, r1, c0, c1) of the cells whose centres may lie in the beam, clipped to the grid
+    in floating point first (no integer overflow whatever the beam)."""
+    xmin, xmax, ymin, ymax = annulus_bounds(sx, sy, yaw, half_fov, inner, reach)
+    # global lattice indices, clamped in floating point to one cell beyond the grid
+    c0 = int(math.ceil(min(max((xmin - ox) / res - 0.5, col0 - 1.0), col0 + float(cols)))) - col0
+    c1 = int(math.floor(min(max((xmax - ox) / res - 0.5, col0 - 1.0), col0 + float(cols)))) - col0
+    r0 = int(math.ceil(min(max((ymin - oy) / res - 0.5, row0 - 1.0), row0 + float(rows)))) - row0
+    r1 = int(math.floor(min(max((ymax - oy) / res - 0.5, row0 - 1.0), row0 + float(rows)))) - row0
+    return max(r0, 0), min(r1, rows - 1), max(c0, 0), min(c1, cols - 1)
+
+
+@njit(cache=True, inline='always')
+def small_atan(z):
+    """atan(z) for |z| <= tan(20 deg): Taylor series to z^23, Estrin's scheme (error < 1e-12 rad)."""
+    x = z * z
+    x2 = x * x
+    x4 = x2 * x2
+    x8 = x4 * x4
+    b0 = (1.0 - x * (1.0 / 3.0)) + x2 * (1.0 / 5.0 - x * (1.0 / 7.0))
+    b1 = (1.0 / 9.0 - x * (1.0 / 11.0)) + x2 * (1.0 / 13.0 - x * (1.0 / 15.0))
+    b2 = (1.0 / 17.0 - x * (1.0 / 19.0)) + x2 * (1.0 / 21.0 - x * (1.0 / 23.0))
+    return z * (b0 + x4 * b1 + x8 * b2)
+
+
+@njit(cache=True)
+def list_evidence(m_o, m_e, t, n, gx, dy, res, bx, c, s, hf, tan_hf, wide, reach2, inner2, r, echo,
+                  k_e, k_o, dr, profile, rho_v):
+    """m_O, m_E (into m_o, m_e; t is scratch) of the n listed cells, 0 outside the beam.
+
+    Cell k's centre is at x offset gx[k] * res + bx from the sensor (gx: its global column
+    + 0.5; bx: grid anchor minus sensor x) and y offset dy[k]. Mirrors
+    sensor_model.cell_evidence; the off-axis angle comes from a short series (cones up to 40
+    degrees) or, for wider cones, from atan2 in a separate loop.
+    """
+    inv_dr = 1.0 / dr
+    for k in range(n):
+        dx = gx[k] * res + bx
+        along = dx * c + dy[k] * s
+        across = dy[k] * c - dx * s
+        z = across / along if along > 0.0 else 0.0
+        t[k] = small_atan(min(max(z, -tan_hf), tan_hf))
+        m_e[k] = 1.0 if (along > 0.0) & (abs(across) <= along * tan_hf) else 0.0     # in the cone
+    if wide:
+        for k in range(n):
+            dx = gx[k] * res + bx
+            t[k] = math.atan2(dy[k] * c - dx * s, dx * c + dy[k] * s)
+            m_e[k] = 1.0 if abs(t[k]) <= hf else 0.0
+    for k in range(n):
+        dx = gx[k] * res + bx
+        rho2 = dx * dx + dy[k] * dy[k]
+        inside = (m_e[k] > 0.0) & (rho2 <= reach2) & (rho2 >= inner2)
+        rho = math.sqrt(rho2)
+        q = t[k] / hf
+        h = 1.0 - q * q
+        d = abs(rho - r)
+        u = (dr - d) * inv_dr
+        w = d * inv_dr
+        g_o = (u * u if profile == 0 else 1.0 - w * w) if d <= dr else 0.0
+        v = (r - rho) * inv_dr
+        g_e = 1.0 if rho < r - dr else (v * v if rho < r else 0.0)
+        if not echo:
+            g_o = 0.0
+            g_e = 1.0 if rho < r else 0.0
+        m_o[k] = k_o * h * g_o if inside else 0.0
+        m_e[k] = k_e * h * g_e if inside else 0.0
+    if rho_v > 0.0:
+        for k in range(n):
+            dx = gx[k] * res + bx
+            att = 0.5 * (1.0 + math.tanh(2.0 * (rho_v - math.sqrt(dx * dx + dy[k] * dy[k]))))
+            m_o[k] *= att
+            m_e[k] *= att
+
+
+@njit(cache=True)
+def list_update(state, count, rule, lam, n, cell, m_o, m_e):
+    """Combine the evidence of the n listed cells (flat indices ``cell``) into the rule's state
+    (layers of flat cells) and count the cells that got any."""
+    if rule == FUZZY_MAX:
+        e_layer = state[0]
+        o_layer = state[1]
+        for k in range(n):
+            i = cell[k]
+            e_layer[i] = max(e_layer[i], m_e[k])
+            o_layer[i] = max(o_layer[i], m_o[k])
+    elif rule == FUZZY_DOMBI:
+        for layer in range(2):
+            total = state[layer]
+            m = m_e if layer == 0 else m_o
+            for k in range(n):
+                if m[k] > 0.0:
+                    ratio = m[k] / (1.0 - m[k]) if m[k] < 1.0 else math.inf
+                    if lam == 4.0:
+                        sq = ratio * ratio
+                        total[cell[k]] += sq * sq
+                    elif lam == 2.0:
+                        total[cell[k]] += ratio * ratio
+                    elif lam == 1.0:
+                        total[cell[k]] += ratio
+                    else:
+                        total[cell[k]] += math.pow(ratio, lam)
+    elif rule == BAYES:
+        # log-odds L plus a pending product Q of odds ratios: L + log Q is the cell's log-odds.
+        # Multiplying saves a logarithm per update; Q is folded into L before it could overflow.
+        log_odds = state[0]
+        pending = state[1]
+        for k in range(n):
+            if m_o[k] == 0.0 and m_e[k] == 0.0:
+                continue
+            i = cell[k]
+            # odds of eq. 11's P = (1 + m_O - m_E)/2: (1 + d)/(1 - d), d = m_O - m_E
+            d = m_o[k] - m_e[k]
+            ratio = min(max((1.0 + d) / max(1.0 - d, _TINY), _RATIO_MIN), _RATIO_MAX)
+            q = pending[i] * ratio
+            if q > 1e100 or q < 1e-100:
+                log_odds[i] += math.log(q)
+                q = 1.0
+            pending[i] = q
+    else:
+        a_layer = state[0]
+        b_layer = state[1]
+        c_layer = state[2]
+        for k in range(n):
+            mo = m_o[k]
+            me = m_e[k]
+            if mo == 0.0 and me == 0.0:
+                continue
+            i = cell[k]
+            a = math.log1p(-min(me, 1.0 - _EPS))
+            a_layer[i] += a
+            if mo > 0.0:
+                b = math.log1p(-min(mo, 1.0 - _EPS))
+                b_layer[i] += b
+                ign = mo + me
+                # log m_I' <= min(log(1 - m_E'), log(1 - m_O')) holds exactly; keep it in floats too
+                c_layer[i] += min(math.log1p(-ign), a, b) if ign < 1.0 else -math.inf
+            else:
+                c_layer[i] += a       # log m_I' = log(1 - m_E') when m_O' = 0
+    for k in range(n):
+        count[cell[k]] += 1 if (m_o[k] > 0.0) | (m_e[k] > 0.0) else 0
+
+
+@njit(cache=True)
+def _apply(state, count, rule, lam, n, cell, gx, dy, m_o, m_e, t, res, bx, c, s, hf, tan_hf, wide, reach2, inner2,
+           r, echo, k_e, k_o, dr, profile, rho_v, mode, scan_id, j, mark_scan, mark_owner):
+    """Evidence of the listed cells, then the pass's work: mark the occupied ones (MARK), or
+    update the state (FUSE; FUSE_SAFE with no emptiness where another reading of the scan marked)."""
+    list_evidence(m_o, m_e, t, n, gx, dy, res, bx, c, s, hf, tan_hf, wide, reach2, inner2, r, echo, k_e, k_o,
+                  dr, profile, rho_v)
+    if mode == MARK:
+        for k in range(n):
+            if m_o[k] > 0.0:
+                i = cell[k]
+                if mark_scan[i] != scan_id:
+                    mark_scan[i] = scan_id
+                    mark_owner[i] = j
+                elif mark_owner[i] != j:
+                    mark_owner[i] = -1
+        return
+    if mode == FUSE_SAFE:
+        for k in range(n):
+            i = cell[k]
+            if mark_scan[i] == scan_id and mark_owner[i] != j:
+                m_e[k] = 0.0
+    list_update(state, count, rule, lam, n, cell, m_o, m_e)
+
+
+@njit(cache=True, inline='always')
+def row_bounds(dy, c, s, t, reach2):
+    """The x offsets u (from the sensor) that a cone along (c, s) of half-angle atan(t) and
+    squared reach reach2 can cover in a row at y offset dy: along = u c + dy s > 0,
+    |across| <= along t, u^2 + dy^2 <= reach2. Returns (lo, hi), lo > hi when none; t < 0: no
+    angular limit (cones wider than 160 degrees)."""
+    half2 = reach2 - dy * dy
+    if half2 < 0.0:
+        return 1.0, -1.0
+    half = math.sqrt(half2)
+    lo = -half
+    hi = half
+    if t < 0.0:
+        return lo, hi
+    if c > 0.0:
+        lo = max(lo, -dy * s / c)
+    elif c < 0.0:
+        hi = min(hi, -dy * s / c)
+    elif dy * s <= 0.0:
+        return 1.0, -1.0
+    # across - along t <= 0:  u (s + t c) >= dy (c - t s)
+    k = s + t * c
+    b = dy * (c - t * s)
+    if k > 0.0:
+        lo = max(lo, b / k)
+    elif k < 0.0:
+        hi = min(hi, b / k)
+    elif b > 0.0:
+        return 1.0, -1.0
+    # -across - along t <= 0:  u (s - t c) <= dy (c + t s)
+    k = s - t * c
+    b = dy * (c + t * s)
+    if k > 0.0:
+        hi = min(hi, b / k)
+    elif k < 0.0:
+        lo = max(lo, b / k)
+    elif b < 0.0:
+        return 1.0, -1.0
+    return lo, hi
+
+
+@njit(cache=True, inline='always')
+def columns(lo, hi, bx, gx, res, n):
+    """Local columns (k0, k1) of the cells whose centres' x offsets u = (gx + k) res + bx lie in
+    [lo, hi], widened by _SPAN_MARGIN cells each side and clipped to [0, n - 1]; k1 < k0 when none."""
+    if lo > hi:
+        return 0, -1
+    f0 = min(max((lo - bx) / res - gx - _SPAN_MARGIN, -1.0), float(n))
+    f1 = min(max((hi - bx) / res - gx + _SPAN_MARGIN, -1.0), float(n))
+    return max(int(math.ceil(f0)), 0), min(int(math.floor(f1)), n - 1)
+
+
+@njit(cache=True)
+def _beam(state, count, rule, lam, j, sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0, rows, cols,
+          k_e, k_o, dr, profile, rho_v, mode, scan_id, mark_scan, mark_owner, row_lo, row_hi,
+          cell, gx_list, dy_list, m_o, m_e, t):
+    """One pass (FUSE, MARK or FUSE_SAFE) over the cells of beam j in rows [row_lo, row_hi).
+
+    A cell belongs to the beam when its centre is within the cone (|t| <= fov/2) and within
+    r + delta_r of the sensor (max_range for a no-echo beam); MARK needs only the occupied band
+    [r - delta_r, r + delta_r], so its rows are listed without the part nearer than r - delta_r.
+    """
+    if mode == MARK and not echo[j]:
+        return
+    rj = r[j]
+    ej = echo[j]
+    reach = rj + dr if ej else rj
+    inner = rj - dr if mode == MARK and rj - dr > 0.0 else 0.0
+    inner2 = inner * inner
+    yaw = syaw[j]
+    hf = half_fov[j]
+    c = math.cos(yaw)
+    s = math.sin(yaw)
+    wide = hf > SMALL_ATAN_LIMIT
+    tan_hf = math.tan(min(hf, SMALL_ATAN_LIMIT))
+    r0, r1, c0, c1 = beam_box(ox, oy, res, col0, row0, rows, cols, sx[j], sy[j], yaw, hf, inner, reach)
+    r0 = max(r0, row_lo)
+    r1 = min(r1, row_hi - 1)
+    width = c1 - c0 + 1
+    if width <= 0:
+        return
+    # cell centres from global lattice indices: a grown grid computes bitwise what a pre-sized one does
+    gx = col0 + c0 + 0.5
+    bx = ox - sx[j]
+    by = oy - sy[j]
+    t_span = tan_hf if not wide else (math.tan(hf) if hf < SPAN_LIMIT else -1.0)
+    reach2 = reach * reach
+    n = 0
+    for iy in range(r0, r1 + 1):
+        dy = (row0 + iy + 0.5) * res + by
+        lo, hi = row_bounds(dy, c, s, t_span, reach2)
+        spans = 1
+        lo2 = hi2 = 0.0
+        if inner2 > dy * dy and lo <= hi:      # MARK: leave out the chord nearer than r - dr
+            cut = math.sqrt(inner2 - dy * dy)
+            lo2, hi2 = max(lo, cut), hi
+            hi = min(hi, -cut)
+            spans = 2
+        for part in range(spans):
+            k0, k1 = columns(lo, hi, bx, gx, res, width) if part == 0 else columns(lo2, hi2, bx, gx, res, width)
+            base = iy * cols + c0
+            while k0 <= k1:
+                take = min(k1 - k0 + 1, CELLS - n)
+                g0 = gx + k0
+                for q in range(take):
+                    cell[n + q] = base + k0 + q
+                    gx_list[n + q] = g0 + q
+                    dy_list[n + q] = dy
+                n += take
+                k0 += take
+                if n == CELLS:
+                    _apply(state, count, rule, lam, n, cell, gx_list, dy_list, m_o, m_e, t, res, bx, c, s, hf,
+                           tan_hf, wide, reach2, inner2, rj, ej, k_e, k_o, dr, profile, rho_v, mode, scan_id, j,
+                           mark_scan, mark_owner)
+                    n = 0
+    if n:
+        _apply(state, count, rule, lam, n, cell, gx_list, dy_list, m_o, m_e, t, res, bx, c, s, hf, tan_hf, wide,
+               reach2, inner2, rj, ej, k_e, k_o, dr, profile, rho_v, mode, scan_id, j, mark_scan, mark_owner)
+
+
+@njit(cache=True)
+def _fuse_band(state, count, rule, lam, sx, sy, syaw, r, echo, half_fov, scan, ox, oy, res, col0, row0, rows, cols,
+               k_e, k_o, dr, profile, rho_v, neighbour_safe, scan_base, mark_scan, mark_owner, row_lo, row_hi,
+               beam_rows, needs):
+    """Fuse every reading, in order, into the cells of rows [row_lo, row_hi) (``beam_rows``: each
+    beam's first and last row, so that a band passes over the beams that miss it at once;
+    ``needs``: which neighbour-safe passes each beam needs)."""
+    n = sx.shape[0]
+    cell = np.zeros(CELLS, dtype=np.int64)
+    gx_list = np.zeros(CELLS)
+    dy_list = np.zeros(CELLS)
+    m_o = np.zeros(CELLS)
+    m_e = np.zeros(CELLS)
+    t = np.zeros(CELLS)
+    i = 0
+    while i < n:
+        end = i + 1
+        while end < n and scan[end] == scan[i]:
+            end += 1
+        scan_id = scan_base + scan[i]
+        if neighbour_safe and end - i > 1:
+            for j in range(i, end):
+                if needs[j, 0] and beam_rows[j, 1] >= row_lo and beam_rows[j, 0] < row_hi:
+                    _beam(state, count, rule, lam, j, sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0, rows,
+                          cols, k_e, k_o, dr, profile, rho_v, MARK, scan_id, mark_scan, mark_owner, row_lo, row_hi,
+                          cell, gx_list, dy_list, m_o, m_e, t)
+        for j in range(i, end):
+            if beam_rows[j, 1] < row_lo or beam_rows[j, 0] >= row_hi:
+                continue
+            mode = FUSE_SAFE if neighbour_safe and needs[j, 1] else FUSE
+            _beam(state, count, rule, lam, j, sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0, rows, cols,
+                  k_e, k_o, dr, profile, rho_v, mode, scan_id, mark_scan, mark_owner, row_lo, row_hi,
+                  cell, gx_list, dy_list, m_o, m_e, t)
+        i = end
+
+
+@njit(cache=True)
+def _overlap(a, b):
+    """Do boxes (r0, r1, c0, c1) a and b share a cell?"""
+    return a[0] <= b[1] and b[0] <= a[1] and a[2] <= b[3] and b[2] <= a[3]
+
+
+@njit(cache=True)
+def _neighbour_needs(boxes, echo, scan, needs):
+    """needs[j] = (mark, safe): whether beam j's marks can reach another beam of its scan, and
+    whether another beam's marks can reach beam j. ``boxes[j]``: the beam's box, then its
+    occupied band's box (the cells a MARK pass visits). A pass is left out only where no cell
+    could differ; scans of more than 64 readings get both passes everywhere."""
+    n = scan.shape[0]
+    i = 0
+    while i < n:
+        end = i + 1
+        while end < n and scan[end] == scan[i]:
+            end += 1
+        for j in range(i, end):
+            if end - i > 64:
+                needs[j, 0] = echo[j]
+                needs[j, 1] = True
+                continue
+            for k in range(i, end):
+                if k == j:
+                    continue
+                if echo[j] and _overlap(boxes[j, 4:], boxes[k, :4]):
+                    needs[j, 0] = True
+                if echo[k] and _overlap(boxes[k, 4:], boxes[j, :4]):
+                    needs[j, 1] = True
+        i = end
+
+
+@njit(cache=True, parallel=True)
+def fuse_kernel(state, count, rule, lam, sx, sy, syaw, r, echo, half_fov, scan, ox, oy, res, col0, row0,
+                k_e, k_o, dr, profile, rho_v, neighbour_safe, scan_base, mark_scan, mark_owner, bands):
+    """Fuse readings (sensor poses, ranges, echo flags, model half-angles, scan ids) into a grid's
+    state (layers, rows, cols), its count and its neighbour-safe marks, split into ``bands``
+    bands of rows (one per thread)."""
+    layers, rows, cols = state.shape
+    flat = state.reshape(layers, rows * cols)
+    count_flat = count.reshape(rows * cols)
+    scan_flat = mark_scan.reshape(rows * cols)
+    owner_flat = mark_owner.reshape(rows * cols)
+    n = sx.shape[0]
+    beam_rows = np.empty((n, 2), dtype=np.int64)
+    boxes = np.full((n, 8), -1, dtype=np.int64)       # beam box, band box (r0, r1, c0, c1)
+    for j in prange(n):
+        reach = r[j] + dr if echo[j] else r[j]
+        r0, r1, c0, c1 = beam_box(ox, oy, res, col0, row0, rows, cols, sx[j], sy[j], syaw[j], half_fov[j], 0.0,
+                                  reach)
+        beam_rows[j, 0] = r0
+        beam_rows[j, 1] = r1
+        boxes[j, 0], boxes[j, 1], boxes[j, 2], boxes[j, 3] = r0, r1, c0, c1
+        if echo[j]:
+            inner = r[j] - dr if r[j] - dr > 0.0 else 0.0
+            b0, b1, b2, b3 = beam_box(ox, oy, res, col0, row0, rows, cols, sx[j], sy[j], syaw[j], half_fov[j], inner,
+                                      reach)
+            boxes[j, 4], boxes[j, 5], boxes[j, 6], boxes[j, 7] = b0, b1, b2, b3
+    needs = np.zeros((n, 2), dtype=np.bool_)
+    if neighbour_safe:
+        _neighbour_needs(boxes, echo, scan, needs)
+    for b in prange(bands):
+        _fuse_band(flat, count_flat, rule, lam, sx, sy, syaw, r, echo, half_fov, scan, ox, oy, res, col0, row0,
+                   rows, cols, k_e, k_o, dr, profile, rho_v, neighbour_safe, scan_base, scan_flat, owner_flat,
+                   rows * b // bands, rows * (b + 1) // bands, beam_rows, needs)
