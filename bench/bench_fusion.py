@@ -19,7 +19,15 @@ from numba import get_num_threads, njit, prange, set_num_threads
 
 from fusion_mapper.extent import lattice
 from fusion_mapper.grids import make_grid
-from fusion_mapper.kernel import SMALL_ATAN_LIMIT, SPAN_LIMIT, beam_box, columns, list_evidence, row_bounds
+from fusion_mapper.kernel import (
+    SMALL_ATAN_LIMIT,
+    SPAN_LIMIT,
+    beam_box,
+    columns,
+    line_bounds,
+    line_coefficients,
+    list_evidence,
+)
 from fusion_mapper.readings import Readings
 from fusion_mapper.reference import reference_fuse
 from fusion_mapper.rules import RULES
@@ -61,9 +69,10 @@ def _collect(sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0, rows, col
         t_span = tan_hf if not wide else (math.tan(hf) if hf < SPAN_LIMIT else -1.0)
         gx = col0 + c0 + 0.5
         bx = ox - sx[j]
+        p = line_coefficients(c, s, t_span)
         for iy in range(r0, r1 + 1):
             dy = (row0 + iy + 0.5) * res + oy - sy[j]
-            lo, hi = row_bounds(dy, c, s, t_span, reach * reach)
+            lo, hi = line_bounds(dy, c, s, t_span, p, reach * reach)
             k0, k1 = columns(lo, hi, bx, gx, res, width)
             if k1 < k0:
                 continue

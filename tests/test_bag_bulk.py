@@ -14,7 +14,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 
 import fusion_mapper.bag_to_map as b2m
 from fusion_mapper.bag_replay import TYPESTORE
-from fusion_mapper.cdr import parse_pose, parse_range
+from fusion_mapper.cdr import parse_grid_info, parse_pose, parse_range
 from fusion_mapper.mcap_bulk import blocks, parse_poses, parse_ranges, read_summary
 from sonar_sim.bag_record import main as record_bag
 
@@ -127,6 +127,13 @@ def test_bulk_parsers_equal_the_one_message_parsers(tmp_path):
                     assert ok[k] and (stamp[k], *vals[k]) == parse_pose(raw, True)
                 n_pose += len(raws)
     assert n_range == 60 * 8 and n_pose == 60
+    with AnyReader([bag], default_typestore=TYPESTORE) as reader:
+        (conn,) = [c for c in reader.connections if c.msgtype == 'nav_msgs/msg/OccupancyGrid']
+        (_, _, raw), = list(reader.messages(connections=[conn]))
+        info = reader.deserialize(raw, conn.msgtype).info
+        assert parse_grid_info(raw) == (info.resolution, info.width, info.height, info.origin.position.x,
+                                        info.origin.position.y)
+    assert parse_grid_info(b'\x00\x01\x00\x00' + bytes(12)) is None      # cut short
 
 
 def test_a_laser_bag_bulk_equals_message_by_message(tmp_path, monkeypatch):

@@ -3,3 +3,6 @@
 ``rules`` holds the equations as pure numpy functions, ``grids`` the per-rule evidence grids,
 ``sensor_model`` the fuzzy sonar model. None of these import ROS; ``nodes`` wraps them.
 """
+import time as _time
+
+IMPORTED = _time.perf_counter()     # when the package was first imported (tools' rates count from it)

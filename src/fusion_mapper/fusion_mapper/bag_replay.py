@@ -7,20 +7,41 @@ record, with a warning that says how many messages were read. Every other proble
 """
 from __future__ import annotations
 
+import functools
 import sys
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
-from rosbags.highlevel import AnyReader
-from rosbags.typesys import Stores, get_typestore
+from .mcap_bulk import McapSummary, read_summary
 
 RANGE = 'sensor_msgs/msg/Range'
 SCAN = 'sensor_msgs/msg/LaserScan'
 ODOMETRY = 'nav_msgs/msg/Odometry'
 POSE_COV = 'geometry_msgs/msg/PoseWithCovarianceStamped'
 GRID = 'nav_msgs/msg/OccupancyGrid'
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+@functools.cache
+def typestore():
+    """rosbags' Jazzy message types (imported on first use: an MCAP file with an intact
+    summary is read without rosbags)."""
+    from rosbags.typesys import Stores, get_typestore
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def __getattr__(name: str) -> Any:
+    if name == 'TYPESTORE':          # the typestore, as a module attribute
+        return typestore()
+    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+
+
+def _any_reader(path: Path):
+    from rosbags.highlevel import AnyReader
+    reader = AnyReader([path], default_typestore=typestore())
+    reader.open()
+    return reader
 
 
 class BagError(Exception):
@@ -35,8 +56,9 @@ class BagStream:
     topics: dict[str, str]                     # topic -> message type
     warnings: list[str] = field(default_factory=list)
     messages_read: int = 0
-    reader: AnyReader | None = None            # open while the bag is read through rosbags
+    reader: Any = None                         # rosbags' AnyReader, open while the bag is read through it
     cdr: bool = True                           # messages are CDR (rosbag2, MCAP); False for ROS 1 bags
+    summary: McapSummary | None = None         # an MCAP file's intact summary (then it is read in blocks)
 
     def close(self) -> None:
         """Close the bag."""
@@ -66,9 +88,11 @@ def inspect_bag(path: str | Path) -> BagStream:
         # a recorder that was killed never wrote metadata.yaml: its MCAP file holds the data
         return BagStream(path, _mcap_topics(mcap), warnings=[
             f'{path}: no metadata.yaml (a recording that did not end cleanly?); reading {mcap.name} directly'])
+    summary = _summary(path)
+    if summary is not None:
+        return BagStream(path, {t: ty for t, ty in summary.channels.values()}, summary=summary)
     try:
-        reader = AnyReader([path], default_typestore=TYPESTORE)
-        reader.open()
+        reader = _any_reader(path)
         return BagStream(path, {c.topic: c.msgtype for c in reader.connections}, reader=reader, cdr=reader.is2)
     except Exception as exc:  # rosbags raises several types; all mean "cannot open"
         mcap = _mcap_file(path)
@@ -76,6 +100,22 @@ def inspect_bag(path: str | Path) -> BagStream:
             raise BagError(f'{path}: not a readable bag ({_one_line(exc)})') from None
         topics = _mcap_topics(mcap)
         return BagStream(path, topics, warnings=[f'{mcap}: {_one_line(exc)}; reading what is readable'])
+
+
+def _summary(path: Path) -> McapSummary | None:
+    """The summary of a rosbag2 MCAP bag of one file (a directory with metadata.yaml, or the
+    file), if it is intact and every channel is CDR; else None (rosbags reads the bag)."""
+    if path.is_dir():
+        files = sorted(path.glob('*.mcap'))
+        if len(files) != 1 or not (path / 'metadata.yaml').exists():
+            return None
+        path = files[0]
+    elif path.suffix != '.mcap':
+        return None
+    summary = read_summary(path)
+    if summary is None or not summary.channels or summary.foreign:
+        return None
+    return summary
 
 
 def _one_line(exc: Exception) -> str:
@@ -127,8 +167,7 @@ def messages(stream: BagStream, topics: set[str], raw_topics: frozenset[str] = f
     Messages of ``raw_topics`` come as their serialised bytes (for a faster parser)."""
     if not stream.warnings:
         if stream.reader is None:
-            stream.reader = AnyReader([stream.path], default_typestore=TYPESTORE)
-            stream.reader.open()
+            stream.reader = _any_reader(stream.path)
         reader = stream.reader              # opened once (its metadata parse is slow), read in passes
         conns = [c for c in reader.connections if c.topic in topics]
         it = reader.messages(connections=conns)
@@ -152,7 +191,8 @@ def _salvage(stream: BagStream, topics: set[str], raw_topics: frozenset[str]) ->
     for topic, schema, rec in _mcap_records(path, stream):
         if topic in topics:
             stream.messages_read += 1
-            yield topic, rec.log_time, rec.data if topic in raw_topics else TYPESTORE.deserialize_cdr(rec.data, schema)
+            data = rec.data if topic in raw_topics else typestore().deserialize_cdr(rec.data, schema)
+            yield topic, rec.log_time, data
 
 
 def stamp_ns(header) -> int:

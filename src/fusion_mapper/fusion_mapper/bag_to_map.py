@@ -24,27 +24,27 @@ import numpy as np
 from sonar_sim.geometry import GridGeometry, from_float32, pose_2d, quaternion_to_yaw, quaternions_to_yaw
 from sonar_sim.mapio import save_map
 
+from . import IMPORTED
 from .bag_replay import (
     GRID,
     ODOMETRY,
     POSE_COV,
     RANGE,
     SCAN,
-    TYPESTORE,
     BagError,
     BagStream,
-    _mcap_file,
     inspect_bag,
     messages,
     stamp_ns,
+    typestore,
     warn,
 )
-from .cdr import parse_pose, parse_range
+from .cdr import parse_grid_info, parse_pose, parse_range
 from .extent import DEFAULT_MAX_CELLS
 from .grids import DEFAULT_DOMBI_LAMBDA
 from .laser import LASER_DELTA_R, LASER_K_E, LASER_K_O, laser_model
 from .live import EXTENTS, LiveMapper
-from .mcap_bulk import Block, DamagedChunkError, McapSummary, blocks, parse_poses, parse_ranges, read_summary
+from .mcap_bulk import Block, DamagedChunkError, McapSummary, blocks, parse_poses, parse_ranges
 from .readings import Readings
 from .rules import RULES
 from .sensor_model import AXIS_FOV_SCALE, SonarModel
@@ -54,8 +54,8 @@ from .tf_tree import DynamicPoses, StaticTree
 TF, TF_STATIC = '/tf', '/tf_static'
 TF_TYPE = 'tf2_msgs/msg/TFMessage'
 POSE_SOURCES = ('topic', 'tf', 'fixed')
-BATCH = 4096                    # readings handed to the grid at once at most ...
-BATCH_SPAN_NS = 2_000_000_000   # ... and at most this much bag time apart (well inside the 10 s pose horizon)
+BATCH = 32768                   # messages handed to the grid at once at most ...
+BATCH_SPAN_NS = 8_000_000_000   # ... and at most this much bag time apart (inside the 10 s pose horizon)
 MAX_PENDING = 1_000_000         # readings waiting for a pose at once (memory bound)
 
 
@@ -137,15 +137,34 @@ def _start_geometry(stream: BagStream, opts: ReplayOptions) -> GridGeometry:
         return opts.geometry
     grid_topic = next((t for t, ty in stream.topics.items() if ty == GRID), None)
     if grid_topic:
-        for _, _, msg in messages(stream, {grid_topic}):
-            g = GridGeometry(width=int(msg.info.width), height=int(msg.info.height),
-                             resolution=from_float32(msg.info.resolution), origin_x=float(msg.info.origin.position.x),
-                             origin_y=float(msg.info.origin.position.y))
+        info = _first_grid_info(stream, grid_topic)
+        if info is not None:
+            res, width, height, x, y = info
+            g = GridGeometry(width=int(width), height=int(height), resolution=from_float32(res), origin_x=float(x),
+                             origin_y=float(y))
             if opts.resolution is None or opts.resolution == g.resolution:
                 return g
-            break
     res = opts.resolution or 0.1
     return GridGeometry(width=max(1, round(20.0 / res)), height=max(1, round(15.0 / res)), resolution=res)
+
+
+def _first_grid_info(stream: BagStream, topic: str) -> tuple[float, int, int, float, float] | None:
+    """The first OccupancyGrid's (resolution, width, height, origin x, origin y) on ``topic``."""
+    if stream.summary is not None:
+        cids = {c for c, (t, _) in stream.summary.channels.items() if t == topic}
+        try:
+            for block in blocks(stream.summary, cids):
+                if len(block):
+                    info = parse_grid_info(block.data[block.offset[0]:block.offset[0] + block.length[0]].tobytes())
+                    if info is not None:
+                        return info
+                    break
+        except DamagedChunkError:
+            return None
+    for _, _, msg in messages(stream, {topic}):
+        m = msg.info
+        return m.resolution, m.width, m.height, m.origin.position.x, m.origin.position.y
+    return None
 
 
 def _tf(stream: BagStream, opts: ReplayOptions) -> tuple[StaticTree, DynamicPoses | None]:
@@ -177,7 +196,7 @@ def _laser_mount_from_tf(live: LiveMapper, static: StaticTree, base_frame: str, 
 def _decode(raw: bytes, msgtype: str, topic: str, undecodable: Counter):
     """A CDR message decoded by rosbags, or None (counted) if its bytes are not that type."""
     try:
-        return TYPESTORE.deserialize_cdr(raw, msgtype)
+        return typestore().deserialize_cdr(raw, msgtype)
     except Exception:  # rosbags raises SerdeError, struct.error, IndexError ... for damaged bytes
         undecodable[topic] += 1
         return None
@@ -390,10 +409,9 @@ class _Feed:
             self._new_frame(f)
         self.r_lo, self.r_hi = _extend(self.r_lo, self.r_hi, int(stamp[good].min()))
         self.r_lo, self.r_hi = _extend(self.r_lo, self.r_hi, int(stamp[good].max()))
-        for cid in np.unique(channel[good]).tolist():
-            sel = good & (channel == cid)
-            self.live.add_ranges(topic_of[cid], frames, frame[sel], stamp[sel], vals[sel, 3], vals[sel, 0],
-                                 vals[sel, 1], vals[sel, 2], t[sel])
+        cids, topic = np.unique(channel[good], return_inverse=True)
+        self.live.add_ranges([topic_of[c] for c in cids.tolist()], topic, frames, frame[good], stamp[good],
+                             vals[good, 3], vals[good, 0], vals[good, 1], vals[good, 2], t[good])
 
     def _poses(self, block: Block, rows: np.ndarray) -> None:
         ok, stamp, vals = parse_poses(block.data, block.offset[rows], block.length[rows], self.child_frame)
@@ -420,12 +438,7 @@ class _Feed:
 
 def _bulk_summary(stream: BagStream, bulk: bool) -> McapSummary | None:
     """The MCAP summary to read the bag in blocks, or None to read it message by message."""
-    if not bulk or stream.warnings or not stream.cdr:
-        return None
-    mcap = _mcap_file(stream.path)
-    if mcap is None or (stream.path.is_dir() and len(list(stream.path.glob('*.mcap'))) != 1):
-        return None
-    return read_summary(mcap)
+    return stream.summary if bulk and not stream.warnings else None
 
 
 def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidence: bool,
@@ -597,7 +610,6 @@ def main(argv: list[str] | None = None) -> int:
         parser.exit(2, f'bag_to_map: --laser-*: {exc}\n')
     if args.beam_stride < 1:
         parser.exit(2, f'bag_to_map: --beam-stride must be >= 1, got {args.beam_stride}\n')
-    t0 = time.perf_counter()
     try:
         geometry = _extent_geometry(args.extent, args.resolution) if args.extent else None
         live = replay(args.bag, rule=args.rule, model=model, dombi_lambda=args.dombi_lambda, ring=args.ring,
@@ -614,7 +626,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, OSError) as exc:
         parser.exit(2, f'bag_to_map: {" ".join(str(exc).split())}\n')
     c = live.counters.summary()
-    dt = time.perf_counter() - t0
+    dt = time.perf_counter() - IMPORTED          # the rate counts the imports too
     dropped = ', '.join(f'{k[8:]} {v}' for k, v in c.items() if k.startswith('dropped_') and v) or 'none'
     g = live.geometry
     print(f'{c["fused"]} readings fused of {c["received"]} ({c["too_close"]} too close, {c["no_echo_ignored"]} '

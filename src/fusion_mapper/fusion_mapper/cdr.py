@@ -59,3 +59,25 @@ def parse_pose(raw: bytes | memoryview, child_frame: bool) -> tuple[int, float, 
     return sec * 1_000_000_000 + nsec, x, y, qx, qy, qz, qw
 
 
+
+
+_GRID_INFO = struct.Struct('<8xfII')
+
+
+def parse_grid_info(raw: bytes | memoryview) -> tuple[float, int, int, float, float] | None:
+    """(resolution as float32, width, height, origin x, origin y) of a little-endian CDR
+    nav_msgs/OccupancyGrid's info, without building a message object; None if it is not that
+    layout."""
+    buf = memoryview(raw)
+    if len(buf) < 16 or buf[1] != 0x01:
+        return None
+    n = _U32.unpack_from(buf, 12)[0]
+    pos = (12 + n + 3) & ~3                       # map_load_time, resolution, width, height
+    if 4 + pos + _GRID_INFO.size > len(buf):
+        return None
+    res, width, height = _GRID_INFO.unpack_from(buf, 4 + pos)
+    pos = (pos + _GRID_INFO.size + 7) & ~7        # origin: Pose (Point, then Quaternion)
+    if 4 + pos + 16 > len(buf):
+        return None
+    x, y = struct.unpack_from('<2d', buf, 4 + pos)
+    return res, width, height, x, y

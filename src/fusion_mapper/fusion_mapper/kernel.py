@@ -212,12 +212,24 @@ def _apply(state, count, rule, lam, n, cell, gx, dy, m_o, m_e, t, res, bx, c, s,
 
 
 @njit(cache=True, inline='always')
-def row_bounds(dy, c, s, t, reach2):
-    """The x offsets u (from the sensor) that a cone along (c, s) of half-angle atan(t) and
-    squared reach reach2 can cover in a row at y offset dy: along = u c + dy s > 0,
-    |across| <= along t, u^2 + dy^2 <= reach2. Returns (lo, hi), lo > hi when none; t < 0: no
-    angular limit (cones wider than 160 degrees)."""
-    half2 = reach2 - dy * dy
+def line_coefficients(c, s, t):
+    """Per-beam constants of :func:`line_bounds` for a cone along (c, s) of half-angle atan(t):
+    the ratios that turn a line's offset into its bounds (NaN where a denominator is 0)."""
+    k1 = s + t * c
+    k2 = s - t * c
+    return (-s / c if c != 0.0 else math.nan, (c - t * s) / k1 if k1 != 0.0 else math.nan,
+            (c + t * s) / k2 if k2 != 0.0 else math.nan)
+
+
+@njit(cache=True, inline='always')
+def line_bounds(v, c, s, t, p, reach2):
+    """The offsets u along a line at offset v across it (u: x, v: y for a row) that a cone along
+    (c, s) of half-angle atan(t) and squared reach reach2 can cover: along = u c + v s > 0,
+    |across| <= along t, u^2 + v^2 <= reach2; ``p``: line_coefficients(c, s, t). Returns
+    (lo, hi), lo > hi when none; t < 0: no angular limit (cones wider than 160 degrees). A
+    column is the same with (c, s) swapped. The bounds are only used widened (columns()), so
+    products with the ratios serve as well as the quotients."""
+    half2 = reach2 - v * v
     if half2 < 0.0:
         return 1.0, -1.0
     half = math.sqrt(half2)
@@ -225,36 +237,35 @@ def row_bounds(dy, c, s, t, reach2):
     hi = half
     if t < 0.0:
         return lo, hi
+    # along > 0:  u c > -v s
     if c > 0.0:
-        lo = max(lo, -dy * s / c)
+        lo = max(lo, v * p[0])
     elif c < 0.0:
-        hi = min(hi, -dy * s / c)
-    elif dy * s <= 0.0:
+        hi = min(hi, v * p[0])
+    elif v * s <= 0.0:
         return 1.0, -1.0
-    # across - along t <= 0:  u (s + t c) >= dy (c - t s)
+    # across - along t <= 0:  u (s + t c) >= v (c - t s)
     k = s + t * c
-    b = dy * (c - t * s)
     if k > 0.0:
-        lo = max(lo, b / k)
+        lo = max(lo, v * p[1])
     elif k < 0.0:
-        hi = min(hi, b / k)
-    elif b > 0.0:
+        hi = min(hi, v * p[1])
+    elif v * (c - t * s) > 0.0:
         return 1.0, -1.0
-    # -across - along t <= 0:  u (s - t c) <= dy (c + t s)
+    # -across - along t <= 0:  u (s - t c) <= v (c + t s)
     k = s - t * c
-    b = dy * (c + t * s)
     if k > 0.0:
-        hi = min(hi, b / k)
+        hi = min(hi, v * p[2])
     elif k < 0.0:
-        lo = max(lo, b / k)
-    elif b < 0.0:
+        lo = max(lo, v * p[2])
+    elif v * (c + t * s) < 0.0:
         return 1.0, -1.0
     return lo, hi
 
 
 @njit(cache=True, inline='always')
 def columns(lo, hi, bx, gx, res, n):
-    """Local columns (k0, k1) of the cells whose centres' x offsets u = (gx + k) res + bx lie in
+    """Local indices (k0, k1) of the cells whose centres' offsets u = (gx + k) res + bx lie in
     [lo, hi], widened by _SPAN_MARGIN cells each side and clipped to [0, n - 1]; k1 < k0 when none."""
     if lo > hi:
         return 0, -1
@@ -263,15 +274,30 @@ def columns(lo, hi, bx, gx, res, n):
     return max(int(math.ceil(f0)), 0), min(int(math.floor(f1)), n - 1)
 
 
+@njit(cache=True, inline='always')
+def _spans(v, c, s, t, p, reach2, inner2):
+    """The one or two (lo, hi) pieces of a line in the cone; the second, with an inner radius
+    (MARK passes), is what lies beyond the chord nearer than it."""
+    lo, hi = line_bounds(v, c, s, t, p, reach2)
+    if inner2 > v * v and lo <= hi:
+        cut = math.sqrt(inner2 - v * v)
+        return lo, min(hi, -cut), max(lo, cut), hi
+    return lo, hi, 1.0, -1.0
+
+
 @njit(cache=True)
-def _beam(state, count, rule, lam, j, sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0, rows, cols,
+def _beam(state, count, rule, lam, j, sx, sy, r, echo, half_fov, geom, boxes, ox, oy, res, col0, row0, cols,
           k_e, k_o, dr, profile, rho_v, mode, scan_id, mark_scan, mark_owner, row_lo, row_hi,
           cell, gx_list, dy_list, m_o, m_e, t):
     """One pass (FUSE, MARK or FUSE_SAFE) over the cells of beam j in rows [row_lo, row_hi).
 
     A cell belongs to the beam when its centre is within the cone (|t| <= fov/2) and within
     r + delta_r of the sensor (max_range for a no-echo beam); MARK needs only the occupied band
-    [r - delta_r, r + delta_r], so its rows are listed without the part nearer than r - delta_r.
+    [r - delta_r, r + delta_r], so its lines are listed without the part nearer than r - delta_r.
+    The cone's box is walked along its longer side: row by row, or column by column for a box
+    taller than it is wide (the same cells with the same numbers, fewer and longer lines).
+    ``geom[j]``: cos and sin of the yaw, tan of the half-angle (for the series, and for the
+    spans); ``boxes[j]``: the beam's box and its occupied band's (see :func:`fuse_kernel`).
     """
     if mode == MARK and not echo[j]:
         return
@@ -280,45 +306,55 @@ def _beam(state, count, rule, lam, j, sx, sy, syaw, r, echo, half_fov, ox, oy, r
     reach = rj + dr if ej else rj
     inner = rj - dr if mode == MARK and rj - dr > 0.0 else 0.0
     inner2 = inner * inner
-    yaw = syaw[j]
     hf = half_fov[j]
-    c = math.cos(yaw)
-    s = math.sin(yaw)
+    c = geom[j, 0]
+    s = geom[j, 1]
+    tan_hf = geom[j, 2]
+    t_span = geom[j, 3]
     wide = hf > SMALL_ATAN_LIMIT
-    tan_hf = math.tan(min(hf, SMALL_ATAN_LIMIT))
-    r0, r1, c0, c1 = beam_box(ox, oy, res, col0, row0, rows, cols, sx[j], sy[j], yaw, hf, inner, reach)
-    r0 = max(r0, row_lo)
-    r1 = min(r1, row_hi - 1)
-    width = c1 - c0 + 1
-    if width <= 0:
+    b = 4 if mode == MARK else 0
+    r0 = max(boxes[j, b], row_lo)
+    r1 = min(boxes[j, b + 1], row_hi - 1)
+    c0 = boxes[j, b + 2]
+    c1 = boxes[j, b + 3]
+    if r1 < r0 or c1 < c0:
         return
     # cell centres from global lattice indices: a grown grid computes bitwise what a pre-sized one does
-    gx = col0 + c0 + 0.5
     bx = ox - sx[j]
     by = oy - sy[j]
-    t_span = tan_hf if not wide else (math.tan(hf) if hf < SPAN_LIMIT else -1.0)
     reach2 = reach * reach
+    by_rows = r1 - r0 <= c1 - c0
+    p = line_coefficients(c, s, t_span) if by_rows else line_coefficients(s, c, t_span)
     n = 0
-    for iy in range(r0, r1 + 1):
-        dy = (row0 + iy + 0.5) * res + by
-        lo, hi = row_bounds(dy, c, s, t_span, reach2)
-        spans = 1
-        lo2 = hi2 = 0.0
-        if inner2 > dy * dy and lo <= hi:      # MARK: leave out the chord nearer than r - dr
-            cut = math.sqrt(inner2 - dy * dy)
-            lo2, hi2 = max(lo, cut), hi
-            hi = min(hi, -cut)
-            spans = 2
-        for part in range(spans):
-            k0, k1 = columns(lo, hi, bx, gx, res, width) if part == 0 else columns(lo2, hi2, bx, gx, res, width)
-            base = iy * cols + c0
+    first, last = (r0, r1) if by_rows else (c0, c1)
+    for line in range(first, last + 1):
+        if by_rows:
+            v = (row0 + line + 0.5) * res + by              # the row's y offset from the sensor
+            lo, hi, lo2, hi2 = _spans(v, c, s, t_span, p, reach2, inner2)
+            g_start, width, offset = col0 + c0 + 0.5, c1 - c0 + 1, bx
+        else:
+            v = (col0 + line + 0.5) * res + bx              # the column's x offset
+            lo, hi, lo2, hi2 = _spans(v, s, c, t_span, p, reach2, inner2)
+            g_start, width, offset = row0 + r0 + 0.5, r1 - r0 + 1, by
+        for part in range(2):
+            k0, k1 = columns(lo, hi, offset, g_start, res, width) if part == 0 else \
+                columns(lo2, hi2, offset, g_start, res, width)
             while k0 <= k1:
                 take = min(k1 - k0 + 1, CELLS - n)
-                g0 = gx + k0
-                for q in range(take):
-                    cell[n + q] = base + k0 + q
-                    gx_list[n + q] = g0 + q
-                    dy_list[n + q] = dy
+                if by_rows:
+                    base = line * cols + c0 + k0
+                    g0 = col0 + c0 + k0 + 0.5
+                    for q in range(take):
+                        cell[n + q] = base + q
+                        gx_list[n + q] = g0 + q
+                        dy_list[n + q] = v
+                else:
+                    base = (r0 + k0) * cols + line
+                    g = col0 + line + 0.5
+                    for q in range(take):
+                        cell[n + q] = base + q * cols
+                        gx_list[n + q] = g
+                        dy_list[n + q] = (row0 + r0 + k0 + q + 0.5) * res + by
                 n += take
                 k0 += take
                 if n == CELLS:
@@ -332,12 +368,10 @@ def _beam(state, count, rule, lam, j, sx, sy, syaw, r, echo, half_fov, ox, oy, r
 
 
 @njit(cache=True)
-def _fuse_band(state, count, rule, lam, sx, sy, syaw, r, echo, half_fov, scan, ox, oy, res, col0, row0, rows, cols,
-               k_e, k_o, dr, profile, rho_v, neighbour_safe, scan_base, mark_scan, mark_owner, row_lo, row_hi,
-               beam_rows, needs):
-    """Fuse every reading, in order, into the cells of rows [row_lo, row_hi) (``beam_rows``: each
-    beam's first and last row, so that a band passes over the beams that miss it at once;
-    ``needs``: which neighbour-safe passes each beam needs)."""
+def _fuse_band(state, count, rule, lam, sx, sy, r, echo, half_fov, geom, boxes, scan, ox, oy, res, col0, row0, cols,
+               k_e, k_o, dr, profile, rho_v, neighbour_safe, scan_base, mark_scan, mark_owner, row_lo, row_hi, needs):
+    """Fuse every reading, in order, into the cells of rows [row_lo, row_hi) (a band passes over
+    the beams whose box misses it at once; ``needs``: which neighbour-safe passes each beam needs)."""
     n = sx.shape[0]
     cell = np.zeros(CELLS, dtype=np.int64)
     gx_list = np.zeros(CELLS)
@@ -353,15 +387,15 @@ def _fuse_band(state, count, rule, lam, sx, sy, syaw, r, echo, half_fov, scan, o
         scan_id = scan_base + scan[i]
         if neighbour_safe and end - i > 1:
             for j in range(i, end):
-                if needs[j, 0] and beam_rows[j, 1] >= row_lo and beam_rows[j, 0] < row_hi:
-                    _beam(state, count, rule, lam, j, sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0, rows,
+                if needs[j, 0] and boxes[j, 5] >= row_lo and boxes[j, 4] < row_hi:
+                    _beam(state, count, rule, lam, j, sx, sy, r, echo, half_fov, geom, boxes, ox, oy, res, col0, row0,
                           cols, k_e, k_o, dr, profile, rho_v, MARK, scan_id, mark_scan, mark_owner, row_lo, row_hi,
                           cell, gx_list, dy_list, m_o, m_e, t)
         for j in range(i, end):
-            if beam_rows[j, 1] < row_lo or beam_rows[j, 0] >= row_hi:
+            if boxes[j, 1] < row_lo or boxes[j, 0] >= row_hi:
                 continue
             mode = FUSE_SAFE if neighbour_safe and needs[j, 1] else FUSE
-            _beam(state, count, rule, lam, j, sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0, rows, cols,
+            _beam(state, count, rule, lam, j, sx, sy, r, echo, half_fov, geom, boxes, ox, oy, res, col0, row0, cols,
                   k_e, k_o, dr, profile, rho_v, mode, scan_id, mark_scan, mark_owner, row_lo, row_hi,
                   cell, gx_list, dy_list, m_o, m_e, t)
         i = end
@@ -412,24 +446,26 @@ def fuse_kernel(state, count, rule, lam, sx, sy, syaw, r, echo, half_fov, scan, 
     scan_flat = mark_scan.reshape(rows * cols)
     owner_flat = mark_owner.reshape(rows * cols)
     n = sx.shape[0]
-    beam_rows = np.empty((n, 2), dtype=np.int64)
+    geom = np.empty((n, 4))                             # cos yaw, sin yaw, tan for the series, for the spans
     boxes = np.full((n, 8), -1, dtype=np.int64)       # beam box, band box (r0, r1, c0, c1)
     for j in prange(n):
+        hf = half_fov[j]
+        tan_hf = math.tan(min(hf, SMALL_ATAN_LIMIT))
+        geom[j, 0] = math.cos(syaw[j])
+        geom[j, 1] = math.sin(syaw[j])
+        geom[j, 2] = tan_hf
+        geom[j, 3] = tan_hf if hf <= SMALL_ATAN_LIMIT else (math.tan(hf) if hf < SPAN_LIMIT else -1.0)
         reach = r[j] + dr if echo[j] else r[j]
-        r0, r1, c0, c1 = beam_box(ox, oy, res, col0, row0, rows, cols, sx[j], sy[j], syaw[j], half_fov[j], 0.0,
-                                  reach)
-        beam_rows[j, 0] = r0
-        beam_rows[j, 1] = r1
+        r0, r1, c0, c1 = beam_box(ox, oy, res, col0, row0, rows, cols, sx[j], sy[j], syaw[j], hf, 0.0, reach)
         boxes[j, 0], boxes[j, 1], boxes[j, 2], boxes[j, 3] = r0, r1, c0, c1
         if echo[j]:
             inner = r[j] - dr if r[j] - dr > 0.0 else 0.0
-            b0, b1, b2, b3 = beam_box(ox, oy, res, col0, row0, rows, cols, sx[j], sy[j], syaw[j], half_fov[j], inner,
-                                      reach)
+            b0, b1, b2, b3 = beam_box(ox, oy, res, col0, row0, rows, cols, sx[j], sy[j], syaw[j], hf, inner, reach)
             boxes[j, 4], boxes[j, 5], boxes[j, 6], boxes[j, 7] = b0, b1, b2, b3
     needs = np.zeros((n, 2), dtype=np.bool_)
     if neighbour_safe:
         _neighbour_needs(boxes, echo, scan, needs)
     for b in prange(bands):
-        _fuse_band(flat, count_flat, rule, lam, sx, sy, syaw, r, echo, half_fov, scan, ox, oy, res, col0, row0,
-                   rows, cols, k_e, k_o, dr, profile, rho_v, neighbour_safe, scan_base, scan_flat, owner_flat,
-                   rows * b // bands, rows * (b + 1) // bands, beam_rows, needs)
+        _fuse_band(flat, count_flat, rule, lam, sx, sy, r, echo, half_fov, geom, boxes, scan, ox, oy, res, col0, row0,
+                   cols, k_e, k_o, dr, profile, rho_v, neighbour_safe, scan_base, scan_flat, owner_flat,
+                   rows * b // bands, rows * (b + 1) // bands, needs)

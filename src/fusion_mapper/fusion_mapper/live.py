@@ -253,46 +253,62 @@ class LiveMapper:
                    float(min_range), float(max_range))
         return None
 
-    def add_ranges(self, topic: str, frames: list[str], frame: np.ndarray, stamp: np.ndarray, value: np.ndarray,
-                   fov: np.ndarray, min_range: np.ndarray, max_range: np.ndarray, arrival: np.ndarray) -> None:
-        """Queue many readings of one topic at once, each exactly as :meth:`add_range` would:
-        ``frame`` indexes ``frames`` (the frame_ids), the rest are per-reading columns."""
+    def add_ranges(self, topics: list[str], topic: np.ndarray, frames: list[str], frame: np.ndarray,
+                   stamp: np.ndarray, value: np.ndarray, fov: np.ndarray, min_range: np.ndarray,
+                   max_range: np.ndarray, arrival: np.ndarray) -> None:
+        """Queue many readings at once, each exactly as :meth:`add_range` would: ``topic``
+        indexes ``topics`` and ``frame`` indexes ``frames`` (the frame_ids); the rest are
+        per-reading columns, in arrival order."""
         n = len(stamp)
         if n == 0:
             return
-        self.counters.received[topic] += n
-        rows = [self._sensor(topic, f) for f in frames]
-        for f, row in zip(frames, rows, strict=True):
-            if row is None and (frame == frames.index(f)).any():
-                self.unknown_frames.add(f)
-        sensor = np.array([-1 if row is None else row for row in rows], dtype=np.int64)[frame]
+        for k, name in enumerate(topics):
+            self.counters.received[name] += int(np.count_nonzero(topic == k))
+        # the ring's row of each (topic, frame) pair, as add_range looks it up
+        pair = topic * len(frames) + frame
+        pairs = np.unique(pair)
+        rows = np.full(len(topics) * len(frames), -1, dtype=np.int64)
+        for p in pairs.tolist():
+            row = self._sensor(topics[p // len(frames)], frames[p % len(frames)])
+            if row is None:
+                self.unknown_frames.add(frames[p % len(frames)])
+            else:
+                rows[p] = row
+        sensor = rows[pair]
         known = sensor >= 0
         if not known.all():
-            self._drop(topic, 'unknown_frame', int((~known).sum()))
-        sensor = sensor[known]
+            self._drop_each(topics, topic[~known], 'unknown_frame')
         over = self._override_array[sensor]
-        value = value[known].astype(np.float64)
-        fov = np.where(np.isnan(over[:, 0]), fov[known], over[:, 0])
-        lo = np.where(np.isnan(over[:, 1]), min_range[known], over[:, 1])
-        hi = np.where(np.isnan(over[:, 2]), max_range[known], over[:, 2])
+        fov = np.where(np.isnan(over[:, 0]), fov, over[:, 0])
+        lo = np.where(np.isnan(over[:, 1]), min_range, over[:, 1])
+        hi = np.where(np.isnan(over[:, 2]), max_range, over[:, 2])
+        value = np.asarray(value, dtype=np.float64)
         valid = ~np.isnan(value) & np.isfinite(fov) & (fov > 0) & (fov <= math.pi) & np.isfinite(hi) & (hi > 0) & \
             np.isfinite(lo)
-        if not valid.all():
-            self._drop(topic, 'invalid', int((~valid).sum()))
+        if not (valid | ~known).all():
+            self._drop_each(topics, topic[known & ~valid], 'invalid')
         fixed = valid & (lo == hi) & (value == -math.inf)        # REP-117 fixed-distance ranger (add_range)
         value = np.where(fixed, np.nextafter(hi, 0.0), value)
         lo = np.where(fixed, 0.0, lo)
-        stamp = stamp[known][valid]
-        arrival = arrival[known][valid]
-        if not len(stamp):
+        use = known & valid
+        if not use.any():
             return
-        tid = self._topic(topic)
-        self._queue.extend(tid, sensor[valid], stamp, arrival, value[valid], fov[valid], lo[valid], hi[valid])
-        newest = int(stamp.max())
-        if newest > self._newest.get(tid, -1):
-            self._newest[tid] = newest
-        self._heard[tid] = int(arrival[-1])
-        self._hold_for(int(stamp.min()))
+        ids = np.array([self._topic(name) for name in topics], dtype=np.int64)
+        tid = ids[topic[use]]
+        self._queue.extend(tid, sensor[use], stamp[use], arrival[use], value[use], fov[use], lo[use], hi[use])
+        for k in np.unique(tid).tolist():
+            mine = tid == k
+            newest = int(stamp[use][mine].max())
+            if newest > self._newest.get(k, -1):
+                self._newest[k] = newest
+            self._heard[k] = int(arrival[use][mine][-1])
+        self._hold_for(int(stamp[use].min()))
+
+    def _drop_each(self, topics: list[str], topic: np.ndarray, reason: str) -> None:
+        """Count drops of readings by their index into ``topics``."""
+        for k, n in enumerate(np.bincount(topic, minlength=len(topics)).tolist()):
+            if n:
+                self._drop(topics[k], reason, n)
 
     def add_poses(self, stamps: np.ndarray, poses: np.ndarray) -> None:
         """Store many poses (n, 3) in order, each exactly as :meth:`add_pose` would."""
@@ -512,7 +528,8 @@ class LiveMapper:
 
     def _hold(self) -> None:
         """The pose buffer keeps every pose that a waiting reading or scan may still need."""
-        stamps = list(self._queue.stamp) + [sc.stamp for sc in self._scans]
+        queued = self._queue.stamps()
+        stamps = [sc.stamp for sc in self._scans] + ([int(queued.min())] if len(queued) else [])
         self.poses.hold_ns = min(stamps) if stamps else None
 
     @staticmethod

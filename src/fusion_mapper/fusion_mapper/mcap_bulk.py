@@ -46,8 +46,9 @@ class McapSummary:
     """What the summary section says: channel id -> (topic, schema name), and the chunks."""
 
     path: Path
-    channels: dict[int, tuple[str, str]]
+    channels: dict[int, tuple[str, str]]     # the CDR channels
     chunks: list  # mcap.records.ChunkIndex, in file order
+    foreign: bool = False                     # some channel is not CDR
 
 
 def read_summary(path: Path) -> McapSummary | None:
@@ -66,7 +67,8 @@ def read_summary(path: Path) -> McapSummary | None:
                 if c.message_encoding == 'cdr'}
     if any(ci.compression not in ('', 'zstd', 'lz4') for ci in summary.chunk_indexes):
         return None
-    return McapSummary(path, channels, sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset))
+    return McapSummary(path, channels, sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset),
+                       foreign=len(channels) < len(summary.channels))
 
 
 def _decompress(raw: bytes, compression: str, size: int) -> bytes:
