@@ -1,17 +1,22 @@
 """bag_to_map throughput, memory and the cost of a growing map.
 
-    python bench/bench_bag_to_map.py [--big 20]
+    python bench/bench_bag_to_map.py [--big 20] [--ten 10]
 
 1. The bundled bag (bags/lab, 36,000 readings): readings/s in process (warm, best of 3) and as
    the command (process start-up included).
-2. A bag ``--big`` times larger (record_bag, same world): readings/s and peak RSS of the command,
+2. A bag ``--ten`` times the bundled one (record_bag --points 45000, 360,000 readings): the
+   command's wall time, best of 3, with the simulator's model (--fov-scale 0.3 --clear-on-max
+   off, as the demo maps its bags) and with the real-sonar defaults (full cone, clearing on),
+   and the same bag read message by message (the reader before the chunk-at-a-time one).
+3. A bag ``--big`` times larger (record_bag, same world): readings/s and peak RSS of the command,
    against the bundled bag's peak RSS (memory must stay flat).
-3. A slow robot-shaped drive from (0, 0) to (-30, 25) m: the auto extent (the map grows in
+4. A slow robot-shaped drive from (0, 0) to (-30, 25) m: the auto extent (the map grows in
    chunks) against the same map pre-sized to the final extent (fixed), best of 3 each.
 """
 from __future__ import annotations
 
 import argparse
+import math
 import subprocess
 import sys
 import tempfile
@@ -39,23 +44,26 @@ def best(f, n: int = 3) -> float:
 
 _MEASURED = ('import resource, sys; from fusion_mapper.bag_to_map import main; rc = main(sys.argv[1:]); '
              'print("peak_rss_kb", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(rc)')
+_ONE_BY_ONE = ('import sys, fusion_mapper.bag_to_map as b; from functools import partial; '
+               'b.replay = partial(b.replay, bulk=False); sys.exit(b.main(sys.argv[1:]))')
 
 
-def command(bag: Path, out: Path, *extra: str) -> tuple[float, float, str]:
+def command(bag: Path, out: Path, *extra: str, code: str = _MEASURED) -> tuple[float, float, str]:
     """(wall s, peak RSS MB, stdout) of one bag_to_map process."""
     t0 = time.perf_counter()
-    res = subprocess.run([sys.executable, '-c', _MEASURED, '--bag', str(bag), '--out', str(out), *extra],
+    res = subprocess.run([sys.executable, '-c', code, '--bag', str(bag), '--out', str(out), *extra],
                          capture_output=True, text=True)
     dt = time.perf_counter() - t0
     if res.returncode:
         raise SystemExit(f'bag_to_map failed on {bag}: {res.stderr}')
-    peak = int(res.stdout.split('peak_rss_kb')[-1]) / 1024
+    peak = int(res.stdout.split('peak_rss_kb')[-1]) / 1024 if 'peak_rss_kb' in res.stdout else math.nan
     return dt, peak, res.stdout
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--big', type=int, default=20, help='size of the large bag in bundled bags')
+    parser.add_argument('--ten', type=int, default=10, help='size of the timed bag in bundled bags')
     args = parser.parse_args()
     bundled = ROOT / 'bags' / 'lab'
     n = 4500 * 8
@@ -67,6 +75,17 @@ def main() -> None:
         dt, rss_small, _ = command(bundled, tmp / 'small')
         print(f'bundled bag, command:    {dt:.2f} s = {n / dt:,.0f} readings/s including start-up; '
               f'peak RSS {rss_small:.0f} MB')
+        ten = tmp / 'ten'
+        subprocess.run([sys.executable, '-m', 'sonar_sim.bag_record', '--world', 'lab', '--points',
+                        str(4500 * args.ten), '--seed', '1', '--out', str(ten)], check=True, capture_output=True)
+        nt = 4500 * 8 * args.ten
+        for label, flags, code in (('simulator model', ('--fov-scale', '0.3', '--clear-on-max', 'off'), _MEASURED),
+                                   ('real-sonar defaults', (), _MEASURED),
+                                   ('simulator model, message by message', ('--fov-scale', '0.3', '--clear-on-max',
+                                                                            'off'), _ONE_BY_ONE)):
+            dt = min(command(ten, tmp / 'tenmap', *flags, code=code)[0] for _ in range(3))
+            print(f'{args.ten}x bag ({nt:,} readings), {label}: {dt:.2f} s = {nt / dt:,.0f} readings/s '
+                  f'(wall, process start-up included)')
         big = tmp / 'big'
         subprocess.run([sys.executable, '-m', 'sonar_sim.bag_record', '--world', 'lab', '--points',
                         str(4500 * args.big), '--seed', '1', '--out', str(big)], check=True, capture_output=True)

@@ -149,12 +149,16 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--subset', type=int, default=40, help='readings for the Python loop')
     parser.add_argument('--repeat', type=int, default=3)
+    parser.add_argument('--cone', choices=('axis', 'full'), default='axis',
+                        help="the sensor model: the simulator's (axis echoes: 0.3 of the cone, no clearing) "
+                             "or a real sonar's (the full cone, clearing on no echo)")
     args = parser.parse_args()
     world = load_world('lab')
     readings = Readings.from_scans(simulate(world, num_points=4500, seed=1))
-    model = SonarModel.for_echo_model('axis')
+    model = SonarModel.for_echo_model('axis') if args.cone == 'axis' else SonarModel()
     sub = readings.subset(slice(0, args.subset))
-    print(f'workload: {len(readings)} readings on {world.name} ({world.geometry.width}x{world.geometry.height})')
+    print(f'workload: {len(readings)} readings on {world.name} ({world.geometry.width}x{world.geometry.height}), '
+          f'{args.cone} cone model')
     print(f'{"rule":<16} {"compiled s":>10} {"readings/s":>11} {"updates/s":>11} '
           f'{"python s/rd":>11} {"speed-up":>9}')
     for rule in RULES:

@@ -80,6 +80,7 @@ def list_evidence(m_o, m_e, t, n, gx, dy, res, bx, c, s, hf, tan_hf, wide, reach
     degrees) or, for wider cones, from atan2 in a separate loop.
     """
     inv_dr = 1.0 / dr
+    inv_hf = 1.0 / hf
     for k in range(n):
         dx = gx[k] * res + bx
         along = dx * c + dy[k] * s
@@ -97,7 +98,7 @@ def list_evidence(m_o, m_e, t, n, gx, dy, res, bx, c, s, hf, tan_hf, wide, reach
         rho2 = dx * dx + dy[k] * dy[k]
         inside = (m_e[k] > 0.0) & (rho2 <= reach2) & (rho2 >= inner2)
         rho = math.sqrt(rho2)
-        q = t[k] / hf
+        q = t[k] * inv_hf
         h = 1.0 - q * q
         d = abs(rho - r)
         u = (dr - d) * inv_dr

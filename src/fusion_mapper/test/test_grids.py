@@ -49,6 +49,25 @@ def test_grid_equals_pairwise_reference(rule, neighbour_safe, fov_scale, small_r
     assert np.allclose(grid.map(), ref_map, atol=1e-9, rtol=0)
 
 
+@pytest.mark.parametrize('ring_size', [8, 72])
+def test_neighbour_safe_passes_are_left_out_only_where_nothing_changes(ring_size):
+    """A sparse ring (most cones' boxes apart: passes left out), and a scan of 72 readings (more
+    than the kernel compares pairwise: every pass kept) against the per-cell reference."""
+    world = small_world()
+    ring = make_ring(ring_size, mount_radius=0.2, max_range=3.0)
+    readings = Readings.from_scans(simulate(world, ring, num_points=6, seed=7))
+    model = replace(MODEL, fov_scale=0.3 if ring_size == 8 else 1.0)
+    for rule in ('bayes', 'dempster_shafer'):
+        grid = make_grid(rule, world.geometry, model, neighbour_safe=True)
+        grid.fuse(readings)
+        ref_map, ref_count = reference_fuse(rule, world.geometry, readings, model, 1.0, True)
+        assert np.array_equal(grid.count, ref_count)
+        assert np.allclose(grid.map(), ref_map, atol=1e-9, rtol=0)
+        plain = make_grid(rule, world.geometry, model, neighbour_safe=False)
+        plain.fuse(readings)
+        assert (not np.array_equal(plain.map(), grid.map())) == (ring_size == 72)
+
+
 def test_neighbour_safe_changes_something_on_overlapping_rings(small_readings):
     world = small_world()
     maps = []
