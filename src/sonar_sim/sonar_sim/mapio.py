@@ -44,7 +44,8 @@ def _require(meta: dict, key: str, path: Path) -> object:
 def load_map(yaml_path: str | Path) -> MapFile:
     """Load a map_server YAML and its image into OccupancyGrid values.
 
-    Follows nav2_map_server's map_io: occ = (255 - pixel)/255 (pixel/255 when negate),
+    Follows nav2_map_server's map_io: shade = the mean of R, G, B (and of the opacity too in
+    trinary mode when the image has one) over 255, occ = 1 - shade (shade when negate),
     trinary: occ > occupied_thresh -> 100, occ < free_thresh -> 0, else -1;
     scale: between the thresholds linearly 0..100; raw: the pixel value itself (0..100, else -1).
     """
@@ -75,14 +76,15 @@ def load_map(yaml_path: str | Path) -> MapFile:
     image_path = Path(image_name) if Path(image_name).is_absolute() else path.parent / image_name
     try:
         with Image.open(image_path) as img:
-            pixels = np.asarray(img.convert('L'), dtype=np.float64)
+            shade, opaque = _shade(img, with_alpha=mode == 'trinary')
     except (OSError, ValueError, Image.DecompressionBombError) as exc:
         raise MapFileError(f'{image_path}: cannot read map image ({" ".join(str(exc).split())})') from None
-    pixels = pixels[::-1]  # image row 0 is the top of the map
+    shade, opaque = shade[::-1], opaque[::-1]  # image row 0 is the top of the map
     if mode == 'raw':
-        data = np.where(pixels <= 100, pixels, UNKNOWN)
+        value = np.floor(shade * 255.0 + 0.5)        # std::round of a non-negative number
+        data = np.where(value <= 100, value, UNKNOWN)
     else:
-        occ = pixels / 255.0 if negate else (255.0 - pixels) / 255.0
+        occ = shade if negate else 1.0 - shade
         if mode == 'trinary':
             data = np.full(occ.shape, UNKNOWN, dtype=np.float64)
             data[occ > occ_t] = 100
@@ -90,10 +92,26 @@ def load_map(yaml_path: str | Path) -> MapFile:
         else:
             scaled = np.rint((occ - free_t) / (occ_t - free_t) * 100.0)
             data = np.where(occ > occ_t, 100, np.where(occ < free_t, 0, scaled))
-    geometry = GridGeometry(width=pixels.shape[1], height=pixels.shape[0], resolution=resolution,
+            data[~opaque] = UNKNOWN                   # scale: a pixel that is not opaque is unknown
+    geometry = GridGeometry(width=shade.shape[1], height=shade.shape[0], resolution=resolution,
                             origin_x=float(origin[0]), origin_y=float(origin[1]))
     return MapFile(data=data.astype(np.int8), geometry=geometry, occupied_thresh=occ_t,
                    free_thresh=free_t, mode=mode)
+
+
+def _shade(img: Image.Image, with_alpha: bool) -> tuple[np.ndarray, np.ndarray]:
+    """How bright each pixel is (0..1) and whether it is opaque, as nav2_map_server's map_io
+    reads an image: the mean of the red, green and blue channels (a pure green pixel is 1/3,
+    not Pillow's weighted luma), with the opacity averaged in too when ``with_alpha`` (trinary
+    mode) and the image has an alpha channel; 16-bit grey images on their own scale."""
+    if img.mode in ('I;16', 'I;16B', 'I;16L'):
+        grey = np.asarray(img, dtype=np.float64) / 65535.0
+        return grey, np.ones(grey.shape, dtype=bool)
+    alpha = 'A' in img.getbands() or 'transparency' in img.info
+    rgba = np.asarray(img.convert('RGBA' if alpha else 'RGB'), dtype=np.float64)
+    opaque = rgba[..., 3] == 255.0 if alpha else np.ones(rgba.shape[:2], dtype=bool)
+    channels = rgba if alpha and with_alpha else rgba[..., :3]
+    return channels.sum(axis=-1) / channels.shape[-1] / 255.0, opaque
 
 
 def write_pgm(path: Path, pixels: np.ndarray) -> None:

@@ -64,6 +64,29 @@ def test_map_server_semantics(tmp_path):
     assert load_map(tmp_path / 'scale.yaml').data.tolist() == [[100, 89, 0, 0, 0]]
 
 
+def test_colour_and_alpha_pixels_read_as_nav2_map_server_reads_them(tmp_path):
+    """nav2's map_io averages R, G and B (Pillow's 'L' weights them: pure green would be 0.41,
+    unknown); in trinary mode it averages the opacity in too; in scale mode a pixel that is not
+    opaque is unknown."""
+    from PIL import Image
+    rgba = np.array([[[0, 255, 0, 255],          # pure green: shade 1/3, occ 0.667 -> occupied
+                      [255, 0, 255, 255],        # magenta: shade 2/3, occ 0.333 -> unknown
+                      [255, 255, 255, 0],        # transparent white: trinary mean 0.75 -> occ 0.25, not free
+                      [255, 255, 255, 255],      # opaque white: free
+                      [40, 40, 40, 128]]], dtype=np.uint8)   # half-transparent dark grey
+    Image.fromarray(rgba[..., :3], 'RGB').save(tmp_path / 'rgb.png')
+    Image.fromarray(rgba, 'RGBA').save(tmp_path / 'rgba.png')
+    base = 'resolution: 0.5\norigin: [0.0, 0.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.25\n'
+    (tmp_path / 'rgb.yaml').write_text('image: rgb.png\n' + base)
+    assert load_map(tmp_path / 'rgb.yaml').data.tolist() == [[100, -1, 0, 0, 100]]
+    (tmp_path / 'rgba.yaml').write_text('image: rgba.png\n' + base)
+    # with the opacity: green (0+255+0+255)/4 = 0.5 -> -1; grey (40*3+128)/4/255 = 0.243 -> occ 0.757 -> 100
+    assert load_map(tmp_path / 'rgba.yaml').data.tolist() == [[-1, -1, -1, 0, 100]]
+    (tmp_path / 'scale.yaml').write_text('image: rgba.png\nmode: scale\n' + base)
+    # scale: colours only; the two pixels that are not opaque are unknown
+    assert load_map(tmp_path / 'scale.yaml').data.tolist() == [[100, 21, -1, 0, -1]]
+
+
 def test_save_map_trinary_and_raw(tmp_path):
     g = GridGeometry(width=4, height=2, resolution=0.1)
     data = np.array([[-1, 0, 25, 26], [64, 65, 100, 50]], dtype=np.int8)
