@@ -434,9 +434,9 @@ class FusionMapperNode(Node):
         response.message = str(path)
         return response
 
-    def log_summary(self) -> None:
-        """Counters to the log (at shutdown)."""
-        self.get_logger().info('counters: ' + ', '.join(f'{k}={v}' for k, v in self.live.counters.summary().items()))
+    def summary(self) -> str:
+        """The counters, for the log at shutdown."""
+        return 'counters: ' + ', '.join(f'{k}={v}' for k, v in self.live.counters.summary().items())
 
 
 def main(args: list[str] | None = None) -> None:

@@ -39,9 +39,22 @@ def spin(node: Node) -> None:
     rclpy.spin(node)
 
 
+def _ignore_signals() -> None:
+    """A second Ctrl-C or SIGTERM (a script's group kill, ``timeout -s INT``) must not cut the
+    clean-up short with a traceback: from here on both are ignored."""
+    import signal
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
+
+
 def run_node(factory, name: str, args: list[str] | None = None, fatal: tuple[type[Exception], ...] = ()) -> None:
-    """init, build the node, spin until Ctrl-C or shutdown, clean up; ``fatal`` errors exit 2 with
-    a one-line message (bad parameters, an unreadable world) instead of a traceback."""
+    """init, build the node, spin until Ctrl-C, SIGTERM or shutdown, clean up; ``fatal`` errors
+    exit 2 with a one-line message (bad parameters, an unreadable world) instead of a traceback.
+
+    Every way a signal can end the node exits 0 without a traceback: a signal while rclpy is
+    building its wait set (RCLError once the context is shut down), a second signal during the
+    clean-up (ignored), and the shutdown summary goes to the console only (rosout's publisher is
+    gone with the context)."""
     import sys
 
     import rclpy
@@ -59,12 +72,20 @@ def run_node(factory, name: str, args: list[str] | None = None, fatal: tuple[typ
         spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        if rclpy.ok():           # not a shutdown racing the executor: a real error
+            raise
     except (*fatal, ParameterException, NameValidationException, MemoryError) as exc:
         text = ' '.join(str(exc).split()) or type(exc).__name__
         print(f'{name}: {text}', file=sys.stderr, flush=True)
         raise SystemExit(2) from None
     finally:
+        _ignore_signals()
         if node is not None:
-            getattr(node, 'log_summary', lambda: None)()
+            summary = getattr(node, 'summary', None)
+            if summary is not None:
+                # a logger no node owns: the console, not rosout (whose publisher may be gone)
+                rclpy.logging.get_logger(f'{node.get_name()}.shutdown').info(summary())
             node.destroy_node()
         rclpy.try_shutdown()
+        _ignore_signals()        # rclpy restores the handlers it found when it shuts down
