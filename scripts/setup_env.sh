@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Prepare everything the suite needs on a fresh machine, idempotently:
 #   .venv/            Python 3.11 venv with the pinned requirements (ROS 2 Jazzy from PyPI)
-#                     and the three packages installed editable (console scripts in .venv/bin)
+#                     and the three packages installed editable (console scripts in .venv/lib/<pkg>,
+#                     linked into .venv/bin)
 #   ros2_ws/install/  the colcon build of src/* (what `ros2 run` starts on a real Jazzy install)
 # Then source scripts/ros_env.sh to get the ROS environment in the current shell.
 set -euo pipefail
@@ -29,6 +30,15 @@ if [ ! -x .venv/bin/python ] || [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; th
     || { echo "[setup] the venv is incomplete" >&2; exit 1; }
   echo "$want" > "$stamp"
 fi
+
+# The editable installs put console scripts where setup.cfg says (.venv/lib/<pkg>, as ros2 run
+# wants); link them into .venv/bin too, so that an activated venv finds them
+for dir in .venv/lib/sonar_sim .venv/lib/fusion_mapper .venv/lib/astar_planner; do
+  for script in "$dir"/*; do
+    [ -f "$script" ] && [ -x "$script" ] && ln -sfn "../lib/$(basename "$dir")/$(basename "$script")" \
+      ".venv/bin/$(basename "$script")"
+  done
+done
 
 # colcon build of the workspace (fast when nothing changed).
 # shellcheck source=/dev/null

@@ -29,6 +29,17 @@ def test_package_xml_and_install_space(package, workspace):
         assert (INSTALL / package / 'lib' / package / exe).exists(), exe
 
 
+@pytest.mark.parametrize('tool', ['bag_to_map', 'fuse_world', 'table1', 'record_bag'])
+def test_console_scripts_work_from_an_activated_venv(tool):
+    """`source .venv/bin/activate` puts only .venv/bin on PATH (no ros_env.sh): the tools are there."""
+    import os
+    import subprocess
+    env = {'PATH': f'{ROOT / ".venv" / "bin"}:/usr/bin:/bin', 'HOME': os.environ.get('HOME', '/tmp'),
+           'VIRTUAL_ENV': str(ROOT / '.venv')}
+    res = subprocess.run([tool, '--help'], env=env, capture_output=True, text=True, timeout=120, cwd='/')
+    assert res.returncode == 0 and 'usage' in res.stdout, res.stderr[-500:]
+
+
 def test_launch_file_follows_launch_ros_and_is_installed(workspace):
     path = ROOT / 'src' / 'astar_planner' / 'launch' / 'sonar_fusion.launch.py'
     assert (INSTALL / 'astar_planner' / 'share' / 'astar_planner' / 'launch' / path.name).exists()
