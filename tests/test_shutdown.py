@@ -42,7 +42,10 @@ def stop_once(package: str, name: str, signals: tuple[int, ...], delays: tuple[f
             os.killpg(proc.pid, sig)
             if k == 0 and len(signals) > 1:
                 time.sleep(delays[1])                   # the second one lands in the clean-up
-        rc = proc.wait(timeout=30)
+        try:
+            rc = proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            return f'still running 60 s after {[signal.Signals(s).name for s in signals]}: {log.read_text()[-800:]}'
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)

@@ -12,12 +12,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 from scipy import stats
+from tqdm import tqdm
 
 from fusion_mapper.grids import DEFAULT_DOMBI_LAMBDA
 from fusion_mapper.laser import scan_readings
@@ -32,7 +34,6 @@ from sonar_sim.world import BUNDLED_WORLDS, World, load_world
 
 from .astar import PlannerConfig
 from .metrics import MapEvaluation, TrueMapDistances, evaluate_map
-from .progress import Progress
 
 #: Table 1 of the paper: (Sum Len(P) m, Sum alpha_d(P), fitness); Dombi on the hospital was not planned.
 PAPER = {
@@ -70,7 +71,9 @@ def run(worlds: list[World], rules: tuple[str, ...], seeds: list[int], *, points
     out: dict[str, dict[str, list[Cell]]] = {w.name: {r: [] for r in rules} for w in worlds}
     model = model if model is not None else SonarModel.for_echo_model(echo_model)
     laser = laser if laser is not None else Laser()
-    with Progress(len(worlds) * len(seeds) * len(rules), 'table1', progress) as bar:
+    enabled = sys.stderr.isatty() if progress is None else progress
+    with tqdm(total=len(worlds) * len(seeds) * len(rules), desc='table1', disable=not enabled, file=sys.stderr,
+              leave=True) as bar:
         for world in worlds:
             truth = TrueMapDistances(world)
             for seed in seeds:
@@ -87,7 +90,8 @@ def run(worlds: list[World], rules: tuple[str, ...], seeds: list[int], *, points
                 for rule, res in fused.items():
                     ev = evaluate_map(res.map, world, config=config, truth=truth)
                     out[world.name][rule].append(Cell(ev, res.map))
-                    bar.step(f'{world.name} {rule} seed {seed}')
+                    bar.set_postfix_str(f'{world.name} {rule} seed {seed}', refresh=False)
+                    bar.update()
                 _common_sums(out[world.name], rules)
     return out
 

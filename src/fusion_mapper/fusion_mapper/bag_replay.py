@@ -60,6 +60,14 @@ class BagStream:
     cdr: bool = True                           # messages are CDR (rosbag2, MCAP); False for ROS 1 bags
     summary: McapSummary | None = None         # an MCAP file's intact summary (then it is read in blocks)
 
+    def message_count(self, topics: set[str]) -> int | None:
+        """Messages of ``topics`` in the bag, if its index says (for progress bars)."""
+        if self.summary is not None and self.summary.counts is not None:
+            return sum(n for c, n in self.summary.counts.items() if self.summary.channels.get(c, ('',))[0] in topics)
+        if self.reader is not None:
+            return sum(c.msgcount for c in self.reader.connections if c.topic in topics)
+        return None
+
     def close(self) -> None:
         """Close the bag."""
         if self.reader is not None:

@@ -20,6 +20,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from sonar_sim.geometry import GridGeometry, from_float32, pose_2d, quaternion_to_yaw, quaternions_to_yaw
 from sonar_sim.mapio import save_map
@@ -257,7 +258,7 @@ class _Feed:
 
     def __init__(self, stream: BagStream, opts: ReplayOptions, live: LiveMapper, static: StaticTree,
                  dynamic: DynamicPoses | None, range_topics: list[str], scan_topics: list[str],
-                 pose_topic: str | None, progress: bool) -> None:
+                 pose_topic: str | None, progress: bool, total: int | None = None) -> None:
         self.stream, self.opts, self.live, self.static, self.dynamic = stream, opts, live, static, dynamic
         self.range_topics = frozenset(range_topics)
         self.scans = frozenset(scan_topics)
@@ -269,13 +270,11 @@ class _Feed:
         self.r_lo = self.r_hi = self.p_lo = self.p_hi = None   # stamp spans, to explain an empty map
         self.batch = _Batches(live)
         self.last_t = 0
-        self.progress = progress
-        self.t0 = time.perf_counter()
+        self.bar = tqdm(total=total, desc='bag_to_map', unit=' msgs', disable=not progress,
+                        file=sys.stderr, unit_scale=True)
 
-    def _show(self, end: str = '') -> None:
-        if self.progress:
-            print(f'\r  {self.stream.messages_read} messages, {time.perf_counter() - self.t0:.1f} s', end=end,
-                  flush=True, file=sys.stderr)
+    def _show(self) -> None:
+        self.bar.update(self.stream.messages_read - self.bar.n)
 
     def message(self, topic: str, t: int, msg, raw: bool) -> None:
         """One message (``raw``: its CDR bytes, else a decoded message); a Range or scan message
@@ -428,7 +427,8 @@ class _Feed:
         """Fuse what is left and report what the bag's data made the replay do."""
         stream, live = self.stream, self.live
         live.process(self.last_t, flush=True)
-        self._show('\n')
+        self._show()
+        self.bar.close()
         if self.unstamped:
             warn(f'{stream.path}: {self.unstamped} readings had no stamp (0); their log time stood in')
         for topic, n in sorted(self.undecodable.items()):
@@ -455,7 +455,8 @@ def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidenc
                       beam_stride=opts.beam_stride, laser_beam_width=opts.laser_beam_width)
     wanted = set(range_topics) | set(scan_topics) | ({pose_topic} if pose_topic else set()) | \
         ({TF} if dynamic else set())
-    feed = _Feed(stream, opts, live, static, dynamic, range_topics, scan_topics, pose_topic, progress)
+    feed = _Feed(stream, opts, live, static, dynamic, range_topics, scan_topics, pose_topic, progress,
+                 stream.message_count(wanted) if progress else None)
     stream.messages_read = 0
     summary = _bulk_summary(stream, bulk)
     if summary is not None:

@@ -49,6 +49,7 @@ class McapSummary:
     channels: dict[int, tuple[str, str]]     # the CDR channels
     chunks: list  # mcap.records.ChunkIndex, in file order
     foreign: bool = False                     # some channel is not CDR
+    counts: dict[int, int] | None = None      # messages per channel, if the file's statistics say
 
 
 def read_summary(path: Path) -> McapSummary | None:
@@ -67,8 +68,9 @@ def read_summary(path: Path) -> McapSummary | None:
                 if c.message_encoding == 'cdr'}
     if any(ci.compression not in ('', 'zstd', 'lz4') for ci in summary.chunk_indexes):
         return None
+    counts = dict(summary.statistics.channel_message_counts) if summary.statistics is not None else None
     return McapSummary(path, channels, sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset),
-                       foreign=len(channels) < len(summary.channels))
+                       foreign=len(channels) < len(summary.channels), counts=counts)
 
 
 def _decompress(raw: bytes, compression: str, size: int) -> bytes:
