@@ -213,6 +213,19 @@ def _f64(b, i, tmp):
     return tmp.view(np.float64)[0]
 
 
+@njit(cache=True, inline='always')
+def _stamp(b, o, m):
+    """The header stamp (ns) of the little-endian CDR message of m bytes at o; negative if it is
+    not that layout (too short, not CDR little endian) or stamped before 1970: such messages
+    are left to the one-message parsers."""
+    if m < 16 or b[o + 1] != 1:
+        return -1
+    sec = _u32(b, o + 4)
+    if sec >= 2 ** 31:
+        sec -= 2 ** 32
+    return sec * 1_000_000_000 + _u32(b, o + 8)
+
+
 @njit(cache=True)
 def parse_ranges(b, offset, length, topic):
     """Every row's sensor_msgs/Range fields, as cdr.parse_range reads them: (ok, stamp ns,
@@ -231,12 +244,9 @@ def parse_ranges(b, offset, length, topic):
     for i in range(n):
         o = offset[i]
         m = length[i]
-        if m < 16 or b[o + 1] != 1:
+        ns = _stamp(b, o, m)
+        if ns < 0:
             continue
-        sec = _u32(b, o + 4)
-        if sec >= 2 ** 31:
-            sec -= 2 ** 32
-        nsec = _u32(b, o + 8)
         k = _u32(b, o + 12)
         end = 16 + k
         if k == 0 or end + 1 > m:
@@ -245,7 +255,7 @@ def parse_ranges(b, offset, length, topic):
         if tail + 20 > m:
             continue
         ok[i] = True
-        stamp[i] = sec * 1_000_000_000 + nsec
+        stamp[i] = ns
         f_start[i] = o + 16
         f_len[i] = k - 1
         for j in range(4):
@@ -274,12 +284,9 @@ def parse_poses(b, offset, length, child_frame):
     for i in range(n):
         o = offset[i]
         m = length[i]
-        if m < 16 or b[o + 1] != 1:
+        ns = _stamp(b, o, m)
+        if ns < 0:
             continue
-        sec = _u32(b, o + 4)
-        if sec >= 2 ** 31:
-            sec -= 2 ** 32
-        nsec = _u32(b, o + 8)
         pos = 12 + _u32(b, o + 12)
         if child_frame:
             pos = (pos + 3) & ~3
@@ -290,7 +297,7 @@ def parse_poses(b, offset, length, child_frame):
         if 4 + pos + 56 > m:
             continue
         ok[i] = True
-        stamp[i] = sec * 1_000_000_000 + nsec
+        stamp[i] = ns
         base = o + 4 + pos
         vals[i, 0] = _f64(b, base, tmp)
         vals[i, 1] = _f64(b, base + 8, tmp)
