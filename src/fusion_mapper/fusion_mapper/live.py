@@ -11,6 +11,7 @@ topics flow, a silent topic costs one hold and then no longer counts. Offline
 from __future__ import annotations
 
 import math
+import time
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -55,6 +56,16 @@ class PendingScan:
     def beams(self) -> int:
         """How many beams are readings (every stride-th)."""
         return -(-len(self.ranges) // self.stride)
+
+
+@dataclass
+class RuleChange:
+    """A rule switch in progress: the new rule's grid, how many kept batches are in it, and how
+    many fused readings it will miss (given up, max_kept_readings, before it got them)."""
+
+    grid: FusionGrid
+    done: int = 0
+    missing: int = 0
 
 
 @dataclass
@@ -142,6 +153,8 @@ class LiveMapper:
         self._topics: list[str] = []            # topic id -> name
         self._topic_id: dict[str, int] = {}
         self._kept: list[tuple[Readings, bool]] = []      # (batch, is laser)
+        self._change: RuleChange | None = None           # a rule switch being re-fused
+        self.switch_missing = 0                          # fused readings the last switch's grid lacks
         self._scans: list[PendingScan] = []
         self.max_kept_readings = max_kept_readings     # None: keep every reading for re-fusion
         self.kept_readings = 0
@@ -610,21 +623,64 @@ class LiveMapper:
             old, _ = self._kept.pop(0)
             self.kept_readings -= len(old)
             self.forgotten_readings += len(old)
+            if self._change is not None:
+                if self._change.done > 0:
+                    self._change.done -= 1      # it is in the new grid already
+                else:
+                    self._change.missing += len(old)
 
-    def set_rule(self, rule: str, dombi_lambda: float) -> int:
-        """Switch rule (or lambda) and re-fuse the kept evidence with it (ValueError if invalid);
-        returns how many fused readings were no longer kept and so are missing from the new map."""
+    def start_rule(self, rule: str, dombi_lambda: float) -> None:
+        """Begin a switch of rule (or lambda): the kept evidence is re-fused into a new grid by
+        :meth:`refuse_step`, a little at a time, while the current grid goes on serving and
+        fusing; ValueError if the rule or lambda is invalid. A second call restarts the switch."""
         grid = make_grid(rule, self.geometry, self.model, dombi_lambda=dombi_lambda,
                          neighbour_safe=self.neighbour_safe)
-        for batch, laser in self._kept:
-            self._fuse_into(grid, batch, laser)
-        self.grid = grid
+        self._change = RuleChange(grid, missing=self.forgotten_readings)
+
+    @property
+    def changing(self) -> bool:
+        """True while a rule switch is being re-fused."""
+        return self._change is not None
+
+    def refuse_step(self, seconds: float = math.inf) -> bool:
+        """Re-fuse kept batches into the pending rule's grid for about ``seconds`` (at least one
+        batch); when every kept batch is in it, it becomes the grid (version bumped): True then.
+        Batches fused meanwhile are kept too, so they are re-fused in their turn."""
+        change = self._change
+        if change is None:
+            return False
+        t0 = time.perf_counter()
+        while change.done < len(self._kept):
+            if change.grid.geometry != self.geometry:
+                change.grid.grow(self.geometry)     # the map grew meanwhile (evidence kept exactly)
+            batch, laser = self._kept[change.done]
+            self._fuse_into(change.grid, batch, laser)
+            change.done += 1
+            if time.perf_counter() - t0 >= seconds:
+                return False
+        if change.grid.geometry != self.geometry:
+            change.grid.grow(self.geometry)
+        self.grid = change.grid
+        self._change = None
+        self.switch_missing = change.missing
         self.version += 1
-        return self.forgotten_readings
+        return True
+
+    def set_rule(self, rule: str, dombi_lambda: float) -> int:
+        """Switch rule (or lambda) and re-fuse the kept evidence with it at once (ValueError if
+        invalid); returns how many fused readings were no longer kept and so are missing from
+        the new map."""
+        self.start_rule(rule, dombi_lambda)
+        self.refuse_step()
+        return self.switch_missing
 
     def reset(self) -> None:
-        """Forget every reading fused so far (poses and counters stay)."""
+        """Forget every reading fused so far (poses and counters stay); a pending rule switch
+        starts from nothing too."""
         self.grid.reset()
+        if self._change is not None:
+            self._change.grid.reset()
+            self._change.done = self._change.missing = 0
         self._kept.clear()
         self.kept_readings = 0
         self.forgotten_readings = 0

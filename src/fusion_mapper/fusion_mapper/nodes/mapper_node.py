@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import array
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +44,8 @@ from ..rules import RULES
 from ..sensor_model import PROFILES, SonarModel
 from ..sensor_ring import load_ring
 from ..tf_source import make_tf_source
+
+REFUSE_SLICE_S = 0.05   # a rule switch re-fuses this long per fusion tick (the node keeps answering)
 
 DEFAULT_TOPICS = [f'sonar/range_{i}' for i in range(8)]
 POSE_SOURCES = ('odometry', 'pose', 'tf', 'fixed')
@@ -159,6 +162,8 @@ class FusionMapperNode(Node):
         if resume and self.checkpoint_path.exists():
             n = load_checkpoint(self.live, self.checkpoint_path)
             resumed = f'; resumed {n} fused readings from {self.checkpoint_path}'
+        self._rule_target = (self.live.rule, self.get_parameter('dombi_lambda').value)
+        self._change_started = 0.0
         self.add_on_set_parameters_callback(self._check_parameters)
         # compile the kernel before subscribing: no reading waits (or overflows a queue) meanwhile
         compile_s = warm_up()
@@ -334,18 +339,26 @@ class FusionMapperNode(Node):
                     return SetParametersResult(successful=False,
                                                reason=f'dombi_lambda must be a number in (0, {MAX_GRID_LAMBDA:g}]')
                 lam = p.value
-        if rule != self.live.rule or lam != getattr(self.live.grid, 'dombi_lambda', lam):
-            self.live.process(self._now_ns(), flush=True)
-            missing = self.live.set_rule(rule, lam)
-            self.get_logger().info(f'fusion rule now {rule} (lambda {lam:g}); re-fused '
-                                   f'{self.live.kept_readings} kept readings'
-                                   + (f', {missing} older readings were no longer kept (max_kept_readings) and are '
-                                      'not in the new map' if missing else ''))
+        touched = any(p.name in ('fusion_rule', 'dombi_lambda') for p in params)
+        if touched and (rule, lam) != self._rule_target:
+            # answer at once: the kept readings are re-fused by the fusion timer, a slice at a time
+            self.live.start_rule(rule, lam)
+            self._rule_target = (rule, lam)
+            self._change_started = time.perf_counter()
+            self.get_logger().info(f'fusion rule now {rule} (lambda {lam:g}): re-fusing {self.live.kept_readings} '
+                                   'kept readings; the map switches when they are done')
         return SetParametersResult(successful=True)
 
     # -- outputs ------------------------------------------------------------------------------
     def _fuse(self) -> None:
         self.live.process(self._now_ns())
+        if self.live.changing and self.live.refuse_step(REFUSE_SLICE_S):
+            missing = self.live.switch_missing
+            self.get_logger().info(
+                f'fusion rule {self.live.rule}: re-fused {self.live.kept_readings} kept readings in '
+                f'{time.perf_counter() - self._change_started:.1f} s'
+                + (f'; {missing} older readings were no longer kept (max_kept_readings) and are not in the new map'
+                   if missing else ''))
 
     def _publish(self) -> None:
         if self.live.version == self._published_version:
