@@ -20,10 +20,9 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import OccupancyGrid, Odometry
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import LaserScan, PointCloud, PointCloud2, PointField, Range
 from std_srvs.srv import Trigger
@@ -76,11 +75,12 @@ class FusionMapperNode(Node):
         scan_topics = [t for t in declare(self, 'scan_topics', [''], 'sensor_msgs/LaserScan topics to fuse '
                                           '(mounts: the ring YAML\'s lasers, or TF)', **ro) if t]
         odom_topic = declare(self, 'odom_topic', 'odom', 'robot pose topic', **ro)
-        clouds = self.declare_parameter('pointcloud_topics', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-            description='sensor_msgs/PointCloud sonar topics (RosAria /RosAria/sonar)', read_only=True)).value or []
-        clouds2 = self.declare_parameter('pointcloud2_topics', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-            description='sensor_msgs/PointCloud2 sonar topics (RosAria /RosAria/sonar_pointcloud2)',
-            read_only=True)).value or []
+        # string arrays default to [''] (none): a parameter without a value is left out of get_parameters,
+        # and so ros2 param dump printed nothing at all
+        clouds = [t for t in declare(self, 'pointcloud_topics', [''], 'sensor_msgs/PointCloud sonar topics (RosAria '
+                                     '/RosAria/sonar)', **ro) if t]
+        clouds2 = [t for t in declare(self, 'pointcloud2_topics', [''], 'sensor_msgs/PointCloud2 sonar topics '
+                                      '(RosAria /RosAria/sonar_pointcloud2)', **ro) if t]
         self.pose_source = declare(self, 'pose_source', 'odometry',
                                    'odometry (nav_msgs/Odometry) | pose (PoseWithCovarianceStamped) | tf | '
                                    'fixed (a stationary rig at fixed_pose)',
