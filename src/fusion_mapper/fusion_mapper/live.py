@@ -154,6 +154,7 @@ class LiveMapper:
         self._topic_id: dict[str, int] = {}
         self._kept: list[tuple[Readings, bool]] = []      # (batch, is laser)
         self._change: RuleChange | None = None           # a rule switch being re-fused
+        self.latest: dict[bool, Readings] = {}           # the last fused batch, sonar (False) and laser (True)
         self.switch_missing = 0                          # fused readings the last switch's grid lacks
         self._scans: list[PendingScan] = []
         self.max_kept_readings = max_kept_readings     # None: keep every reading for re-fusion
@@ -497,6 +498,7 @@ class LiveMapper:
 
     def _fuse_batch(self, readings: Readings, topic_ids: np.ndarray, laser: bool) -> None:
         """Grow the map for, fuse and count one batch of readings (sonar or laser)."""
+        self.latest[laser] = readings            # for views of the latest cones and beams
         kinds = readings.kinds()
         changes = self._fit(readings, kinds, self.laser_model if laser else self.model)
         stats = self._fuse_into(self.grid, readings, laser)

@@ -18,14 +18,16 @@ from pathlib import Path
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseWithCovarianceStamped
+from geometry_msgs.msg import Point, PoseWithCovarianceStamped
 from nav_msgs.msg import OccupancyGrid, Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import LaserScan, PointCloud, PointCloud2, PointField, Range
+from std_msgs.msg import ColorRGBA, Header
 from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker, MarkerArray
 
 from sonar_sim.geometry import GridGeometry, pose_2d, quaternion_to_yaw
 from sonar_sim.mapio import save_map
@@ -34,11 +36,13 @@ from sonar_sim.ros_messages import MAP_QOS, ns_to_stamp, occupancy_grid, sensor_
 
 from ..cdr import parse_pose, parse_range
 from ..checkpoint import load_checkpoint, save_checkpoint
+from ..cone_view import beam_segments, cone_outlines, newest_scan
 from ..extent import DEFAULT_MAX_CELLS
 from ..gaps import GapCounter
 from ..grids import MAX_GRID_LAMBDA, warm_up
 from ..laser import LASER_DELTA_R, LASER_K_E, LASER_K_O, laser_model
 from ..live import EXTENTS, LiveMapper
+from ..readings import Kind
 from ..rules import RULES
 from ..sensor_model import PROFILES, SonarModel
 from ..sensor_ring import load_ring
@@ -94,6 +98,8 @@ class FusionMapperNode(Node):
         rule = declare(self, 'fusion_rule', 'bayes', 'fuzzy_max | fuzzy_dombi | bayes | dempster_shafer',
                        choices=RULES)
         lam = declare(self, 'dombi_lambda', 4.0, "Dombi's lambda (eq. 6)", lo=1e-6, hi=MAX_GRID_LAMBDA)
+        publish_cones = declare(self, 'publish_cones', True, 'publish the latest sonar cones and laser beams '
+                                '(visualization_msgs/MarkerArray on ~/cones, at publish_rate)', **ro)
         self.publish_rate = declare(self, 'publish_rate', 2.0, 'map publications per second', lo=0.01, hi=100.0,
                                     **ro)
         width = declare(self, 'width', 200, 'grid width (cells)', lo=1, hi=100000, **ro)
@@ -188,6 +194,8 @@ class FusionMapperNode(Node):
             self._pose_sub = self.create_subscription(self._pose_kind, odom_topic, self._on_pose_bytes, qos,
                                                       raw=True)
         self.map_pub = self.create_publisher(OccupancyGrid, 'map', MAP_QOS)
+        self.cones_pub = self.create_publisher(MarkerArray, '~/cones', 1) if publish_cones else None
+        self._cones_shown: dict[bool, int] = {}
         self.ign_pub = self.create_publisher(OccupancyGrid, 'map_ignorance', MAP_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_service(Trigger, '~/reset', self._on_reset)
@@ -361,6 +369,8 @@ class FusionMapperNode(Node):
                    if missing else ''))
 
     def _publish(self) -> None:
+        if self.cones_pub is not None:
+            self._publish_cones()
         if self.live.version == self._published_version:
             return
         self._published_version = self.live.version
@@ -378,6 +388,41 @@ class FusionMapperNode(Node):
         ign = self.live.ignorance()
         if ign is not None:
             self.ign_pub.publish(occupancy_grid(ign, self.live.geometry, frame, stamp))
+
+    def _publish_cones(self) -> None:
+        """The newest scan's model cones (LINE_STRIP each: green echo, grey no echo) and laser
+        beams (one LINE_LIST), in the map frame, replacing the previous ones."""
+        latest = {laser: r for laser, r in self.live.latest.items() if self._cones_shown.get(laser) != id(r)}
+        if not latest:
+            return
+        frame = self.map_frame or self._frame or 'odom'
+        stamp = self.get_clock().now().to_msg()
+        markers = MarkerArray()
+        for laser, readings in latest.items():
+            self._cones_shown[laser] = id(readings)
+            scan = newest_scan(readings)
+            ns = 'laser' if laser else 'sonar'
+            markers.markers.append(Marker(header=Header(frame_id=frame, stamp=stamp), ns=ns, action=Marker.DELETEALL))
+            if laser:
+                segments = beam_segments(scan)
+                m = Marker(header=Header(frame_id=frame, stamp=stamp), ns=ns, id=0, type=Marker.LINE_LIST,
+                           action=Marker.ADD, color=ColorRGBA(r=1.0, g=0.3, b=0.1, a=0.6))
+                m.pose.orientation.w = 1.0
+                m.scale.x = 0.01
+                m.points = [Point(x=float(x), y=float(y)) for x, y in segments.reshape(-1, 2).tolist()]
+                markers.markers.append(m)
+                continue
+            outlines, kinds = cone_outlines(scan, self.live.model.fov_scale)
+            for k, (outline, kind) in enumerate(zip(outlines, kinds.tolist(), strict=True)):
+                echo = kind == Kind.ECHO
+                m = Marker(header=Header(frame_id=frame, stamp=stamp), ns=ns, id=k, type=Marker.LINE_STRIP,
+                           action=Marker.ADD, color=ColorRGBA(r=0.1 if echo else 0.6, g=0.9 if echo else 0.6,
+                                                              b=0.2 if echo else 0.6, a=0.9))
+                m.pose.orientation.w = 1.0
+                m.scale.x = 0.02
+                m.points = [Point(x=float(x), y=float(y)) for x, y in outline.tolist()]
+                markers.markers.append(m)
+        self.cones_pub.publish(markers)
 
     def _diagnostics(self) -> None:
         status = DiagnosticStatus(name=f'{self.get_fully_qualified_name()}: fusion', hardware_id='fusion_mapper')

@@ -1,0 +1,45 @@
+"""What a viewer gets from the mapper: the newest scan's cones as a MarkerArray on ~/cones."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from visualization_msgs.msg import Marker, MarkerArray
+
+pytestmark = pytest.mark.nodes
+
+
+def test_the_mapper_publishes_the_newest_scans_cones(ros):
+    procs, client = ros
+    procs.start('sonar_sim', 'sonar_sim_node', params={'num_points': 200, 'rate': 50.0, 'wait_for_subscribers': 1})
+    procs.start('fusion_mapper', 'fusion_mapper_node', params={'sensor_qos': 'reliable', 'publish_rate': 5.0},
+                ros_args=('-r', '__node:=mapper'))
+    got: list[MarkerArray] = []
+    client.node.create_subscription(MarkerArray, '/mapper/cones', got.append, 5)
+
+    def cones():
+        return [m for a in got for m in a.markers if m.ns == 'sonar' and m.type == Marker.LINE_STRIP]
+    client.spin_until(lambda: len(cones()) >= 8, 60, lambda: 'eight sonar cones\n' + procs.logs())
+    array = next(a for a in got if sum(m.type == Marker.LINE_STRIP for m in a.markers) == 8)
+    assert array.markers[0].action == Marker.DELETEALL            # the previous scan's cones go
+    strips = [m for m in array.markers if m.type == Marker.LINE_STRIP]
+    assert {m.header.frame_id for m in strips} == {'odom'} and sorted(m.id for m in strips) == list(range(8))
+    apex = np.array([[m.points[0].x, m.points[0].y] for m in strips])
+    centre = apex.mean(axis=0)
+    assert np.allclose(np.hypot(*(apex - centre).T), 0.25, atol=0.02)      # the ring's sonars, 0.25 m out
+    for m in strips:
+        pts = np.array([[p.x, p.y] for p in m.points])
+        d = np.hypot(*(pts[1:-1] - pts[0]).T)
+        assert np.allclose(d, d[0]) and np.allclose(pts[-1], pts[0])   # apex, an arc at one range, apex
+        if d[0] > 0:
+            a = np.arctan2(*(pts[[1, -2]] - pts[0])[:, ::-1].T)
+            assert math.isclose(abs(math.remainder(a[1] - a[0], 2 * math.pi)), math.radians(30), abs_tol=1e-3)
+
+
+def test_cones_can_be_switched_off(ros):
+    procs, client = ros
+    procs.start('fusion_mapper', 'fusion_mapper_node', params={'publish_cones': False},
+                ros_args=('-r', '__node:=quiet'))
+    client.spin_until(lambda: client.node.get_publishers_info_by_topic('/map'), 60, 'the mapper')
+    assert not client.node.get_publishers_info_by_topic('/quiet/cones')
