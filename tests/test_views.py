@@ -43,3 +43,37 @@ def test_cones_can_be_switched_off(ros):
                 ros_args=('-r', '__node:=quiet'))
     client.spin_until(lambda: client.node.get_publishers_info_by_topic('/map'), 60, 'the mapper')
     assert not client.node.get_publishers_info_by_topic('/quiet/cones')
+
+
+RVIZ_TYPES = {'rviz_default_plugins/Map': 'nav_msgs/msg/OccupancyGrid',
+              'rviz_default_plugins/MarkerArray': 'visualization_msgs/msg/MarkerArray',
+              'rviz_default_plugins/Path': 'nav_msgs/msg/Path',
+              'rviz_default_plugins/Odometry': 'nav_msgs/msg/Odometry'}
+
+
+def test_the_rviz_and_foxglove_configs_name_what_the_nodes_publish(ros):
+    """Both bundled views (installed with astar_planner) show topics the three nodes, started as
+    the launch file starts them, really publish, with the types the displays expect."""
+    import json
+
+    import yaml
+    from ros_harness import INSTALL, ROOT
+    config = ROOT / 'src' / 'astar_planner' / 'config'
+    rviz = yaml.safe_load((config / 'sonar_fusion.rviz').read_text())
+    displays = {d['Topic']['Value']: RVIZ_TYPES[d['Class']] for d in rviz['Visualization Manager']['Displays']
+                if 'Topic' in d}
+    assert rviz['Visualization Manager']['Global Options']['Fixed Frame'] == 'odom'
+    fox = json.loads((config / 'sonar_fusion.foxglove.json').read_text())
+    fox_topics = set(fox['configById']['3D!sonarfusion']['topics'])
+    assert fox_topics == set(displays) and fox['layout']['first'] == '3D!sonarfusion'
+    for name in ('sonar_fusion.rviz', 'sonar_fusion.foxglove.json'):
+        assert (INSTALL / 'astar_planner' / 'share' / 'astar_planner' / 'config' / name).exists(), name
+    procs, client = ros
+    procs.start('sonar_sim', 'sonar_sim_node', params={'num_points': 100, 'wait_for_subscribers': 1})
+    procs.start('fusion_mapper', 'fusion_mapper_node')
+    procs.start('astar_planner', 'astar_planner_node')
+
+    def graph() -> dict[str, set[str]]:
+        return {t: set(ty) for t, ty in client.node.get_topic_names_and_types()}
+    client.spin_until(lambda: all(t in graph() and ty in graph()[t] for t, ty in displays.items()), 60,
+                      lambda: f'topics {displays} in the graph {graph()}')
