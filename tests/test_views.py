@@ -77,3 +77,17 @@ def test_the_rviz_and_foxglove_configs_name_what_the_nodes_publish(ros):
         return {t: set(ty) for t, ty in client.node.get_topic_names_and_types()}
     client.spin_until(lambda: all(t in graph() and ty in graph()[t] for t, ty in displays.items()), 60,
                       lambda: f'topics {displays} in the graph {graph()}')
+
+
+def test_the_readme_picture_is_made_from_the_bundled_bag(tmp_path):
+    import runpy
+
+    from PIL import Image
+    from ros_harness import ROOT
+    script = runpy.run_path(str(ROOT / 'scripts' / 'view_figure.py'))
+    out = script['main'](['--out', str(tmp_path / 'views.png')])
+    rgb = np.asarray(Image.open(out).convert('RGB')).astype(int)
+    assert rgb.shape == (620, 800, 3)
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    assert ((g > 120) & (r < 90) & (b < 90)).sum() > 200      # the cones (tab:green)
+    assert ((b > 150) & (r < 60) & (g > 90) & (g < 140)).sum() > 200      # the plan (tab:blue)
