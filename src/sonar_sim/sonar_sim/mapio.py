@@ -115,10 +115,8 @@ def _shade(img: Image.Image, with_alpha: bool) -> tuple[np.ndarray, np.ndarray]:
 
 
 def write_pgm(path: Path, pixels: np.ndarray) -> None:
-    """Write an 8-bit binary PGM (P5), top row first, byte-for-byte deterministic."""
-    pixels = np.ascontiguousarray(pixels, dtype=np.uint8)
-    header = f'P5\n{pixels.shape[1]} {pixels.shape[0]}\n255\n'.encode('ascii')
-    path.write_bytes(header + pixels.tobytes())
+    """Write an 8-bit binary PGM (P5, Pillow's writer), top row first, byte-for-byte deterministic."""
+    Image.fromarray(np.ascontiguousarray(pixels, dtype=np.uint8), 'L').save(path, format='PPM')
 
 
 def save_map(data: np.ndarray, geometry: GridGeometry, yaml_path: str | Path, *,

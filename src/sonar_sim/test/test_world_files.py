@@ -87,6 +87,13 @@ def test_colour_and_alpha_pixels_read_as_nav2_map_server_reads_them(tmp_path):
     assert load_map(tmp_path / 'scale.yaml').data.tolist() == [[100, 21, -1, 0, -1]]
 
 
+def test_pgm_files_are_plain_binary_p5(tmp_path):
+    """map_server's reader and ours take the bytes Pillow writes: a P5 header, then the rows."""
+    pixels = (np.arange(7 * 5) * 7 % 256).astype(np.uint8).reshape(5, 7)
+    write_pgm(tmp_path / 'p.pgm', pixels)
+    assert (tmp_path / 'p.pgm').read_bytes() == b'P5\n7 5\n255\n' + pixels.tobytes()
+
+
 def test_save_map_trinary_and_raw(tmp_path):
     g = GridGeometry(width=4, height=2, resolution=0.1)
     data = np.array([[-1, 0, 25, 26], [64, 65, 100, 50]], dtype=np.int8)
