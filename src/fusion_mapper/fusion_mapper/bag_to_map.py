@@ -45,7 +45,7 @@ from .extent import DEFAULT_MAX_CELLS
 from .grids import DEFAULT_DOMBI_LAMBDA
 from .laser import LASER_DELTA_R, LASER_K_E, LASER_K_O, laser_model
 from .live import EXTENTS, LiveMapper
-from .mcap_bulk import Block, DamagedChunkError, McapSummary, blocks, parse_poses, parse_ranges
+from .mcap_bulk import Block, DamagedChunkError, blocks, parse_poses, parse_ranges
 from .readings import Readings
 from .rules import RULES
 from .sensor_model import AXIS_FOV_SCALE, SonarModel
@@ -252,6 +252,9 @@ def _span(stamps: list[int]) -> str:
     return f'{min(stamps) / 1e9:.3f} .. {max(stamps) / 1e9:.3f} s' if stamps else 'none'
 
 
+_RANGE_MSG, _SCAN_MSG, _POSE_MSG, _OTHER_MSG = range(4)      # what a block's message is, to _Feed
+
+
 class _Feed:
     """Hands a bag's messages to the LiveMapper: one at a time (:meth:`message`) or a block of
     MCAP messages at once (:meth:`block`), with the same result."""
@@ -342,9 +345,10 @@ class _Feed:
 
     def block(self, block: Block, topic_of: dict[int, str]) -> None:
         """The messages of a block, in order; a batch closes where :meth:`message` would close it."""
-        kind = np.array([0 if topic_of.get(c) in self.range_topics else 1 if topic_of.get(c) in self.scans else 2
-                         for c in range(max(topic_of, default=0) + 1)], dtype=np.int8)[block.channel]
-        counted = np.flatnonzero(kind < 2)        # Range and scan messages count towards a batch
+        kind = np.array([_RANGE_MSG if topic_of.get(c) in self.range_topics else _SCAN_MSG
+                         if topic_of.get(c) in self.scans else _POSE_MSG if topic_of.get(c) == self.pose_topic
+                         else _OTHER_MSG for c in range(max(topic_of, default=0) + 1)], dtype=np.int8)[block.channel]
+        counted = np.flatnonzero(kind <= _SCAN_MSG)       # Range and scan messages count towards a batch
         start = 0                                  # first message of the open segment
         k = 0                                      # first counted message not yet noted
         while True:
@@ -365,17 +369,13 @@ class _Feed:
         sl = slice(start, end)
         self.stream.messages_read += end - start
         self.last_t = int(block.log_time[end - 1])
-        is_range = kind[sl] == 0
-        if is_range.any():
-            self._ranges(block, np.flatnonzero(is_range) + start, topic_of)
-        rest = np.flatnonzero(~is_range) + start
-        if not len(rest):
-            return
-        is_pose = np.array([topic_of[c] == self.pose_topic for c in block.channel[rest].tolist()], dtype=bool)
-        poses = rest[is_pose]
+        ranges = np.flatnonzero(kind[sl] == _RANGE_MSG) + start
+        if len(ranges):
+            self._ranges(block, ranges, topic_of)
+        poses = np.flatnonzero(kind[sl] == _POSE_MSG) + start
         if len(poses):
             self._poses(block, poses)
-        for i in rest[~is_pose].tolist():
+        for i in (np.flatnonzero((kind[sl] == _SCAN_MSG) | (kind[sl] == _OTHER_MSG)) + start).tolist():
             self._one(topic_of[int(block.channel[i])], int(block.log_time[i]), self._raw(block, i), raw=True)
 
     def _ranges(self, block: Block, rows: np.ndarray, topic_of: dict[int, str]) -> None:
@@ -436,11 +436,6 @@ class _Feed:
                  + (' (counted as dropped_invalid)' if topic in self.range_topics else ''))
 
 
-def _bulk_summary(stream: BagStream, bulk: bool) -> McapSummary | None:
-    """The MCAP summary to read the bag in blocks, or None to read it message by message."""
-    return stream.summary if bulk and not stream.warnings else None
-
-
 def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidence: bool,
             bulk: bool = True) -> LiveMapper:
     for w in stream.warnings:
@@ -458,7 +453,7 @@ def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidenc
     feed = _Feed(stream, opts, live, static, dynamic, range_topics, scan_topics, pose_topic, progress,
                  stream.message_count(wanted) if progress else None)
     stream.messages_read = 0
-    summary = _bulk_summary(stream, bulk)
+    summary = stream.summary if bulk and not stream.warnings else None     # else message by message
     if summary is not None:
         topic_of = {c: t for c, (t, _) in summary.channels.items() if t in wanted}
         try:
