@@ -17,7 +17,6 @@ import time
 import numpy as np
 from numba import get_num_threads, njit, prange, set_num_threads
 
-from fusion_mapper.extent import lattice
 from fusion_mapper.grids import make_grid
 from fusion_mapper.kernel import (
     SMALL_ATAN_LIMIT,
@@ -28,12 +27,13 @@ from fusion_mapper.kernel import (
     line_coefficients,
     list_evidence,
 )
-from fusion_mapper.readings import Readings
 from fusion_mapper.reference import reference_fuse
 from fusion_mapper.rules import RULES
 from fusion_mapper.sensor_model import SonarModel
+from sonar_fusion_common.extent import lattice
+from sonar_fusion_common.readings import Readings
+from sonar_fusion_common.world import load_world
 from sonar_sim.simulate import simulate
-from sonar_sim.world import load_world
 
 
 def best_of(fn, repeat: int) -> float:
@@ -109,7 +109,7 @@ def _scatter_bands(state, cell, value, starts):
 
 def update_list(readings: Readings, world, model: SonarModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The workload's updates in reading order: flat cell, m_O, m_E (the kernel's own membership)."""
-    from fusion_mapper.readings import Kind
+    from sonar_fusion_common.readings import Kind
     kinds = readings.kinds()
     echo = kinds == Kind.ECHO
     use = echo | ((kinds == Kind.NO_ECHO) & model.clear_on_max_reading)

@@ -39,7 +39,7 @@ def live(args, home: str) -> None:
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import LaserScan
 
-    from sonar_sim.ros_messages import ns_to_stamp, odometry, publish_lossless, sensor_qos
+    from sonar_fusion_common.ros_messages import ns_to_stamp, odometry, publish_lossless, sensor_qos
 
     proc = subprocess.Popen([str(EXE), '--ros-args', '-p', 'sensor_qos:=reliable', '-p', 'range_topics:=[""]',
                              '-p', 'scan_topics:=[scan]', '-p', 'max_kept_readings:=0', '-p', 'publish_rate:=2.0'],

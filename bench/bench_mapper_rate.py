@@ -110,8 +110,8 @@ def run(args, target: str) -> int:
     from sensor_msgs.msg import Range
     from std_msgs.msg import UInt64
 
-    from sonar_sim.ring import make_ring
-    from sonar_sim.ros_messages import ns_to_stamp, odometry, publish_lossless, range_message, sensor_qos
+    from sonar_fusion_common.ring import make_ring
+    from sonar_fusion_common.ros_messages import ns_to_stamp, odometry, publish_lossless, range_message, sensor_qos
 
     node = rclpy.create_node(f'bench_{target}')
     qos = sensor_qos(True)

@@ -59,8 +59,8 @@ def run(args, pid: int) -> int:
     from nav_msgs.msg import Odometry
     from sensor_msgs.msg import Range
 
-    from sonar_sim.ring import make_ring
-    from sonar_sim.ros_messages import ns_to_stamp, odometry, publish_lossless, range_message, sensor_qos
+    from sonar_fusion_common.ring import make_ring
+    from sonar_fusion_common.ros_messages import ns_to_stamp, odometry, publish_lossless, range_message, sensor_qos
 
     rclpy.init()
     node = rclpy.create_node('soak_mapper')

@@ -15,12 +15,12 @@ import time
 
 import numpy as np
 
-from fusion_mapper.pipeline import fuse_readings
-from fusion_mapper.readings import Readings
 from fusion_mapper.rules import RULES
 from fusion_mapper.sensor_model import SonarModel
+from sonar_fusion_common.readings import Readings
+from sonar_fusion_common.world import load_world
+from sonar_fusion_experiments.pipeline import fuse_readings
 from sonar_sim.simulate import simulate
-from sonar_sim.world import load_world
 
 SEED = 100
 

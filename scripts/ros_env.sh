@@ -5,7 +5,8 @@ _sf_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 export VIRTUAL_ENV="$_sf_root/.venv"
 export PATH="$VIRTUAL_ENV/bin:$PATH"
 # The editable installs put the console scripts where setup.cfg says (lib/<pkg>, as ros2 run wants)
-for _sf_pkg in sonar_sim fusion_mapper astar_planner; do
+# (the harness last, so first on PATH: its table1 is the one the forwarder in astar_planner calls)
+for _sf_pkg in sonar_fusion_common sonar_sim fusion_mapper astar_planner sonar_fusion_experiments; do
   case ":$PATH:" in *":$VIRTUAL_ENV/lib/$_sf_pkg:"*) ;; *) PATH="$VIRTUAL_ENV/lib/$_sf_pkg:$PATH" ;; esac
 done
 unset _sf_pkg

@@ -21,10 +21,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 from astar_planner.astar import GridPlanner  # noqa: E402
 from fusion_mapper.bag_to_map import replay  # noqa: E402
 from fusion_mapper.cone_view import cone_outlines, newest_scan  # noqa: E402
-from fusion_mapper.extent import window  # noqa: E402
-from fusion_mapper.readings import Kind  # noqa: E402
 from fusion_mapper.sensor_model import SonarModel  # noqa: E402
-from sonar_sim.world import load_world  # noqa: E402
+from sonar_fusion_common.extent import window  # noqa: E402
+from sonar_fusion_common.readings import Kind  # noqa: E402
+from sonar_fusion_common.world import load_world  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

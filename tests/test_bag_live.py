@@ -16,9 +16,9 @@ from std_msgs.msg import UInt64
 
 from fusion_mapper.bag_replay import TYPESTORE
 from fusion_mapper.bag_to_map import replay
-from sonar_sim.ros_messages import MAP_QOS, grid_values, sensor_qos
+from sonar_fusion_common.ros_messages import MAP_QOS, grid_values, sensor_qos
+from sonar_fusion_common.world import load_world
 from sonar_sim.simulate import simulate
-from sonar_sim.world import load_world
 
 pytestmark = pytest.mark.nodes
 ROOT = Path(__file__).resolve().parents[1]

@@ -17,11 +17,11 @@ from wire import wire_occupancy
 
 from fusion_mapper.bag_replay import TYPESTORE
 from fusion_mapper.bag_to_map import replay
-from fusion_mapper.extent import window
 from fusion_mapper.sensor_model import SonarModel
+from sonar_fusion_common.extent import window
+from sonar_fusion_common.world import load_world
 from sonar_sim.bag_record import ODOM, odom_message, write_bag
 from sonar_sim.simulate import simulate
-from sonar_sim.world import load_world
 
 ROOT = Path(__file__).resolve().parents[1]
 POINTS, SEED = 300, 4
@@ -173,7 +173,7 @@ def test_truncated_and_corrupt_bags_use_the_readable_prefix(tmp_path):
 def test_table1_from_a_bag_equals_table1_simulated(tmp_path):
     import json
 
-    from astar_planner.table1 import main as table1_main
+    from sonar_fusion_experiments.table1 import main as table1_main
     assert table1_main(['--bag', str(ROOT / 'bags' / 'lab'), '--world', 'lab', '--rules', 'bayes,dempster_shafer',
                         '--no-figures', '--out', str(tmp_path / 'bag')]) == 0
     assert table1_main(['--world', 'lab', '--rules', 'bayes,dempster_shafer', '--seed', '1', '--no-figures',
@@ -187,15 +187,15 @@ def test_table1_from_a_bag_equals_table1_simulated(tmp_path):
 
 
 def test_fast_range_parser_equals_rosbags(recorded):
-    from fusion_mapper.bag_replay import stamp_ns
     from fusion_mapper.cdr import parse_range
+    from sonar_fusion_common.stamps import stamp_to_ns
     _, _, path = recorded
     with AnyReader([path], default_typestore=TYPESTORE) as reader:
         conns = [c for c in reader.connections if c.msgtype == 'sensor_msgs/msg/Range']
         n = 0
         for conn, _, raw in reader.messages(connections=conns):
             m = reader.deserialize(raw, conn.msgtype)
-            want = (stamp_ns(m.header), m.header.frame_id, m.field_of_view, m.min_range, m.max_range, m.range)
+            want = (stamp_to_ns(m.header.stamp), m.header.frame_id, m.field_of_view, m.min_range, m.max_range, m.range)
             got = parse_range(raw)
             assert got[:2] == want[:2] and np.array_equal(np.float32(got[2:]), np.float32(want[2:]), equal_nan=True)
             n += 1

@@ -12,10 +12,9 @@ from sensor_msgs.msg import Range
 
 from fusion_mapper.checkpoint import load_checkpoint, save_checkpoint
 from fusion_mapper.live import LiveMapper
-from fusion_mapper.sensor_ring import load_ring
-from sonar_sim.geometry import GridGeometry
-from sonar_sim.ring import make_ring
-from sonar_sim.ros_messages import (
+from sonar_fusion_common.geometry import GridGeometry
+from sonar_fusion_common.ring import load_ring, make_ring
+from sonar_fusion_common.ros_messages import (
     MAP_QOS,
     grid_values,
     ns_to_stamp,

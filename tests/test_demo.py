@@ -10,7 +10,7 @@ pytestmark = pytest.mark.nodes
 
 
 def test_live_demo_fuses_every_reading_and_prints_the_table(workspace, tmp_path):
-    exe = executable('astar_planner', 'sonar_fusion_demo')
+    exe = executable('sonar_fusion_experiments', 'sonar_fusion_demo')
     res = subprocess.run([str(exe), '--points', '150', '--rate', '100', '--domain', str(next_domain())],
                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert res.returncode == 0, res.stdout + res.stderr
@@ -28,7 +28,7 @@ def test_live_demo_fuses_every_reading_and_prints_the_table(workspace, tmp_path)
 
 def test_fuse_world_command(tmp_path):
     import sys
-    res = subprocess.run([sys.executable, '-m', 'fusion_mapper.fuse_world', '--points', '300', '--out',
+    res = subprocess.run([sys.executable, '-m', 'sonar_fusion_experiments.fuse_world', '--points', '300', '--out',
                           str(tmp_path)], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert all((tmp_path / f'lab_{r}.png').exists() for r in ('true', 'fuzzy_max', 'bayes', 'dempster_shafer'))

@@ -9,8 +9,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import OccupancyGrid, Odometry
 from sensor_msgs.msg import PointCloud2, PointField, Range
 
-from fusion_mapper.sensor_ring import load_ring
-from sonar_sim.ros_messages import MAP_QOS, grid_values, ns_to_stamp, odometry, range_message, sensor_qos
+from sonar_fusion_common.ring import load_ring
+from sonar_fusion_common.ros_messages import MAP_QOS, grid_values, ns_to_stamp, odometry, range_message, sensor_qos
 
 pytestmark = pytest.mark.nodes
 

@@ -13,9 +13,9 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 
 from fusion_mapper.bag_replay import TYPESTORE
 from fusion_mapper.live import LiveMapper
-from fusion_mapper.sensor_ring import load_ring
-from sonar_sim.geometry import GridGeometry, quaternion_to_yaw
-from sonar_sim.mapio import load_map, save_map
+from sonar_fusion_common.geometry import GridGeometry, quaternion_to_yaw
+from sonar_fusion_common.mapio import load_map, save_map
+from sonar_fusion_common.ring import load_ring
 
 G = GridGeometry(width=100, height=100, resolution=0.1)
 FOV = math.radians(30)

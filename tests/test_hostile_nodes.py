@@ -14,9 +14,9 @@ from nav_msgs.srv import GetPlan
 from ros_harness import executable, pose_stamped
 from std_srvs.srv import Trigger
 
-from sonar_sim.geometry import GridGeometry
-from sonar_sim.ros_messages import MAP_QOS, occupancy_grid
-from sonar_sim.world import load_world
+from sonar_fusion_common.geometry import GridGeometry
+from sonar_fusion_common.ros_messages import MAP_QOS, occupancy_grid
+from sonar_fusion_common.world import load_world
 
 pytestmark = pytest.mark.nodes
 
@@ -116,8 +116,8 @@ def test_best_effort_losses_are_estimated_from_the_stamp_cadence(ros):
     from ros_harness import mapper_counters
     from sensor_msgs.msg import Range
 
-    from sonar_sim.ring import make_ring
-    from sonar_sim.ros_messages import ns_to_stamp, odometry, range_message, sensor_qos
+    from sonar_fusion_common.ring import make_ring
+    from sonar_fusion_common.ros_messages import ns_to_stamp, odometry, range_message, sensor_qos
     procs, client = ros
     procs.start('fusion_mapper', 'fusion_mapper_node', params={'sensor_qos': 'best_effort', 'publish_rate': 5.0})
     qos = sensor_qos(False)

@@ -10,9 +10,9 @@ from sensor_msgs.msg import LaserScan, Range
 from std_msgs.msg import UInt64
 
 from fusion_mapper.bag_to_map import replay
+from sonar_fusion_common.ros_messages import MAP_QOS, grid_values, sensor_qos
 from sonar_sim.bag_record import main as record_bag
 from sonar_sim.laser import Laser
-from sonar_sim.ros_messages import MAP_QOS, grid_values, sensor_qos
 
 pytestmark = pytest.mark.nodes
 

@@ -12,12 +12,12 @@ from std_msgs.msg import UInt64
 from std_srvs.srv import Trigger
 from wire import wire_occupancy
 
-from fusion_mapper.extent import window
 from fusion_mapper.sensor_model import SonarModel
-from sonar_sim.mapio import load_map
-from sonar_sim.ros_messages import MAP_QOS, grid_values, sensor_qos
+from sonar_fusion_common.extent import window
+from sonar_fusion_common.mapio import load_map
+from sonar_fusion_common.ros_messages import MAP_QOS, grid_values, sensor_qos
+from sonar_fusion_common.world import load_world
 from sonar_sim.simulate import Noise, simulate
-from sonar_sim.world import load_world
 
 pytestmark = pytest.mark.nodes
 

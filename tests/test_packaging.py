@@ -1,4 +1,4 @@
-"""The three packages are real ament_python packages with what `ros2 run` / `ros2 launch` need."""
+"""The suite's packages are real ament_python packages with what `ros2 run` / `ros2 launch` need."""
 from __future__ import annotations
 
 import ast
@@ -8,9 +8,11 @@ import pytest
 from ros_harness import INSTALL, ROOT
 
 PACKAGES = {
-    'sonar_sim': {'sonar_sim_node', 'make_worlds'},
-    'fusion_mapper': {'fusion_mapper_node', 'fuse_world'},
-    'astar_planner': {'astar_planner_node', 'table1', 'make_pairs', 'sonar_fusion_demo'},
+    'sonar_fusion_common': set(),
+    'sonar_sim': {'sonar_sim_node', 'make_worlds', 'record_bag', 'bag_player', 'bag_recorder'},
+    'fusion_mapper': {'fusion_mapper_node', 'bag_to_map'},
+    'astar_planner': {'astar_planner_node', 'table1'},
+    'sonar_fusion_experiments': {'table1', 'make_pairs', 'sonar_fusion_demo', 'fuse_world'},
 }
 
 
@@ -41,8 +43,8 @@ def test_console_scripts_work_from_an_activated_venv(tool):
 
 
 def test_launch_file_follows_launch_ros_and_is_installed(workspace):
-    path = ROOT / 'src' / 'astar_planner' / 'launch' / 'sonar_fusion.launch.py'
-    assert (INSTALL / 'astar_planner' / 'share' / 'astar_planner' / 'launch' / path.name).exists()
+    path = ROOT / 'src' / 'sonar_fusion_experiments' / 'launch' / 'sonar_fusion.launch.py'
+    assert (INSTALL / 'sonar_fusion_experiments' / 'share' / 'sonar_fusion_experiments' / 'launch' / path.name).exists()
     tree = ast.parse(path.read_text())
     names = {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
     assert 'generate_launch_description' in names
@@ -52,11 +54,9 @@ def test_launch_file_follows_launch_ros_and_is_installed(workspace):
     args = [c for c in ast.walk(tree) if isinstance(c, ast.Call) and getattr(c.func, 'id', '') ==
             'DeclareLaunchArgument']
     assert 'fusion_rule' in {a.args[0].value for a in args}
-    # the launch file and the demo name the axis echoes' model cone without importing the mapper
-    from astar_planner import demo
-    from fusion_mapper.sensor_model import AXIS_FOV_SCALE
-    scale = [n.value.value for n in tree.body if isinstance(n, ast.Assign) and n.targets[0].id == 'AXIS_FOV_SCALE']
-    assert scale == [AXIS_FOV_SCALE] == [demo.AXIS_FOV_SCALE]
+    # the rules and the axis echoes' model cone come from the mapper, not from copies
+    imported = {(n.module, a.name) for n in tree.body if isinstance(n, ast.ImportFrom) for a in n.names}
+    assert {('fusion_mapper.rules', 'RULES'), ('fusion_mapper.sensor_model', 'AXIS_FOV_SCALE')} <= imported
     for pkg, cfg in (('sonar_sim', 'sim.yaml'), ('fusion_mapper', 'mapper.yaml'), ('astar_planner', 'planner.yaml')):
         assert (INSTALL / pkg / 'share' / pkg / 'config' / cfg).exists()
     try:

@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fusion_mapper.fitness import fitness
-from fusion_mapper.pipeline import simulate_and_fuse
 from fusion_mapper.rules import RULES
-from sonar_sim.world import load_world
+from sonar_fusion_common.fitness import fitness
+from sonar_fusion_common.world import load_world
+from sonar_fusion_experiments.pipeline import simulate_and_fuse
 
 
 @pytest.fixture(scope='module')

@@ -12,8 +12,8 @@ from nav_msgs.srv import GetPlan
 from ros_harness import pose_stamped
 from std_srvs.srv import Trigger
 
-from sonar_sim.ros_messages import MAP_QOS, occupancy_grid
-from sonar_sim.world import load_world
+from sonar_fusion_common.ros_messages import MAP_QOS, occupancy_grid
+from sonar_fusion_common.world import load_world
 
 pytestmark = pytest.mark.nodes
 

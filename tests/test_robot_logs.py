@@ -11,8 +11,8 @@ import yaml
 from robot_logs import CENTRE_RING, Sensor, line, posts_along, write_log, write_ring
 
 from fusion_mapper.bag_to_map import replay
-from fusion_mapper.extent import window
-from sonar_sim.geometry import GridGeometry, quaternion_to_yaw, yaw_to_quaternion
+from sonar_fusion_common.extent import window
+from sonar_fusion_common.geometry import GridGeometry, quaternion_to_yaw, yaw_to_quaternion
 
 DRIVE = line((0.0, 0.0), (16.9, -9.0), 93.0)      # the log: (0, 0) to (16.9, -9) m in 93 s
 POSTS = posts_along(DRIVE, 93.0)

@@ -12,7 +12,7 @@ from robot_logs import Sensor, line, posts_along, write_log
 from ros_harness import mapper_counters, pose_stamped
 
 from fusion_mapper.bag_to_map import replay
-from sonar_sim.ros_messages import MAP_QOS, grid_values
+from sonar_fusion_common.ros_messages import MAP_QOS, grid_values
 
 pytestmark = pytest.mark.nodes
 

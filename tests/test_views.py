@@ -52,13 +52,13 @@ RVIZ_TYPES = {'rviz_default_plugins/Map': 'nav_msgs/msg/OccupancyGrid',
 
 
 def test_the_rviz_and_foxglove_configs_name_what_the_nodes_publish(ros):
-    """Both bundled views (installed with astar_planner) show topics the three nodes, started as
+    """Both bundled views (installed with sonar_fusion_experiments) show topics the three nodes, started as
     the launch file starts them, really publish, with the types the displays expect."""
     import json
 
     import yaml
     from ros_harness import INSTALL, ROOT
-    config = ROOT / 'src' / 'astar_planner' / 'config'
+    config = ROOT / 'src' / 'sonar_fusion_experiments' / 'config'
     rviz = yaml.safe_load((config / 'sonar_fusion.rviz').read_text())
     displays = {d['Topic']['Value']: RVIZ_TYPES[d['Class']] for d in rviz['Visualization Manager']['Displays']
                 if 'Topic' in d}
@@ -67,7 +67,8 @@ def test_the_rviz_and_foxglove_configs_name_what_the_nodes_publish(ros):
     fox_topics = set(fox['configById']['3D!sonarfusion']['topics'])
     assert fox_topics == set(displays) and fox['layout']['first'] == '3D!sonarfusion'
     for name in ('sonar_fusion.rviz', 'sonar_fusion.foxglove.json'):
-        assert (INSTALL / 'astar_planner' / 'share' / 'astar_planner' / 'config' / name).exists(), name
+        share = INSTALL / 'sonar_fusion_experiments' / 'share' / 'sonar_fusion_experiments'
+        assert (share / 'config' / name).exists(), name
     procs, client = ros
     procs.start('sonar_sim', 'sonar_sim_node', params={'num_points': 100, 'wait_for_subscribers': 1})
     procs.start('fusion_mapper', 'fusion_mapper_node')

@@ -4,12 +4,11 @@ from __future__ import annotations
 import numpy as np
 
 from fusion_mapper.grids import make_grid
-from fusion_mapper.readings import Readings
 from fusion_mapper.sensor_model import SonarModel
-from sonar_sim.geometry import quaternion_to_yaw, yaw_to_quaternion
-from sonar_sim.mapio import probability_to_occupancy
-from sonar_sim.simulate import Scans
-from sonar_sim.world import World
+from sonar_fusion_common.geometry import quaternion_to_yaw, yaw_to_quaternion
+from sonar_fusion_common.mapio import probability_to_occupancy
+from sonar_fusion_common.readings import Readings, Scans
+from sonar_fusion_common.world import World
 
 
 def wire_occupancy(world: World, scans: Scans, rule: str, model: SonarModel) -> np.ndarray:

@@ -7,19 +7,14 @@
   <maintainer email="maintainers@sonar-fusion.org">sonar-fusion maintainers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>sonar_sim</exec_depend>
-  <exec_depend>fusion_mapper</exec_depend>
+  <exec_depend>sonar_fusion_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>launch</exec_depend>
-  <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
-  <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-numba</exec_depend>

@@ -12,8 +12,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
-        ('share/' + PACKAGE + '/config', glob('config/*.yaml') + glob('config/*.rviz') + glob('config/*.json')),
-        ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
+        ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
     ],
     install_requires=['setuptools'],
     zip_safe=False,
@@ -23,10 +22,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'table1 = astar_planner.table1:main',
-            'make_pairs = astar_planner.pairs:main',
             'astar_planner_node = astar_planner.nodes.planner_node:main',
-            'sonar_fusion_demo = astar_planner.demo:main',
+            'table1 = astar_planner.harness:table1',
         ],
     },
 )

@@ -7,7 +7,7 @@
   <maintainer email="maintainers@sonar-fusion.org">sonar-fusion maintainers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>sonar_sim</exec_depend>
+  <exec_depend>sonar_fusion_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>

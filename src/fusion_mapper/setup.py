@@ -9,7 +9,6 @@ setup(
     name=PACKAGE,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
-    package_data={PACKAGE: ['rings/*.yaml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
@@ -23,7 +22,6 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'fuse_world = fusion_mapper.fuse_world:main',
             'fusion_mapper_node = fusion_mapper.nodes.mapper_node:main',
             'bag_to_map = fusion_mapper.bag_to_map:main',
         ],

@@ -9,12 +9,10 @@ setup(
     name=PACKAGE,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
-    package_data={PACKAGE: ['worlds/*.yaml', 'worlds/*.pgm']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
-        ('share/' + PACKAGE + '/worlds', sorted(glob(PACKAGE + '/worlds/*.yaml') + glob(PACKAGE + '/worlds/*.pgm'))),
     ],
     install_requires=['setuptools'],
     zip_safe=False,

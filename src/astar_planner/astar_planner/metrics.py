@@ -7,8 +7,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import ndimage
 
-from fusion_mapper.fitness import Fitness, fitness, perimeter_cells
-from sonar_sim.world import World
+from sonar_fusion_common.fitness import Fitness, fitness, perimeter_cells
+from sonar_fusion_common.world import World
 
 from .astar import GridPlanner, Plan, PlannerConfig
 from .errors import PlanError, PlanningError

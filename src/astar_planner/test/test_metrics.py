@@ -9,9 +9,9 @@ import pytest
 
 from astar_planner.astar import GridPlanner, PlannerConfig
 from astar_planner.metrics import GAMMA, TrueMapDistances, evaluate_map, path_length, path_metrics, safety_alpha
-from astar_planner.table1 import main as table1_main
-from sonar_sim.geometry import GridGeometry
-from sonar_sim.world import World, load_world
+from sonar_fusion_common.geometry import GridGeometry
+from sonar_fusion_common.world import World, load_world
+from sonar_fusion_experiments.table1 import main as table1_main
 
 
 def corridor() -> World:
@@ -97,7 +97,7 @@ def test_bayes_and_dempster_shafer_plan_no_path_through_an_obstacle(world_name):
     """The default settings (axis echoes, 4500 points), seed 1: all 30 paths, none touches a true
     obstacle or passes closer to one than the robot's radius (README, "Safe paths"). With the
     full 30 degree model cone of before, Bayes crossed true obstacles on the lab."""
-    from astar_planner.table1 import run
+    from sonar_fusion_experiments.table1 import run
     from sonar_sim.simulate import Noise
     world = load_world(world_name)
     rules = ('bayes', 'dempster_shafer')

@@ -203,11 +203,6 @@ def _salvage(stream: BagStream, topics: set[str], raw_topics: frozenset[str]) ->
             yield topic, rec.log_time, data
 
 
-def stamp_ns(header) -> int:
-    """Header stamp as integer nanoseconds."""
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
-
-
 def warn(text: str) -> None:
     """One warning line on stderr."""
     print(f'warning: {text}', file=sys.stderr)

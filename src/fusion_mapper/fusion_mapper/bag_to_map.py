@@ -22,8 +22,12 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from sonar_sim.geometry import GridGeometry, from_float32, pose_2d, quaternion_to_yaw, quaternions_to_yaw
-from sonar_sim.mapio import save_map
+from sonar_fusion_common.extent import DEFAULT_MAX_CELLS
+from sonar_fusion_common.geometry import GridGeometry, from_float32, pose_2d, quaternion_to_yaw, quaternions_to_yaw
+from sonar_fusion_common.mapio import save_map
+from sonar_fusion_common.readings import Readings
+from sonar_fusion_common.ring import Mount, load_ring
+from sonar_fusion_common.stamps import stamp_to_ns
 
 from . import IMPORTED
 from .bag_replay import (
@@ -36,20 +40,16 @@ from .bag_replay import (
     BagStream,
     inspect_bag,
     messages,
-    stamp_ns,
     typestore,
     warn,
 )
 from .cdr import parse_grid_info, parse_pose, parse_range
-from .extent import DEFAULT_MAX_CELLS
 from .grids import DEFAULT_DOMBI_LAMBDA
 from .laser import LASER_DELTA_R, LASER_K_E, LASER_K_O, laser_model
 from .live import EXTENTS, LiveMapper
 from .mcap_bulk import Block, DamagedChunkError, blocks, parse_poses, parse_ranges
-from .readings import Readings
 from .rules import RULES
 from .sensor_model import AXIS_FOV_SCALE, SonarModel
-from .sensor_ring import Mount, load_ring
 from .tf_tree import DynamicPoses, StaticTree
 
 TF, TF_STATIC = '/tf', '/tf_static'
@@ -301,7 +301,7 @@ class _Feed:
                 m = _decode(msg, self.stream.topics[topic], topic, self.undecodable) if raw else msg
                 if m is None:
                     return False
-                stamp, pose = stamp_ns(m.header), pose_2d(m.pose.pose)   # Odometry, PoseWithCovarianceStamped
+                stamp, pose = stamp_to_ns(m.header.stamp), pose_2d(m.pose.pose)   # Odometry, PoseWithCovarianceStamped
             else:
                 stamp, pose = fields[0], (fields[1], fields[2], quaternion_to_yaw(*fields[3:]))
             self.p_lo, self.p_hi = _extend(self.p_lo, self.p_hi, stamp)
@@ -311,7 +311,7 @@ class _Feed:
             m = _decode(msg, SCAN, topic, self.undecodable) if raw else msg
             if m is None:
                 return False
-            stamp, frame = stamp_ns(m.header) or t, m.header.frame_id
+            stamp, frame = stamp_to_ns(m.header.stamp) or t, m.header.frame_id
             if frame not in self.frames:
                 self.frames.add(frame)
                 _laser_mount_from_tf(live, self.static, self.opts.base_frame, frame)
@@ -325,7 +325,8 @@ class _Feed:
             if m is None:
                 live.reject(topic, 'invalid')
                 return False
-            fields = (stamp_ns(m.header), m.header.frame_id, m.field_of_view, m.min_range, m.max_range, m.range)
+            fields = (stamp_to_ns(m.header.stamp), m.header.frame_id, m.field_of_view, m.min_range, m.max_range,
+                      m.range)
         stamp, frame, fov, lo, hi, value = fields
         if stamp == 0:                    # a driver that never stamps (rosserial without time, say)
             stamp = t

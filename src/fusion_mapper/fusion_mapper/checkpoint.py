@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sonar_sim.geometry import GridGeometry
-from sonar_sim.mapio import replacing
+from sonar_fusion_common.geometry import GridGeometry
+from sonar_fusion_common.mapio import replacing
 
 from .live import LiveMapper
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .readings import Kind, Readings
+from sonar_fusion_common.readings import Kind, Readings
 
 ARC_POINTS = 9          # points on a cone's far arc
 

@@ -25,11 +25,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import get_num_threads
 
-from sonar_sim.geometry import GridGeometry
+from sonar_fusion_common.extent import lattice, offset_in
+from sonar_fusion_common.geometry import GridGeometry
+from sonar_fusion_common.readings import Kind, Readings
 
-from .extent import lattice, offset_in
 from .kernel import BAYES, DEMPSTER_SHAFER, FUZZY_DOMBI, FUZZY_MAX, fuse_kernel
-from .readings import Kind, Readings
 from .rules import RULES, fuzzy_map, sigmoid
 from .sensor_model import SonarModel
 

@@ -28,7 +28,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from sonar_sim.raytrace import annulus_bounds
+from sonar_fusion_common.beam_bounds import annulus_bounds
 
 FUZZY_MAX, FUZZY_DOMBI, BAYES, DEMPSTER_SHAFER = range(4)
 CELLS = 1024                    # cells listed at once (per thread)

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .readings import Readings
+from sonar_fusion_common.readings import Readings
+
 from .sensor_model import SonarModel
 
 LASER_K_E = 0.6       # free space along a laser beam is measured, not guessed: stronger than a sonar's

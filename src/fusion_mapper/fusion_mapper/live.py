@@ -17,18 +17,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sonar_sim.geometry import GridGeometry, compose_pairs
-from sonar_sim.mapio import UNKNOWN, probability_to_occupancy
-from sonar_sim.ring import POLAROID_FOV, POLAROID_MAX_RANGE, POLAROID_MIN_RANGE
+from sonar_fusion_common.extent import CHUNK_CELLS, DEFAULT_MAX_CELLS, cells, cone_bounds, grown, snap_to_lattice
+from sonar_fusion_common.geometry import GridGeometry, compose_pairs
+from sonar_fusion_common.mapio import UNKNOWN, probability_to_occupancy
+from sonar_fusion_common.readings import Kind, Readings
+from sonar_fusion_common.ring import POLAROID_FOV, POLAROID_MAX_RANGE, POLAROID_MIN_RANGE, Mount, SensorRing
 
-from .extent import CHUNK_CELLS, DEFAULT_MAX_CELLS, cells, cone_bounds, grown, snap_to_lattice
 from .grids import FusionGrid, make_grid
 from .laser import fuse_beams, laser_model, scan_readings
 from .pending import PendingReadings
 from .pose_buffer import OK, TOO_OLD, WAIT, FixedPose, PoseBuffer
-from .readings import Kind, Readings
 from .sensor_model import SonarModel
-from .sensor_ring import Mount, SensorRing
 
 READING_DROPS = ('unknown_frame', 'no_pose', 'stale_pose', 'invalid')
 DROP_REASONS = (*READING_DROPS, 'out_of_order_pose', 'invalid_pose', 'future_pose')   # the rest count poses

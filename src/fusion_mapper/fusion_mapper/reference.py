@@ -11,10 +11,10 @@ import math
 
 import numpy as np
 
-from sonar_sim.geometry import GridGeometry
+from sonar_fusion_common.geometry import GridGeometry
+from sonar_fusion_common.readings import Kind, Readings
 
 from . import rules
-from .readings import Kind, Readings
 from .sensor_model import SonarModel
 
 

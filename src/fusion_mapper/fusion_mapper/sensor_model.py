@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from sonar_sim.ring import POLAROID_FOV
+from sonar_fusion_common.ring import POLAROID_FOV
 
 PROFILES = ('cusp', 'parabolic')
 AXIS_FOV_SCALE = 0.3       # the model's cone for axis echoes (SonarModel.for_echo_model)

@@ -6,9 +6,8 @@ go through any object with tf2_ros.Buffer's ``lookup_transform(target, source, t
 """
 from __future__ import annotations
 
-from sonar_sim.geometry import quaternion_to_yaw
-
-from .sensor_ring import Mount
+from sonar_fusion_common.geometry import quaternion_to_yaw
+from sonar_fusion_common.ring import Mount
 
 
 def tf2_available() -> bool:

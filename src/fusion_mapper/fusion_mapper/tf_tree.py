@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 
-from sonar_sim.geometry import quaternion_to_yaw
+from sonar_fusion_common.geometry import quaternion_to_yaw
 
 Pose2 = tuple[float, float, float]
 

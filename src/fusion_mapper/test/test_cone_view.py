@@ -6,7 +6,7 @@ import math
 import numpy as np
 
 from fusion_mapper.cone_view import ARC_POINTS, beam_segments, cone_outlines, newest_scan
-from fusion_mapper.readings import Kind, Readings
+from sonar_fusion_common.readings import Kind, Readings
 
 
 def test_cone_outlines_follow_the_model_cone():

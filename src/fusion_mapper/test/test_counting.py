@@ -7,8 +7,8 @@ import numpy as np
 
 from fusion_mapper.gaps import GapCounter
 from fusion_mapper.live import LiveMapper
-from fusion_mapper.sensor_ring import load_ring
-from sonar_sim.geometry import GridGeometry
+from sonar_fusion_common.geometry import GridGeometry
+from sonar_fusion_common.ring import load_ring
 
 G = GridGeometry(width=100, height=100, resolution=0.1)
 

@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 
 from fusion_mapper.grids import DempsterShaferGrid, make_grid
-from fusion_mapper.readings import Readings
 from fusion_mapper.reference import reference_fuse
 from fusion_mapper.rules import RULES
 from fusion_mapper.sensor_model import SonarModel
-from sonar_sim.geometry import GridGeometry
-from sonar_sim.ring import make_ring
+from sonar_fusion_common.geometry import GridGeometry
+from sonar_fusion_common.readings import Readings
+from sonar_fusion_common.ring import make_ring
+from sonar_fusion_common.world import World, load_world
 from sonar_sim.simulate import simulate
-from sonar_sim.world import World, load_world
 
 MODEL = SonarModel(k_e=0.5, k_o=0.9, delta_r=0.15)
 
@@ -174,12 +174,12 @@ import numpy as np
 from numba import get_num_threads
 from fusion_mapper.grids import make_grid
 from fusion_mapper.laser import laser_model, scan_readings
-from fusion_mapper.readings import Readings
+from sonar_fusion_common.readings import Readings
 from fusion_mapper.rules import RULES
-from sonar_sim.geometry import compose
+from sonar_fusion_common.geometry import compose
 from sonar_sim.laser import Laser, laser_rng, measure_laser
 from sonar_sim.simulate import simulate
-from sonar_sim.world import load_world
+from sonar_fusion_common.world import load_world
 world = load_world('lab')
 scans = simulate(world, num_points=600, seed=9)
 sonar = Readings.from_scans(scans)

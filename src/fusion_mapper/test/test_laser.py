@@ -9,14 +9,14 @@ import pytest
 from fusion_mapper.grids import make_grid
 from fusion_mapper.laser import laser_model, scan_readings
 from fusion_mapper.live import LiveMapper
-from fusion_mapper.pipeline import fuse_readings
-from fusion_mapper.readings import Readings
 from fusion_mapper.rules import RULES
-from fusion_mapper.sensor_ring import load_ring, parse_ring
-from sonar_sim.geometry import GridGeometry, compose
+from sonar_fusion_common.geometry import GridGeometry, compose
+from sonar_fusion_common.readings import Readings
+from sonar_fusion_common.ring import load_ring, parse_ring
+from sonar_fusion_common.world import World, load_world
+from sonar_fusion_experiments.pipeline import fuse_readings
 from sonar_sim.laser import Laser, measure_laser
 from sonar_sim.simulate import simulate
-from sonar_sim.world import World, load_world
 
 G = GridGeometry(width=100, height=100, resolution=0.1)
 

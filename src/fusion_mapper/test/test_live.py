@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from fusion_mapper.live import LiveMapper
-from fusion_mapper.sensor_ring import load_ring, parse_ring
-from sonar_sim.geometry import GridGeometry
+from sonar_fusion_common.geometry import GridGeometry
+from sonar_fusion_common.ring import load_ring, parse_ring
 
 G = GridGeometry(width=100, height=100, resolution=0.1)
 FOV = math.radians(30)
@@ -95,7 +95,7 @@ def test_presets(preset, count):
 
 
 def test_set_mount_adopts_a_frame_the_yaml_does_not_know():
-    from fusion_mapper.sensor_ring import Mount
+    from sonar_fusion_common.ring import Mount
     live = mapper('sim_ring8')
     live.add_pose(0, (5.0, 5.0, 0.0))
     assert live.add_range('/x', 'extra_link', 0, 2.0, FOV, 0.15, 10.0, 0) == 'unknown_frame'
@@ -112,7 +112,7 @@ def test_tf_source_reads_mounts_and_poses_from_a_buffer():
     from geometry_msgs.msg import TransformStamped
 
     from fusion_mapper.tf_source import TfSource, tf2_available
-    from sonar_sim.geometry import yaw_to_quaternion
+    from sonar_fusion_common.geometry import yaw_to_quaternion
 
     def transform(x, y, yaw):
         t = TransformStamped()

@@ -18,10 +18,13 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, W
 from rosbags.rosbag2.metadata import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.typesys import Stores, get_typestore
 
-from .geometry import yaw_to_quaternion
+from sonar_fusion_common.geometry import yaw_to_quaternion
+from sonar_fusion_common.readings import Scans
+from sonar_fusion_common.stamps import split_ns
+from sonar_fusion_common.world import DEFAULT_WORLD, World, load_world
+
 from .laser import Laser, laser_rng, measure_laser
-from .simulate import Noise, Scans, simulate
-from .world import DEFAULT_WORLD, World, load_world
+from .simulate import Noise, simulate
 
 START_NS = 1_700_000_000_000_000_000   # a fixed start time keeps recordings byte-identical
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -36,7 +39,8 @@ def _qos(durability: QosDurability, depth: int) -> Qos:
 
 
 def _stamp(ns: int):
-    return TYPESTORE.types['builtin_interfaces/msg/Time'](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    sec, nanosec = split_ns(ns)
+    return TYPESTORE.types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec)
 
 
 def _header(ns: int, frame: str):

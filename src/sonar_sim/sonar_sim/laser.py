@@ -12,9 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import compose
+from sonar_fusion_common.geometry import compose
+from sonar_fusion_common.world import World
+
 from .raytrace import trace
-from .world import World
 
 LASER_FRAME = 'laser_link'
 NOISE_STREAM = 7          # the laser's noise of seed s: default_rng([s, NOISE_STREAM]), apart from the sonar's

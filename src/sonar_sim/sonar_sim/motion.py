@@ -6,7 +6,7 @@ import math
 import numpy as np
 from scipy import ndimage
 
-from .world import World
+from sonar_fusion_common.world import World
 
 
 class Clearance:

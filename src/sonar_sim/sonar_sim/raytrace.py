@@ -15,7 +15,8 @@ import math
 import numpy as np
 from numba import njit
 
-from .geometry import GridGeometry
+from sonar_fusion_common.beam_bounds import annulus_bounds
+from sonar_fusion_common.geometry import GridGeometry
 
 ECHO_MODELS = ('axis', 'cone')
 
@@ -75,34 +76,6 @@ def _trace_axis(occ, ox, oy, res, x0, y0, theta, max_range):
         if occ[iy, ix]:
             return t
 
-
-@njit(cache=True)
-def annulus_bounds(x0, y0, theta, half_fov, inner, outer):
-    """Axis-aligned bounding box (xmin, xmax, ymin, ymax) of the part of a cone between two radii.
-
-    With inner = 0 this is the whole circular sector, apex included.
-    """
-    a0 = theta - half_fov
-    a1 = theta + half_fov
-    c0, s0, c1, s1 = math.cos(a0), math.sin(a0), math.cos(a1), math.sin(a1)
-    xmin = min(x0 + inner * c0, x0 + inner * c1, x0 + outer * c0, x0 + outer * c1)
-    xmax = max(x0 + inner * c0, x0 + inner * c1, x0 + outer * c0, x0 + outer * c1)
-    ymin = min(y0 + inner * s0, y0 + inner * s1, y0 + outer * s0, y0 + outer * s1)
-    ymax = max(y0 + inner * s0, y0 + inner * s1, y0 + outer * s0, y0 + outer * s1)
-    # the outer arc's extreme points where it crosses a multiple of pi/2
-    k = math.ceil(a0 / (0.5 * math.pi))
-    while k * 0.5 * math.pi <= a1:
-        q = int(k) % 4
-        if q == 0:
-            xmax = x0 + outer
-        elif q == 1:
-            ymax = y0 + outer
-        elif q == 2:
-            xmin = x0 - outer
-        else:
-            ymin = y0 - outer
-        k += 1
-    return xmin, xmax, ymin, ymax
 
 
 @njit(cache=True)

@@ -7,10 +7,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from .geometry import compose
+from sonar_fusion_common.geometry import compose
+from sonar_fusion_common.readings import Scans
+from sonar_fusion_common.ring import Ring, make_ring
+from sonar_fusion_common.world import World
+
 from .raytrace import ECHO_MODELS, trace
-from .ring import Ring, make_ring
-from .world import World
 
 DEFAULT_POINTS = 4500
 
@@ -27,22 +29,6 @@ class Noise:
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f'{name} must be a finite standard deviation >= 0, got {value}')
-
-
-@dataclass(frozen=True, eq=False)
-class Scans:
-    """What the ring measured: ``ranges[i, s]`` (float32, REP-117 infinities) at ``poses[i]``."""
-
-    poses: np.ndarray      # (N, 3) robot x, y, yaw in the world frame
-    ranges: np.ndarray     # (N, S) float32 metres; +inf no echo, -inf closer than min_range
-    ring: Ring
-
-    def __len__(self) -> int:
-        return len(self.poses)
-
-    def sensor_poses(self) -> np.ndarray:
-        """(N, S, 3) world pose of every sensor at every sensing instant."""
-        return compose(self.poses, self.ring.mounts)
 
 
 def free_pose_cells(world: World, clearance: float) -> np.ndarray:

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .geometry import GridGeometry
-from .world import World, bundled_world_path, save_world
+from sonar_fusion_common.geometry import GridGeometry
+from sonar_fusion_common.world import World, bundled_world_path, save_world
 
 Rect = tuple[float, float, float, float]
 WIDTH_M, HEIGHT_M, RESOLUTION, WALL = 20.0, 15.0, 0.1, 0.2

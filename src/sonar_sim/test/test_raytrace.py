@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from sonar_sim.geometry import GridGeometry
+from sonar_fusion_common.geometry import GridGeometry
 from sonar_sim.raytrace import trace
 
 G = GridGeometry(width=60, height=40, resolution=0.1)

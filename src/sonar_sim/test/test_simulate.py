@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from sonar_sim.geometry import compose
+from sonar_fusion_common.geometry import compose
+from sonar_fusion_common.ring import Ring, make_ring
+from sonar_fusion_common.world import load_world
 from sonar_sim.raytrace import trace
-from sonar_sim.ring import Ring, make_ring
 from sonar_sim.simulate import Noise, sample_poses, simulate
-from sonar_sim.world import load_world
 
 
 def test_default_ring_is_eight_polaroids_on_the_perimeter():

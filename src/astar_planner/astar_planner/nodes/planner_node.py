@@ -23,12 +23,13 @@ from nav_msgs.srv import GetPlan
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from fusion_mapper.extent import window
-from sonar_sim.errors import SonarSimError
-from sonar_sim.geometry import yaw_to_quaternion
-from sonar_sim.nodes.params import declare, run_node
-from sonar_sim.ros_messages import MAP_QOS, grid_values
-from sonar_sim.world import World, load_world
+from sonar_fusion_common.errors import SonarFusionError
+from sonar_fusion_common.extent import window
+from sonar_fusion_common.geometry import yaw_to_quaternion
+from sonar_fusion_common.params import declare
+from sonar_fusion_common.ros_messages import MAP_QOS, grid_values
+from sonar_fusion_common.runner import run_node
+from sonar_fusion_common.world import World, load_world
 
 from ..astar import GridPlanner, PlannerConfig
 from ..errors import PlanError, PlanningError
@@ -203,4 +204,4 @@ class AstarPlannerNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run astar_planner astar_planner_node``."""
-    run_node(AstarPlannerNode, 'astar_planner_node', args, (ValueError, OSError, SonarSimError))
+    run_node(AstarPlannerNode, 'astar_planner_node', args, (ValueError, OSError, SonarFusionError))

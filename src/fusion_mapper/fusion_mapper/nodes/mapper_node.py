@@ -29,23 +29,24 @@ from std_msgs.msg import ColorRGBA, Header
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
-from sonar_sim.geometry import GridGeometry, pose_2d, quaternion_to_yaw
-from sonar_sim.mapio import save_map
-from sonar_sim.nodes.params import declare, run_node
-from sonar_sim.ros_messages import MAP_QOS, ns_to_stamp, occupancy_grid, sensor_qos, stamp_to_ns
+from sonar_fusion_common.extent import DEFAULT_MAX_CELLS
+from sonar_fusion_common.geometry import GridGeometry, pose_2d, quaternion_to_yaw
+from sonar_fusion_common.mapio import save_map
+from sonar_fusion_common.params import declare
+from sonar_fusion_common.readings import Kind
+from sonar_fusion_common.ring import load_ring
+from sonar_fusion_common.ros_messages import MAP_QOS, ns_to_stamp, occupancy_grid, sensor_qos, stamp_to_ns
+from sonar_fusion_common.runner import run_node
 
 from ..cdr import parse_pose, parse_range
 from ..checkpoint import load_checkpoint, save_checkpoint
 from ..cone_view import beam_segments, cone_outlines, newest_scan
-from ..extent import DEFAULT_MAX_CELLS
 from ..gaps import GapCounter
 from ..grids import MAX_GRID_LAMBDA, warm_up
 from ..laser import LASER_DELTA_R, LASER_K_E, LASER_K_O, laser_model
 from ..live import EXTENTS, LiveMapper
-from ..readings import Kind
 from ..rules import RULES
 from ..sensor_model import PROFILES, SonarModel
-from ..sensor_ring import load_ring
 from ..tf_source import make_tf_source
 
 REFUSE_SLICE_S = 0.05   # a rule switch re-fuses this long per fusion tick (the node keeps answering)

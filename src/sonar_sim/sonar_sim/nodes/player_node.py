@@ -20,8 +20,8 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
 
-from ..ros_messages import publish_lossless
-from .bag_common import from_bag_qos, message_class
+from sonar_fusion_common.ros_messages import ns_to_stamp, publish_lossless
+from sonar_sim.bag_qos import from_bag_qos, message_class
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 CLOCK_PERIOD_NS = 10_000_000   # /clock at up to 100 Hz of bag time, as ros2 bag play --clock
@@ -69,7 +69,7 @@ def play(node: Node, bag: Path, rate: float, start_offset: float, loop: bool, wa
                 if wait > 0:
                     time.sleep(wait)
                 if t - last_clock >= CLOCK_PERIOD_NS:
-                    clock_pub.publish(Clock(clock=_stamp(t)))
+                    clock_pub.publish(Clock(clock=ns_to_stamp(t)))
                     last_clock = t
                 publish_lossless(pubs[conn.topic], bytes(raw))
                 published += 1
@@ -77,11 +77,6 @@ def play(node: Node, bag: Path, rate: float, start_offset: float, loop: bool, wa
                 for pub in pubs.values():     # a message still queued when the process ends is lost
                     pub.wait_for_all_acked()
                 return published
-
-
-def _stamp(ns: int):
-    from builtin_interfaces.msg import Time
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -23,7 +23,7 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, W
 from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import UInt64
 
-from .bag_common import message_class, to_bag_qos
+from sonar_sim.bag_qos import message_class, to_bag_qos
 
 DEFAULT_TOPICS = [*(f'/sonar/range_{i}' for i in range(8)), '/odom', '/ground_truth_map']
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)

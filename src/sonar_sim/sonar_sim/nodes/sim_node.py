@@ -20,12 +20,10 @@ from rclpy.node import Node
 from sensor_msgs.msg import LaserScan, Range
 from std_msgs.msg import UInt64
 
-from ..errors import SonarSimError
-from ..laser import Laser, laser_rng, measure_laser
-from ..motion import Clearance, step_safely, wander_command
-from ..raytrace import ECHO_MODELS
-from ..ring import make_ring
-from ..ros_messages import (
+from sonar_fusion_common.errors import SonarFusionError
+from sonar_fusion_common.params import declare
+from sonar_fusion_common.ring import make_ring
+from sonar_fusion_common.ros_messages import (
     MAP_QOS,
     laser_scan_message,
     occupancy_grid,
@@ -34,9 +32,13 @@ from ..ros_messages import (
     range_message,
     sensor_qos,
 )
+from sonar_fusion_common.runner import run_node
+from sonar_fusion_common.world import load_world
+
+from ..laser import Laser, laser_rng, measure_laser
+from ..motion import Clearance, step_safely, wander_command
+from ..raytrace import ECHO_MODELS
 from ..simulate import Noise, free_pose_cells, measure, simulate
-from ..world import load_world
-from .params import declare, run_node
 
 MODES = ('random_points', 'wander', 'teleop')
 
@@ -75,11 +77,11 @@ class SonarSimNode(Node):
         self.odom_frame = declare(self, 'odom_frame', 'odom', 'frame of odom and of the world', read_only=True)
         self.base_frame = declare(self, 'base_frame', 'base_link', 'robot body frame', read_only=True)
         if self.mode not in MODES:
-            raise SonarSimError(f'mode must be one of {", ".join(MODES)}, got "{self.mode}"')
+            raise SonarFusionError(f'mode must be one of {", ".join(MODES)}, got "{self.mode}"')
         self.world = load_world(world)
         self.ring = make_ring(int(sonars))
         if len(mount) != 3:
-            raise SonarSimError(f'laser_mount must be [x, y, yaw], got {list(mount)}')
+            raise SonarFusionError(f'laser_mount must be [x, y, yaw], got {list(mount)}')
         self.laser = Laser(x=float(mount[0]), y=float(mount[1]), yaw=float(mount[2]), range_std=laser_std) \
             if use_laser else None
         self.noise = Noise(range_std=range_std, bearing_std=math.radians(bearing_deg))
@@ -176,4 +178,4 @@ class SonarSimNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run sonar_sim sonar_sim_node``."""
-    run_node(SonarSimNode, 'sonar_sim_node', args, (SonarSimError, ValueError))
+    run_node(SonarSimNode, 'sonar_sim_node', args, (SonarFusionError, ValueError))

@@ -1,0 +1,41 @@
+"""Launch the simulator, one mapper and the planner: ros2 launch sonar_fusion_experiments sonar_fusion.launch.py.
+
+Arguments: fusion_rule (fuzzy_max | fuzzy_dombi | bayes | dempster_shafer), world (lab | hospital |
+map YAML), echo_model (axis | cone). Written to the launch_ros documentation; launch is not on
+PyPI, so it runs on a full ROS 2 install.
+"""
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.substitutions import LaunchConfiguration, PathJoinSubstitution, PythonExpression
+from launch_ros.actions import Node
+from launch_ros.substitutions import FindPackageShare
+
+from fusion_mapper.rules import RULES
+from fusion_mapper.sensor_model import AXIS_FOV_SCALE
+
+
+def generate_launch_description() -> LaunchDescription:
+    rule = LaunchConfiguration('fusion_rule')
+    world = LaunchConfiguration('world')
+    echo = LaunchConfiguration('echo_model')
+    config = lambda pkg, name: PathJoinSubstitution([FindPackageShare(pkg), 'config', name])  # noqa: E731
+    return LaunchDescription([
+        DeclareLaunchArgument('fusion_rule', default_value='bayes', choices=RULES,
+                              description='fusion rule of the mapper'),
+        DeclareLaunchArgument('world', default_value='lab', description='lab | hospital | path to a map YAML'),
+        DeclareLaunchArgument('echo_model', default_value='axis', choices=['axis', 'cone'],
+                              description="the simulator's echo model"),
+        Node(package='sonar_sim', executable='sonar_sim_node', name='sonar_sim_node', output='screen',
+             parameters=[config('sonar_sim', 'sim.yaml'), {'world': world, 'echo_model': echo,
+                                                            'wait_for_subscribers': 1}]),
+        Node(package='fusion_mapper', executable='fusion_mapper_node', name='fusion_mapper_node',
+             output='screen',
+             parameters=[config('fusion_mapper', 'mapper.yaml'), {
+                 'fusion_rule': rule, 'sensor_qos': 'reliable',
+                 # a reading of the axis echo model says nothing about the cone's sides
+                 # (SonarModel.for_echo_model): no clearing on silence, the model's cone cut to 0.3
+                 'clear_on_max_reading': PythonExpression(["'", echo, "' != 'axis'"]),
+                 'fov_scale': PythonExpression([f"{AXIS_FOV_SCALE} if '", echo, "' == 'axis' else 1.0"])}]),
+        Node(package='astar_planner', executable='astar_planner_node', name='astar_planner_node',
+             output='screen', parameters=[config('astar_planner', 'planner.yaml'), {'world': world}]),
+    ])

@@ -1,0 +1,86 @@
+"""One-way dependencies: the base package depends on no other package of the suite; the
+simulator, the mapper and the planner only on the base; the harness may use them all."""
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+from ros_harness import ROOT
+
+OURS = ('sonar_fusion_common', 'sonar_sim', 'fusion_mapper', 'astar_planner', 'sonar_fusion_experiments')
+#: what each package may import (and name in package.xml) of the suite's packages
+ALLOWED = {
+    'sonar_fusion_common': set(),
+    'sonar_sim': {'sonar_fusion_common'},
+    'fusion_mapper': {'sonar_fusion_common'},
+    'astar_planner': {'sonar_fusion_common'},
+    'sonar_fusion_experiments': set(OURS) - {'sonar_fusion_experiments'},
+}
+PRODUCT = ('sonar_fusion_common', 'fusion_mapper', 'astar_planner')
+
+
+def modules(package: str) -> list[str]:
+    """Dotted names of every module of a package's Python tree."""
+    base = ROOT / 'src' / package
+    return sorted('.'.join(p.relative_to(base).with_suffix('').parts).removesuffix('.__init__')
+                  for p in (base / package).rglob('*.py'))
+
+
+def imported_packages(path: Path) -> set[str]:
+    """The suite's packages a file imports anywhere (module level or inside functions)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+            [node.module] if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module else []
+        found |= {n.split('.')[0] for n in names} & set(OURS)
+    return found
+
+
+@pytest.mark.parametrize('package', OURS)
+def test_imports_and_package_xml_follow_the_one_way_graph(package):
+    own = ROOT / 'src' / package
+    bad = {str(p.relative_to(ROOT)): imported_packages(p) - ALLOWED[package] - {package}
+           for p in own.rglob('*.py') if 'test' not in p.relative_to(own).parts[:1]}
+    assert not {k: v for k, v in bad.items() if v}
+    xml = ET.parse(own / 'package.xml').getroot()
+    depends = {e.text for e in xml if e.tag.endswith('depend')} & set(OURS)
+    assert depends <= ALLOWED[package]
+    if package != 'sonar_fusion_common':
+        assert 'sonar_fusion_common' in depends
+
+
+BLOCK = """
+import importlib, importlib.abc, sys
+blocked = set(sys.argv[1].split(','))
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split('.')[0] in blocked:
+            raise ModuleNotFoundError(f'{name} is made unimportable by the test', name=name)
+sys.meta_path.insert(0, Block())
+for name in sys.argv[2:]:
+    importlib.import_module(name)
+print('imported', len(sys.argv) - 2)
+"""
+
+
+@pytest.mark.parametrize('package', PRODUCT)
+def test_every_product_module_imports_without_the_simulator(package):
+    """A robot that only maps (or plans) installs neither the simulator nor the harness."""
+    blocked = ('sonar_sim', 'sonar_fusion_experiments') if package != 'sonar_fusion_common' else \
+        tuple(p for p in OURS if p != package)
+    names = modules(package)
+    res = subprocess.run([sys.executable, '-c', BLOCK, ','.join(blocked), *names], capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.split() == ['imported', str(len(names))]
+
+
+def test_the_blocker_really_blocks():
+    """The test above would pass vacuously if blocking failed: a harness module must not import."""
+    res = subprocess.run([sys.executable, '-c', BLOCK, 'sonar_sim', 'sonar_fusion_experiments.experiment'],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode != 0 and 'made unimportable by the test' in res.stderr
