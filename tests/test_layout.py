@@ -84,3 +84,18 @@ def test_the_blocker_really_blocks():
     res = subprocess.run([sys.executable, '-c', BLOCK, 'sonar_sim', 'sonar_fusion_experiments.experiment'],
                          capture_output=True, text=True, timeout=300)
     assert res.returncode != 0 and 'made unimportable by the test' in res.stderr
+
+
+def test_astar_planner_table1_forwards_to_the_harness_or_says_it_is_missing():
+    """`ros2 run astar_planner table1` (a name users know) runs the harness's table1; without the
+    harness installed it is one line and exit status 2, not a traceback."""
+    from ros_harness import executable
+    exe = executable('astar_planner', 'table1')
+    res = subprocess.run([str(exe), '--help'], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0 and '--seeds' in res.stdout, res.stderr[-500:]
+    code = BLOCK.split('for name in')[0] + 'from astar_planner.harness import table1\nraise SystemExit(table1())\n'
+
+    res = subprocess.run([sys.executable, '-c', code, 'sonar_fusion_experiments'], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 2 and 'Traceback' not in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and 'sonar_fusion_experiments' in res.stderr

@@ -42,6 +42,7 @@ from numba import njit, prange
 from scipy import ndimage
 
 from astar_planner.errors import PlanError, PlanningError
+from sonar_fusion_common.geometry import GridGeometry
 
 SQRT2 = math.sqrt(2.0)
 # Neighbour k -> (d_row, d_col); bit k of the move mask says whether step k is allowed.
@@ -379,6 +380,8 @@ class GridPlanner:
             _check_number('origin', value)
         self.resolution = float(resolution)
         self.origin = (float(origin[0]), float(origin[1]))
+        self.geometry = GridGeometry(width=prob.shape[1], height=prob.shape[0], resolution=self.resolution,
+                                     origin_x=self.origin[0], origin_y=self.origin[1])
         self.config = config
         self.shape = prob.shape
         cfg = config
@@ -421,16 +424,13 @@ class GridPlanner:
         x, y = float(xy[0]), float(xy[1])
         if not (math.isfinite(x) and math.isfinite(y)):
             return -1, -1
-        col = math.floor((x - self.origin[0]) / self.resolution)
-        row = math.floor((y - self.origin[1]) / self.resolution)
-        return row, col
+        row, col = self.geometry.world_to_cell(x, y)
+        return int(row), int(col)
 
     def cell_centres(self, cells: np.ndarray) -> np.ndarray:
         """World (x, y) of the centres of (row, col) cells, shape (n, 2)."""
-        cells = np.asarray(cells)
-        x = self.origin[0] + (cells[:, 1] + 0.5) * self.resolution
-        y = self.origin[1] + (cells[:, 0] + 0.5) * self.resolution
-        return np.column_stack((x, y))
+        cells = np.asarray(cells).reshape(-1, 2)
+        return np.column_stack(self.geometry.cell_center(cells[:, 0], cells[:, 1]))
 
     def plan(self, start_xy: tuple[float, float], goal_xy: tuple[float, float], tolerance: float = 0.0) -> Plan:
         """Plan between two world points (metres); raises PlanningError on failure.
