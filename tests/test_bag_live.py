@@ -62,7 +62,7 @@ def test_recorder_keeps_every_message_and_finalises_on_sigterm(ros, tmp_path):
     out = tmp_path / 'rec'
     recorder = procs.start('sonar_sim', 'bag_recorder', '--out', str(out))
     procs.start('sonar_sim', 'sonar_sim_node', params={'num_points': 100, 'seed': 3, 'rate': 100.0,
-                                                        'wait_for_subscribers': 2})
+                                                        'wait_for_subscribers': 2, 'echo_model': 'axis'})
     got = Counter()
     for i in range(8):
         client.node.create_subscription(Range, f'/sonar/range_{i}', lambda m, i=i: got.update([i]), sensor_qos(True))

@@ -32,7 +32,7 @@ def offline_map(rule: str, points: int = POINTS, seed: int = SEED) -> np.ndarray
 
 def start_pair(procs, rule='bayes', points=POINTS, **mapper_params):
     procs.start('sonar_sim', 'sonar_sim_node',
-                params={'num_points': points, 'seed': SEED, 'rate': 200.0, 'wait_for_subscribers': 1})
+                params={'num_points': points, 'seed': SEED, 'rate': 200.0, 'echo_model': 'axis'})
     procs.start('fusion_mapper', 'fusion_mapper_node',
                 params={'fusion_rule': rule, 'sensor_qos': 'reliable', 'publish_rate': 5.0, **mapper_params})
 

@@ -10,7 +10,7 @@
     pose_source: odometry         # odometry | pose (geometry_msgs/PoseWithCovarianceStamped) | tf | fixed
     fixed_pose: [0.0, 0.0, 0.0]   # pose_source fixed: x, y, yaw of a stationary rig
     sensor_ring: sim_ring8        # sim_ring8 | pioneer_p3dx | nomad200 | path to a ring YAML
-    sensor_qos: best_effort       # best_effort matches every driver; reliable (KEEP_ALL) loses nothing
+    sensor_qos: auto              # auto: as each topic's publishers offer; best_effort matches every driver; reliable (KEEP_ALL) loses nothing
     map_extent: auto              # auto: grows wherever readings reach; fixed: the grid below, clipped
     max_cells: 16000000           # the largest map auto grows to
     width: 200                    # cells (with auto: the start)

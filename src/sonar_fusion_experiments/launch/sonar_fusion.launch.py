@@ -1,7 +1,8 @@
 """Launch the simulator, one mapper and the planner: ros2 launch sonar_fusion_experiments sonar_fusion.launch.py.
 
 Arguments: fusion_rule (fuzzy_max | fuzzy_dombi | bayes | dempster_shafer), world (lab | hospital |
-map YAML), echo_model (axis | cone). Written to the launch_ros documentation; launch is not on
+map YAML), echo_model (cone | axis; cone, as the nodes' own defaults: the three started
+with plain ros2 run give this file's map). Written to the launch_ros documentation; launch is not on
 PyPI, so it runs on a full ROS 2 install.
 """
 from launch import LaunchDescription
@@ -23,8 +24,9 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument('fusion_rule', default_value='bayes', choices=RULES,
                               description='fusion rule of the mapper'),
         DeclareLaunchArgument('world', default_value='lab', description='lab | hospital | path to a map YAML'),
-        DeclareLaunchArgument('echo_model', default_value='axis', choices=['axis', 'cone'],
-                              description="the simulator's echo model"),
+        DeclareLaunchArgument('echo_model', default_value='cone', choices=['cone', 'axis'],
+                              description="the simulator's echo model: cone (a real sonar; the nodes' defaults) "
+                                          "or axis (the paper's Table 1)"),
         Node(package='sonar_sim', executable='sonar_sim_node', name='sonar_sim_node', output='screen',
              parameters=[config('sonar_sim', 'sim.yaml'), {'world': world, 'echo_model': echo,
                                                             'wait_for_subscribers': 1}]),

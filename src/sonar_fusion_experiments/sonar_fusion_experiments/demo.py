@@ -114,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.bag is None:
             suite.start('sonar_sim_node', [_exe(install, 'sonar_sim', 'sonar_sim_node'), '--ros-args', *_params(
                 {'world': args.world, 'num_points': args.points, 'seed': args.seed, 'rate': args.rate,
-                 'wait_for_subscribers': len(RULES), 'reliable': True})])
+                 'echo_model': 'axis', 'wait_for_subscribers': len(RULES), 'reliable': True})])
         topics = [f'/sonar/range_{i}' for i in range(8)]
         for rule in RULES:
             suite.start(f'mapper_{rule}', [_exe(install, 'fusion_mapper', 'fusion_mapper_node'), '--ros-args',

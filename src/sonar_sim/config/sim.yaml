@@ -6,7 +6,7 @@
     seed: 1
     mode: random_points           # random_points | wander | teleop (cmd_vel)
     rate: 100.0                   # sensing instants per second
-    echo_model: axis              # axis (the paper) | cone (nearest echo in the beam)
+    echo_model: cone              # cone (a real sonar, the mapper's defaults) | axis (the paper's echoes)
     range_noise_std: 0.05         # m
     bearing_noise_std_deg: 2.0    # deg
     num_sonars: 8
@@ -14,4 +14,4 @@
     laser_mount: [0.1, 0.0, 0.0]  # x, y (m), yaw (rad) of laser_link in the base frame
     laser_range_noise_std: 0.01   # m
     reliable: true
-    wait_for_subscribers: 0       # start once every topic has this many subscribers
+    wait_for_subscribers: 1       # start once every topic has this many subscribers (0: at once)

@@ -22,7 +22,9 @@ from geometry_msgs.msg import Point, PoseWithCovarianceStamped
 from nav_msgs.msg import OccupancyGrid, Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
+from rclpy.qos import ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import LaserScan, PointCloud, PointCloud2, PointField, Range
 from std_msgs.msg import ColorRGBA, Header
@@ -53,6 +55,7 @@ REFUSE_SLICE_S = 0.05   # a rule switch re-fuses this long per fusion tick (the 
 
 DEFAULT_TOPICS = [f'sonar/range_{i}' for i in range(8)]
 POSE_SOURCES = ('odometry', 'pose', 'tf', 'fixed')
+QOS_MODES = ('auto', 'best_effort', 'reliable')
 DRAIN = 64           # rounds over the input subscriptions a callback takes while their queues hold more
 
 
@@ -137,8 +140,11 @@ class FusionMapperNode(Node):
         beam_stride = declare(self, 'beam_stride', 1, 'fuse every n-th beam of a scan', lo=1, hi=100000, **ro)
         safe = declare(self, 'neighbour_safe', True,
                        'free space of one sonar never erases an obstacle a sonar of the same scan sees', **ro)
-        reliable = declare(self, 'sensor_qos', 'best_effort', 'best_effort (matches any driver) | reliable',
-                           choices=('best_effort', 'reliable'), **ro) == 'reliable'
+        self.qos_mode = declare(self, 'sensor_qos', 'auto',
+                                'auto (each input topic subscribed once a publisher of it is seen: reliable, '
+                                'KEEP_ALL, where every publisher offers reliable, else best effort, as ros2 bag '
+                                'record does) | best_effort (matches any driver) | reliable (KEEP_ALL: loses '
+                                'nothing, matches reliable publishers only)', choices=QOS_MODES, **ro)
         timeout = declare(self, 'pose_timeout', 2.0, 'how long a reading waits for a pose at or after its stamp '
                           '(s of steady time; more than the pose period)', lo=0.0, hi=600.0, **ro)
         max_kept = declare(self, 'max_kept_readings', 2_000_000, 'fused readings kept to re-fuse on a rule change '
@@ -174,26 +180,28 @@ class FusionMapperNode(Node):
         self.add_on_set_parameters_callback(self._check_parameters)
         # compile the kernel before subscribing: no reading waits (or overflows a queue) meanwhile
         compile_s = warm_up()
-        qos = sensor_qos(reliable)
         self._range_subs: dict = {}
-        self.gaps = None if reliable else GapCounter()     # best effort: estimate what never arrived
+        self.gaps = GapCounter()                 # best effort: estimate what never arrived
+        self._best_effort: set[str] = set()      # topics subscribed best effort
+        self._unsubscribed: dict[str, tuple] = {}    # auto: topics waiting for their first publisher
         for topic in topics:
             # raw bytes, parsed by a fixed-layout CDR reader: about 15 times cheaper than a message object
-            self._range_subs[topic] = self.create_subscription(
-                Range, topic, lambda raw, t=topic: self._on_range(t, raw), qos, raw=True)
+            self._subscribe(Range, topic, lambda raw, t=topic: self._on_range(t, raw), raw=True,
+                            keep=lambda sub, t=topic: self._range_subs.__setitem__(t, sub))
         for topic in scan_topics:
-            self.create_subscription(LaserScan, topic, lambda msg, t=topic: self._on_scan(t, msg), qos)
+            self._subscribe(LaserScan, topic, lambda msg, t=topic: self._on_scan(t, msg))
         for topic in clouds:
-            self.create_subscription(PointCloud, topic, lambda msg, t=topic: self._on_cloud(
-                t, msg.header, np.array([[p.x, p.y] for p in msg.points], dtype=np.float64).reshape(-1, 2)), qos)
+            self._subscribe(PointCloud, topic, lambda msg, t=topic: self._on_cloud(
+                t, msg.header, np.array([[p.x, p.y] for p in msg.points], dtype=np.float64).reshape(-1, 2)))
         for topic in clouds2:
-            self.create_subscription(PointCloud2, topic, lambda msg, t=topic: self._on_cloud(
-                t, msg.header, cloud2_xy(msg)), qos)
+            self._subscribe(PointCloud2, topic, lambda msg, t=topic: self._on_cloud(t, msg.header, cloud2_xy(msg)))
         self._pose_sub = None
         self._pose_kind = Odometry if self.pose_source == 'odometry' else PoseWithCovarianceStamped
         if self.pose_source in ('odometry', 'pose'):
-            self._pose_sub = self.create_subscription(self._pose_kind, odom_topic, self._on_pose_bytes, qos,
-                                                      raw=True)
+            self._subscribe(self._pose_kind, odom_topic, self._on_pose_bytes, raw=True,
+                            keep=lambda sub: setattr(self, '_pose_sub', sub))
+        self._adopt_timer = self.create_timer(0.1, self._adopt, clock=Clock(clock_type=ClockType.STEADY_TIME)) \
+            if self._unsubscribed else None
         self.map_pub = self.create_publisher(OccupancyGrid, 'map', MAP_QOS)
         self.cones_pub = self.create_publisher(MarkerArray, '~/cones', 1) if publish_cones else None
         self._cones_shown: dict[bool, int] = {}
@@ -219,9 +227,47 @@ class FusionMapperNode(Node):
             f'cloud topics, ring "{ring_spec}" ({len(self.ring.mounts)} sensors, {len(self.ring.lasers)} lasers), '
             f'mounts from {"TF, the ring YAML as fallback" if self.tf else "the ring YAML (tf2 not in use)"}, '
             f'poses from {self._pose_text(odom_topic, fixed_pose)}, grid {width}x{height} at {resolution} m '
-            f'({extent} extent), input QoS {"reliable" if reliable else "best effort"}; ready (kernel loaded in '
+            f'({extent} extent), input QoS {self.qos_mode}; ready (kernel loaded in '
             f'{compile_s:.1f} s){resumed}')
         self._geometry = self.live.geometry
+
+    # -- input QoS ----------------------------------------------------------------------------
+    def _subscribe(self, kind, topic: str, callback, *, raw: bool = False, keep=None) -> None:
+        """Subscribe now (best_effort, reliable), or once the topic's first publisher is seen (auto)."""
+        def make(reliable: bool) -> None:
+            warned: list[bool] = []
+
+            def incompatible(status, topic=topic) -> None:   # a publisher this QoS cannot match
+                if not warned:
+                    warned.append(True)
+                    self.get_logger().warning(
+                        f'{topic}: a publisher offers a QoS this {"reliable" if reliable else "best effort"} '
+                        f'subscription does not match ({status.total_count} so far): its messages are not '
+                        f'received; set sensor_qos to match it (best_effort matches every publisher)')
+            sub = self.create_subscription(kind, topic, callback, sensor_qos(reliable), raw=raw,
+                                           event_callbacks=SubscriptionEventCallbacks(incompatible_qos=incompatible))
+            if not reliable:
+                self._best_effort.add(topic)
+            if keep is not None:
+                keep(sub)
+        if self.qos_mode == 'auto':
+            self._unsubscribed[topic] = (make, len(self._unsubscribed))
+        else:
+            make(self.qos_mode == 'reliable')
+
+    def _adopt(self) -> None:
+        """auto: subscribe to each topic whose publishers have appeared, with the QoS they offer."""
+        for topic, (make, _) in list(self._unsubscribed.items()):
+            offered = self.get_publishers_info_by_topic(self.resolve_topic_name(topic))
+            if not offered:
+                continue
+            reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in offered)
+            make(reliable)
+            del self._unsubscribed[topic]
+            self.get_logger().info(f'{topic}: {len(offered)} publisher(s), subscribed '
+                                   f'{"reliable (KEEP_ALL)" if reliable else "best effort"}')
+        if not self._unsubscribed and self._adopt_timer is not None:
+            self._adopt_timer.cancel()
 
     def _pose_text(self, topic: str, fixed_pose: list[float]) -> str:
         if self.pose_source == 'tf':
@@ -277,7 +323,7 @@ class FusionMapperNode(Node):
         stamp, frame, fov, lo, hi, value = fields
         if self.tf is not None:
             self._from_tf(frame, stamp, self.live.set_mount)
-        if self.gaps is not None:
+        if topic in self._best_effort:
             self.gaps.note(topic, stamp)
         reason = self.live.add_range(topic, frame, stamp, value, fov, lo, hi, self._now_ns())
         if reason == 'unknown_frame' and frame not in self._warned:
@@ -429,7 +475,7 @@ class FusionMapperNode(Node):
         status = DiagnosticStatus(name=f'{self.get_fully_qualified_name()}: fusion', hardware_id='fusion_mapper')
         c = self.live.counters
         summary = c.summary()
-        if self.gaps is not None:
+        if self._best_effort:
             summary['dropped_transport'] = self.gaps.total
         dropped = sum(v for k, v in summary.items() if k.startswith('dropped_'))
         status.level = DiagnosticStatus.WARN if dropped else DiagnosticStatus.OK
@@ -442,7 +488,7 @@ class FusionMapperNode(Node):
             values.append(KeyValue(key=f'{topic}/received', value=str(c.received[topic])))
             values.append(KeyValue(key=f'{topic}/fused', value=str(c.fused[topic])))
             values.append(KeyValue(key=f'{topic}/dropped', value=str(c.dropped_by_topic[topic])))
-            if self.gaps is not None:
+            if topic in self._best_effort:
                 values.append(KeyValue(key=f'{topic}/dropped_transport', value=str(self.gaps.missing.get(topic, 0))))
         status.values = values
         msg = DiagnosticArray(status=[status])

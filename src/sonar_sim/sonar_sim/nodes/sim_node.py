@@ -59,13 +59,17 @@ class SonarSimNode(Node):
                             read_only=True)
         self.mode = declare(self, 'mode', 'random_points', 'random_points | wander | teleop', read_only=True,
                             choices=MODES)
-        echo_model = declare(self, 'echo_model', 'axis', 'axis (the paper) | cone (nearest echo in the beam)',
+        echo_model = declare(self, 'echo_model', 'cone',
+                             'cone (a real sonar: the nearest echo anywhere in the beam, the default, which the '
+                             "mapper's defaults model) | axis (the paper's: the echo on the beam's axis; map it "
+                             'with fov_scale 0.3 and clear_on_max_reading false, as the launch file does)',
                              read_only=True, choices=ECHO_MODELS)
         sonars = declare(self, 'num_sonars', 8, 'sonars evenly spaced on the perimeter', lo=1, hi=64,
                          read_only=True)
         reliable = declare(self, 'reliable', True, 'publish readings reliably (else best effort)', read_only=True)
-        self.wait_for = declare(self, 'wait_for_subscribers', 0,
-                                'start sensing once every Range topic and odom have this many subscribers',
+        self.wait_for = declare(self, 'wait_for_subscribers', 1,
+                                'start sensing once every Range topic and odom have this many subscribers '
+                                '(1: a mapper started later misses nothing; 0: at once)',
                                 lo=0, hi=1000, read_only=True)
         use_laser = declare(self, 'laser', False, 'also publish a laser scanner on scan (sensor_msgs/LaserScan)',
                             read_only=True)
@@ -110,6 +114,9 @@ class SonarSimNode(Node):
             f'world "{self.world.name}" ({self.world.geometry.width}x{self.world.geometry.height} cells), '
             f'{len(self.ring)} sonars, mode {self.mode}, {self.num_points} points at {self.rate:g} Hz, '
             f'echo model {echo_model}' + (f', laser on scan ({self.laser.beams} beams)' if self.laser else ''))
+        if self.wait_for > 0 and self.num_points > 0:
+            self.get_logger().info(f'waiting for {self.wait_for} subscriber(s) on every Range topic and odom '
+                                   '(wait_for_subscribers; 0 starts at once)')
 
     def _start_pose(self) -> np.ndarray:
         if self.scans is not None and len(self.scans):
