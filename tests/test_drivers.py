@@ -48,6 +48,8 @@ def test_sixteen_sonar_driver_on_best_effort_with_a_cloud_and_an_unknown_frame(r
     client.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
     client.spin_until(lambda: all(p.get_subscription_count() for p in [*pubs, stray, odom, cloud]), 30,
                       lambda: 'the mapper to subscribe\n' + procs.logs())
+    # sensor_qos auto (the default) took the drivers' best-effort offer
+    assert '/nomad/sonar_0: 1 publisher(s), subscribed best effort' in procs.logs()
     mounts = list(ring.mounts.items())
     sent = [0]
 
