@@ -61,6 +61,40 @@ def test_bad_start_up_values_give_one_line_naming_the_parameter(ros):
         assert word in last and ('\n' not in err.strip() or err.strip().endswith(last)), (param, text)
 
 
+def spec_bad_values() -> list[tuple[str, str, str]]:
+    """(package, node, -p value) for every parameter of the nodes' specs that has choices or a
+    range: a value outside them."""
+    import importlib
+    cases = []
+    for package, name, module in (('sonar_sim', 'sonar_sim_node', 'sonar_sim.nodes.sim_node'),
+                                  ('fusion_mapper', 'fusion_mapper_node', 'fusion_mapper.nodes.mapper_node'),
+                                  ('astar_planner', 'astar_planner_node', 'astar_planner.nodes.planner_node')):
+        for param in importlib.import_module(module).PARAMETERS:
+            if param.choices:
+                cases.append((package, name, f'{param.name}:=not_a_choice'))
+            elif param.lo is not None or param.hi is not None:
+                bad = param.lo - 1 if param.lo is not None else param.hi + 1
+                cases.append((package, name, f'{param.name}:={type(param.default)(bad)!r}'))
+    return cases
+
+
+def test_every_choice_and_range_of_the_specs_is_enforced_at_start(ros):
+    """One line naming the parameter and exit status 2, for a value outside each spec's choices or
+    range (the spec makes the check: a parameter added to a spec is covered here)."""
+    procs, _ = ros
+    cases = spec_bad_values()
+    assert len(cases) > 30
+    for start in range(0, len(cases), 8):          # eight processes at a time
+        running = [(subprocess.Popen([str(executable(package, name)), '--ros-args', '-p', value], env=procs.env,
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=procs.home,
+                                     start_new_session=True), value) for package, name, value in cases[start:start + 8]]
+        for proc, value in running:
+            out, err = proc.communicate(timeout=120)
+            text = (out + err).strip()
+            assert proc.returncode == 2 and 'Traceback' not in text, (value, proc.returncode, text)
+            assert len(err.strip().splitlines()) == 1 and value.split(':=')[0] in err, (value, text)
+
+
 pose = pose_stamped
 
 

@@ -1,29 +1,109 @@
-"""Node parameters declared with descriptors: ranges, choices, read-only."""
+"""Node parameters as one declarative spec per node: name, type (the default's), default, range
+or choices, read-only, description. The spec makes the descriptors (``ros2 param describe``),
+checks every value at start and at run time, and turns a bad value into one line naming the
+parameter."""
 from __future__ import annotations
 
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
+
+_INT_LIMIT = 2**62
+_FLOAT_LIMIT = 1e300
+
+
+class ParameterValueError(ValueError):
+    """A parameter value the spec refuses (the message names the parameter)."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """One parameter of a node."""
+
+    name: str
+    default: Any
+    description: str
+    lo: float | None = None
+    hi: float | None = None
+    choices: tuple[str, ...] | None = None
+    read_only: bool = True
+
+    def __post_init__(self) -> None:
+        numeric = isinstance(self.default, (int, float)) and not isinstance(self.default, bool)
+        if (self.lo is not None or self.hi is not None) and not numeric:
+            raise TypeError(f'{self.name}: ranges need a numeric default')
+        if self.choices and self.default not in self.choices:
+            raise TypeError(f'{self.name}: the default "{self.default}" is not one of its choices')
+
+    def descriptor(self) -> ParameterDescriptor:
+        """The ParameterDescriptor ``ros2 param describe`` shows."""
+        desc = ParameterDescriptor(description=self.description, read_only=self.read_only)
+        if self.choices:
+            desc.additional_constraints = 'one of: ' + ', '.join(self.choices)
+        if self.lo is not None or self.hi is not None:
+            if isinstance(self.default, int):
+                desc.integer_range = [IntegerRange(
+                    from_value=int(self.lo if self.lo is not None else -_INT_LIMIT),
+                    to_value=int(self.hi if self.hi is not None else _INT_LIMIT), step=0)]
+            else:
+                desc.floating_point_range = [FloatingPointRange(
+                    from_value=float(self.lo if self.lo is not None else -_FLOAT_LIMIT),
+                    to_value=float(self.hi if self.hi is not None else _FLOAT_LIMIT), step=0.0)]
+        return desc
+
+    def refusal(self, value: Any) -> str | None:
+        """Why ``value`` is refused (one line naming the parameter), or None."""
+        if self.choices and value not in self.choices:
+            return f'parameter {self.name} must be one of {", ".join(self.choices)}, got "{value}"'
+        if isinstance(value, float) and not math.isfinite(value) and isinstance(self.default, float):
+            return f'parameter {self.name} must be a finite number, got {value}'
+        if self.lo is not None and value < self.lo or self.hi is not None and value > self.hi:
+            low = '-inf' if self.lo is None else f'{self.lo:g}'
+            high = 'inf' if self.hi is None else f'{self.hi:g}'
+            return f'parameter {self.name} must be in [{low}, {high}], got {value}'
+        return None
+
+
+def declare_all(node: Node, spec: Sequence[Param]) -> dict[str, Any]:
+    """Declare every parameter of ``spec`` on ``node``; their values by name.
+
+    A value the spec refuses raises ParameterValueError (one line naming the parameter); a value
+    of the wrong type is refused by rclpy with a message naming it too."""
+    values = {}
+    for param in spec:
+        value = node.declare_parameter(param.name, param.default, param.descriptor()).value
+        reason = param.refusal(value)
+        if reason:
+            raise ParameterValueError(reason)
+        values[param.name] = value
+    return values
+
+
+def refusal(spec: Sequence[Param], params: Iterable) -> str | None:
+    """Why a set_parameters request is refused by the spec (choices, finiteness, ranges), or None;
+    read-only parameters and types are rclpy's to refuse."""
+    by_name = {p.name: p for p in spec}
+    for p in params:
+        param = by_name.get(p.name)
+        reason = param.refusal(p.value) if param is not None else None
+        if reason:
+            return reason
+    return None
+
+
+def enforce(node: Node, spec: Sequence[Param]) -> None:
+    """Refuse run-time changes the spec does not allow (for nodes with no callback of their own)."""
+    def check(params) -> SetParametersResult:
+        reason = refusal(spec, params)
+        return SetParametersResult(successful=reason is None, reason=reason or '')
+    node.add_on_set_parameters_callback(check)
 
 
 def declare(node: Node, name: str, default: Any, description: str, *, lo: float | None = None,
             hi: float | None = None, read_only: bool = False, choices: tuple[str, ...] | None = None) -> Any:
-    """Declare a parameter (with range or choices in its descriptor) and return its value."""
-    desc = ParameterDescriptor(description=description, read_only=read_only)
-    if choices:
-        desc.additional_constraints = 'one of: ' + ', '.join(choices)
-    if lo is not None or hi is not None:
-        if isinstance(default, bool) or not isinstance(default, (int, float)):
-            raise TypeError(f'{name}: ranges need a numeric default')
-        if isinstance(default, int):
-            desc.integer_range = [IntegerRange(from_value=int(lo if lo is not None else -2**62),
-                                               to_value=int(hi if hi is not None else 2**62), step=0)]
-        else:
-            desc.floating_point_range = [FloatingPointRange(from_value=float(lo if lo is not None else -1e300),
-                                                            to_value=float(hi if hi is not None else 1e300),
-                                                            step=0.0)]
-    value = node.declare_parameter(name, default, desc).value
-    if choices and value not in choices:
-        raise ValueError(f'parameter {name} must be one of {", ".join(choices)}, got "{value}"')
-    return value
+    """Declare one parameter outside a spec (the bag tools' nodes); its value."""
+    return declare_all(node, [Param(name, default, description, lo, hi, choices, read_only)])[name]

@@ -26,7 +26,7 @@ from std_srvs.srv import Trigger
 from sonar_fusion_common.errors import SonarFusionError
 from sonar_fusion_common.extent import window
 from sonar_fusion_common.geometry import yaw_to_quaternion
-from sonar_fusion_common.params import declare
+from sonar_fusion_common.params import Param, declare_all
 from sonar_fusion_common.ros_messages import MAP_QOS, grid_values
 from sonar_fusion_common.runner import run_node
 from sonar_fusion_common.world import World, load_world
@@ -43,27 +43,32 @@ def map_to_probability(values: np.ndarray) -> np.ndarray:
     return prob
 
 
+_PLANNER = PlannerConfig()
+PARAMETERS = (
+    Param('world', 'lab', 'world whose start/goal pairs evaluate plans (and true map fallback)'),
+    Param('lethal_threshold', _PLANNER.lethal_threshold, 'map value from which a cell is blocked', lo=1e-6, hi=1.0),
+    Param('cost_weight', _PLANNER.cost_weight, 'w in cost = length (1 + w p)', lo=0.0, hi=1e6),
+    Param('robot_radius', _PLANNER.robot_radius, 'inflation radius (m)', lo=0.0, hi=100.0),
+    Param('allow_unknown', _PLANNER.allow_unknown, 'plan through unknown cells'),
+    Param('unknown_fitness_value', 0.5,
+          "map value of never-seen (-1) cells for the fitness: the rule's start (0.5 bayes / dempster_shafer, "
+          '1.0 fuzzy maps, eq. 7)', lo=0.0, hi=1.0),
+)
+
+
 class AstarPlannerNode(Node):
     """Thin ROS shell around :class:`astar_planner.astar.GridPlanner` and the metrics."""
 
     def __init__(self) -> None:
         super().__init__('astar_planner_node')
-        ro = {'read_only': True}
-        defaults = PlannerConfig()
-        world = declare(self, 'world', 'lab', 'world whose start/goal pairs evaluate plans (and true map fallback)',
-                        **ro)
+        p = declare_all(self, PARAMETERS)
+        world = p['world']
         self.config = PlannerConfig(
-            lethal_threshold=declare(self, 'lethal_threshold', defaults.lethal_threshold,
-                                     'map value from which a cell is blocked', lo=1e-6, hi=1.0, **ro),
-            cost_weight=declare(self, 'cost_weight', defaults.cost_weight, 'w in cost = length (1 + w p)',
-                                lo=0.0, hi=1e6, **ro),
-            robot_radius=declare(self, 'robot_radius', defaults.robot_radius, 'inflation radius (m)', lo=0.0,
-                                 hi=100.0, **ro),
-            allow_unknown=declare(self, 'allow_unknown', defaults.allow_unknown, 'plan through unknown cells',
-                                  **ro))
-        self.unknown_value = declare(self, 'unknown_fitness_value', 0.5,
-                                     'map value of never-seen (-1) cells for the fitness: the rule\'s start '
-                                     '(0.5 bayes / dempster_shafer, 1.0 fuzzy maps, eq. 7)', lo=0.0, hi=1.0, **ro)
+            lethal_threshold=p['lethal_threshold'],
+            cost_weight=p['cost_weight'],
+            robot_radius=p['robot_radius'],
+            allow_unknown=p['allow_unknown'])
+        self.unknown_value = p['unknown_fitness_value']
         self.world: World = load_world(world)
         self.truth = TrueMapDistances(self.world)
         self.map_msg: OccupancyGrid | None = None

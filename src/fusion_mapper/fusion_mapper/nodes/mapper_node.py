@@ -34,7 +34,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from sonar_fusion_common.extent import DEFAULT_MAX_CELLS
 from sonar_fusion_common.geometry import GridGeometry, pose_2d, quaternion_to_yaw
 from sonar_fusion_common.mapio import save_map
-from sonar_fusion_common.params import declare
+from sonar_fusion_common.params import Param, declare_all, refusal
 from sonar_fusion_common.readings import Kind
 from sonar_fusion_common.ring import load_ring
 from sonar_fusion_common.ros_messages import MAP_QOS, ns_to_stamp, occupancy_grid, sensor_qos, stamp_to_ns
@@ -72,91 +72,124 @@ def cloud2_xy(msg: PointCloud2) -> np.ndarray:
     return np.stack([pts['x'], pts['y']], axis=1).astype(np.float64)
 
 
+_MODEL = SonarModel()
+PARAMETERS = (
+    Param('range_topics', DEFAULT_TOPICS, 'sensor_msgs/Range topics to fuse'),
+    Param('scan_topics', [''], "sensor_msgs/LaserScan topics to fuse (mounts: the ring YAML's lasers, or TF)"),
+    Param('odom_topic', 'odom', 'robot pose topic'),
+    Param('pointcloud_topics', [''], 'sensor_msgs/PointCloud sonar topics (RosAria /RosAria/sonar)'),
+    Param('pointcloud2_topics', [''], 'sensor_msgs/PointCloud2 sonar topics (RosAria /RosAria/sonar_pointcloud2)'),
+    Param('pose_source', 'odometry',
+          'odometry (nav_msgs/Odometry) | pose (PoseWithCovarianceStamped) | tf | fixed (a stationary rig at '
+          'fixed_pose)', choices=POSE_SOURCES),
+    Param('fixed_pose', [0.0, 0.0, 0.0], 'pose_source fixed: [x, y, yaw] of the base frame in the map frame (m, rad)'),
+    Param('use_tf', True, 'ask TF for sensor mounts (where tf2_ros exists), the ring YAML as fallback'),
+    Param('base_frame', 'base_link', 'robot frame of the mounts (TF)'),
+    Param('tf_map_frame', 'odom', 'frame of robot poses from TF'),
+    Param('fusion_rule', 'bayes', 'fuzzy_max | fuzzy_dombi | bayes | dempster_shafer', choices=RULES, read_only=False),
+    Param('dombi_lambda', 4.0, "Dombi's lambda (eq. 6)", lo=1e-6, hi=MAX_GRID_LAMBDA, read_only=False),
+    Param('publish_cones', True,
+          'publish the latest sonar cones and laser beams (visualization_msgs/MarkerArray on ~/cones, at '
+          'publish_rate)'),
+    Param('publish_rate', 2.0, 'map publications per second', lo=0.01, hi=100.0),
+    Param('width', 200, 'grid width (cells)', lo=1, hi=100000),
+    Param('height', 150, 'grid height (cells)', lo=1, hi=100000),
+    Param('resolution', 0.1, 'cell size (m)', lo=1e-4, hi=100.0),
+    Param('origin_x', 0.0, 'x of the grid corner in the map frame (m)'),
+    Param('origin_y', 0.0, 'y of the grid corner in the map frame (m)'),
+    Param('map_extent', 'auto',
+          'auto: the map grows in chunks wherever readings reach (the grid parameters give its start); fixed: '
+          'it keeps the grid parameters, readings reaching off it are clipped and counted', choices=EXTENTS),
+    Param('max_cells', DEFAULT_MAX_CELLS, 'largest map (cells) an auto extent grows to', lo=1, hi=2**40),
+    Param('map_frame', '', "frame of the map (empty: the pose messages' frame)"),
+    Param('sensor_ring', 'sim_ring8', 'ring preset (sim_ring8 | pioneer_p3dx | nomad200) or ring YAML path'),
+    Param('k_e', _MODEL.k_e, 'emptiness scale k_E', lo=0.0, hi=1.0),
+    Param('k_o', _MODEL.k_o, 'occupancy scale k_O', lo=0.0, hi=1.0),
+    Param('delta_r', _MODEL.delta_r, 'half-width of the occupied band (m)', lo=1e-3, hi=10.0),
+    Param('occupancy_profile', _MODEL.occupancy_profile, 'cusp | parabolic', choices=PROFILES),
+    Param('visibility_range', 0.0, 'far-range attenuation rho_v (m); 0 = off', lo=0.0, hi=1000.0),
+    Param('clear_on_max_reading', True, 'a no-echo reading clears its cone'),
+    Param('fov_scale', _MODEL.fov_scale,
+          "the model spreads a reading over this fraction of the sensor's field of view (1 for a real sonar; "
+          "0.3 for the simulator's axis echoes)", lo=0.01, hi=1.0),
+    Param('laser_k_e', LASER_K_E, 'laser model k_E', lo=0.0, hi=1.0),
+    Param('laser_k_o', LASER_K_O, 'laser model k_O', lo=0.0, hi=1.0),
+    Param('laser_delta_r', LASER_DELTA_R, 'laser model delta_r (m)', lo=1e-3, hi=10.0),
+    Param('laser_beam_width', 0.0,
+          'width of a laser beam (rad); 0: angle_increment times beam_stride (the beams tile the scan)',
+          lo=0.0, hi=math.pi),
+    Param('beam_stride', 1, 'fuse every n-th beam of a scan', lo=1, hi=100000),
+    Param('neighbour_safe', True, 'free space of one sonar never erases an obstacle a sonar of the same scan sees'),
+    Param('sensor_qos', 'auto',
+          'auto (each input topic subscribed once a publisher of it is seen: reliable, KEEP_ALL, where every '
+          'publisher offers reliable, else best effort, as ros2 bag record does) | best_effort (matches any '
+          'driver) | reliable (KEEP_ALL: loses nothing, matches reliable publishers only)', choices=QOS_MODES),
+    Param('pose_timeout', 2.0,
+          'how long a reading waits for a pose at or after its stamp (s of steady time; more than the pose '
+          'period)', lo=0.0, hi=600.0),
+    Param('max_kept_readings', 2_000_000,
+          'fused readings kept to re-fuse on a rule change (the oldest are given up beyond it: memory stays '
+          'bounded on long runs; 0 keeps none)', lo=0, hi=2**40),
+    Param('save_dir', 'maps', 'folder ~/save_map writes into'),
+    Param('map_name', 'map', 'file name (no folders) ~/save_map writes'),
+    Param('checkpoint_period', 0.0,
+          'seconds between checkpoints of the evidence into save_dir/<map_name>.checkpoint.npz (written '
+          'atomically); 0 = none', lo=0.0, hi=86400.0),
+    Param('resume', False, 'reload save_dir/<map_name>.checkpoint.npz at start, if it exists'),
+)
+
+
 class FusionMapperNode(Node):
     """Thin ROS shell around :class:`fusion_mapper.live.LiveMapper`."""
 
     def __init__(self) -> None:
         super().__init__('fusion_mapper_node')
-        ro = {'read_only': True}
-        topics = [t for t in declare(self, 'range_topics', DEFAULT_TOPICS, 'sensor_msgs/Range topics to fuse',
-                                     **ro) if t]
-        scan_topics = [t for t in declare(self, 'scan_topics', [''], 'sensor_msgs/LaserScan topics to fuse '
-                                          '(mounts: the ring YAML\'s lasers, or TF)', **ro) if t]
-        odom_topic = declare(self, 'odom_topic', 'odom', 'robot pose topic', **ro)
+        p = declare_all(self, PARAMETERS)
+        topics = [t for t in p['range_topics'] if t]
+        scan_topics = [t for t in p['scan_topics'] if t]
+        odom_topic = p['odom_topic']
         # string arrays default to [''] (none): a parameter without a value is left out of get_parameters,
         # and so ros2 param dump printed nothing at all
-        clouds = [t for t in declare(self, 'pointcloud_topics', [''], 'sensor_msgs/PointCloud sonar topics (RosAria '
-                                     '/RosAria/sonar)', **ro) if t]
-        clouds2 = [t for t in declare(self, 'pointcloud2_topics', [''], 'sensor_msgs/PointCloud2 sonar topics '
-                                      '(RosAria /RosAria/sonar_pointcloud2)', **ro) if t]
-        self.pose_source = declare(self, 'pose_source', 'odometry',
-                                   'odometry (nav_msgs/Odometry) | pose (PoseWithCovarianceStamped) | tf | '
-                                   'fixed (a stationary rig at fixed_pose)',
-                                   choices=POSE_SOURCES, **ro)
-        fixed_pose = list(declare(self, 'fixed_pose', [0.0, 0.0, 0.0],
-                                  'pose_source fixed: [x, y, yaw] of the base frame in the map frame (m, rad)', **ro))
-        use_tf = declare(self, 'use_tf', True, 'ask TF for sensor mounts (where tf2_ros exists), the ring YAML '
-                         'as fallback', **ro)
-        base_frame = declare(self, 'base_frame', 'base_link', 'robot frame of the mounts (TF)', **ro)
-        tf_map_frame = declare(self, 'tf_map_frame', 'odom', 'frame of robot poses from TF', **ro)
-        rule = declare(self, 'fusion_rule', 'bayes', 'fuzzy_max | fuzzy_dombi | bayes | dempster_shafer',
-                       choices=RULES)
-        lam = declare(self, 'dombi_lambda', 4.0, "Dombi's lambda (eq. 6)", lo=1e-6, hi=MAX_GRID_LAMBDA)
-        publish_cones = declare(self, 'publish_cones', True, 'publish the latest sonar cones and laser beams '
-                                '(visualization_msgs/MarkerArray on ~/cones, at publish_rate)', **ro)
-        self.publish_rate = declare(self, 'publish_rate', 2.0, 'map publications per second', lo=0.01, hi=100.0,
-                                    **ro)
-        width = declare(self, 'width', 200, 'grid width (cells)', lo=1, hi=100000, **ro)
-        height = declare(self, 'height', 150, 'grid height (cells)', lo=1, hi=100000, **ro)
-        resolution = declare(self, 'resolution', 0.1, 'cell size (m)', lo=1e-4, hi=100.0, **ro)
-        origin_x = declare(self, 'origin_x', 0.0, 'x of the grid corner in the map frame (m)', **ro)
-        origin_y = declare(self, 'origin_y', 0.0, 'y of the grid corner in the map frame (m)', **ro)
-        extent = declare(self, 'map_extent', 'auto', 'auto: the map grows in chunks wherever readings reach (the '
-                         'grid parameters give its start); fixed: it keeps the grid parameters, readings reaching '
-                         'off it are clipped and counted', choices=EXTENTS, **ro)
-        max_cells = declare(self, 'max_cells', DEFAULT_MAX_CELLS, 'largest map (cells) an auto extent grows to',
-                            lo=1, hi=2**40, **ro)
-        self.map_frame = declare(self, 'map_frame', '', 'frame of the map (empty: the pose messages\' frame)', **ro)
-        ring_spec = declare(self, 'sensor_ring', 'sim_ring8',
-                            'ring preset (sim_ring8 | pioneer_p3dx | nomad200) or ring YAML path', **ro)
-        defaults = SonarModel()
-        k_e = declare(self, 'k_e', defaults.k_e, 'emptiness scale k_E', lo=0.0, hi=1.0, **ro)
-        k_o = declare(self, 'k_o', defaults.k_o, 'occupancy scale k_O', lo=0.0, hi=1.0, **ro)
-        delta_r = declare(self, 'delta_r', defaults.delta_r, 'half-width of the occupied band (m)', lo=1e-3,
-                          hi=10.0, **ro)
-        profile = declare(self, 'occupancy_profile', defaults.occupancy_profile, 'cusp | parabolic',
-                          choices=PROFILES, **ro)
-        rho_v = declare(self, 'visibility_range', 0.0, 'far-range attenuation rho_v (m); 0 = off', lo=0.0,
-                        hi=1000.0, **ro)
-        clear = declare(self, 'clear_on_max_reading', True, 'a no-echo reading clears its cone', **ro)
-        fov_scale = declare(self, 'fov_scale', defaults.fov_scale,
-                            'the model spreads a reading over this fraction of the sensor\'s field of view (1 for '
-                            'a real sonar; 0.3 for the simulator\'s axis echoes)', lo=0.01, hi=1.0, **ro)
-        laser_k_e = declare(self, 'laser_k_e', LASER_K_E, 'laser model k_E', lo=0.0, hi=1.0, **ro)
-        laser_k_o = declare(self, 'laser_k_o', LASER_K_O, 'laser model k_O', lo=0.0, hi=1.0, **ro)
-        laser_dr = declare(self, 'laser_delta_r', LASER_DELTA_R, 'laser model delta_r (m)', lo=1e-3, hi=10.0, **ro)
-        beam_width = declare(self, 'laser_beam_width', 0.0, 'width of a laser beam (rad); 0: angle_increment times '
-                             'beam_stride (the beams tile the scan)', lo=0.0, hi=math.pi, **ro)
-        beam_stride = declare(self, 'beam_stride', 1, 'fuse every n-th beam of a scan', lo=1, hi=100000, **ro)
-        safe = declare(self, 'neighbour_safe', True,
-                       'free space of one sonar never erases an obstacle a sonar of the same scan sees', **ro)
-        self.qos_mode = declare(self, 'sensor_qos', 'auto',
-                                'auto (each input topic subscribed once a publisher of it is seen: reliable, '
-                                'KEEP_ALL, where every publisher offers reliable, else best effort, as ros2 bag '
-                                'record does) | best_effort (matches any driver) | reliable (KEEP_ALL: loses '
-                                'nothing, matches reliable publishers only)', choices=QOS_MODES, **ro)
-        timeout = declare(self, 'pose_timeout', 2.0, 'how long a reading waits for a pose at or after its stamp '
-                          '(s of steady time; more than the pose period)', lo=0.0, hi=600.0, **ro)
-        max_kept = declare(self, 'max_kept_readings', 2_000_000, 'fused readings kept to re-fuse on a rule change '
-                           '(the oldest are given up beyond it: memory stays bounded on long runs; 0 keeps none)',
-                           lo=0, hi=2**40, **ro)
-        self.save_dir = Path(declare(self, 'save_dir', 'maps', 'folder ~/save_map writes into', **ro))
-        self.map_name = declare(self, 'map_name', 'map', 'file name (no folders) ~/save_map writes', **ro)
-        checkpoint_period = declare(self, 'checkpoint_period', 0.0, 'seconds between checkpoints of the evidence '
-                                    'into save_dir/<map_name>.checkpoint.npz (written atomically); 0 = none',
-                                    lo=0.0, hi=86400.0, **ro)
-        resume = declare(self, 'resume', False, 'reload save_dir/<map_name>.checkpoint.npz at start, if it exists',
-                         **ro)
+        clouds = [t for t in p['pointcloud_topics'] if t]
+        clouds2 = [t for t in p['pointcloud2_topics'] if t]
+        self.pose_source = p['pose_source']
+        fixed_pose = list(p['fixed_pose'])
+        use_tf = p['use_tf']
+        base_frame = p['base_frame']
+        tf_map_frame = p['tf_map_frame']
+        rule = p['fusion_rule']
+        lam = p['dombi_lambda']
+        publish_cones = p['publish_cones']
+        self.publish_rate = p['publish_rate']
+        width = p['width']
+        height = p['height']
+        resolution = p['resolution']
+        origin_x = p['origin_x']
+        origin_y = p['origin_y']
+        extent = p['map_extent']
+        max_cells = p['max_cells']
+        self.map_frame = p['map_frame']
+        ring_spec = p['sensor_ring']
+        k_e = p['k_e']
+        k_o = p['k_o']
+        delta_r = p['delta_r']
+        profile = p['occupancy_profile']
+        rho_v = p['visibility_range']
+        clear = p['clear_on_max_reading']
+        fov_scale = p['fov_scale']
+        laser_k_e = p['laser_k_e']
+        laser_k_o = p['laser_k_o']
+        laser_dr = p['laser_delta_r']
+        beam_width = p['laser_beam_width']
+        beam_stride = p['beam_stride']
+        safe = p['neighbour_safe']
+        self.qos_mode = p['sensor_qos']
+        timeout = p['pose_timeout']
+        max_kept = p['max_kept_readings']
+        self.save_dir = Path(p['save_dir'])
+        self.map_name = p['map_name']
+        checkpoint_period = p['checkpoint_period']
+        resume = p['resume']
         self.ring = load_ring(ring_spec)
         self.tf = make_tf_source(self, base_frame, tf_map_frame) if use_tf or self.pose_source == 'tf' else None
         if self.pose_source == 'tf' and self.tf is None:
@@ -382,17 +415,14 @@ class FusionMapperNode(Node):
 
     # -- parameters ---------------------------------------------------------------------------
     def _check_parameters(self, params) -> SetParametersResult:
+        reason = refusal(PARAMETERS, params)        # choices, ranges, finiteness: the spec's
+        if reason:
+            return SetParametersResult(successful=False, reason=reason)
         rule, lam = self.live.rule, self.get_parameter('dombi_lambda').value
         for p in params:
             if p.name == 'fusion_rule':
-                if p.value not in RULES:
-                    return SetParametersResult(successful=False,
-                                               reason=f'fusion_rule must be one of {", ".join(RULES)}')
                 rule = p.value
             elif p.name == 'dombi_lambda':
-                if not (isinstance(p.value, float) and math.isfinite(p.value) and 0 < p.value <= MAX_GRID_LAMBDA):
-                    return SetParametersResult(successful=False,
-                                               reason=f'dombi_lambda must be a number in (0, {MAX_GRID_LAMBDA:g}]')
                 lam = p.value
         touched = any(p.name in ('fusion_rule', 'dombi_lambda') for p in params)
         if touched and (rule, lam) != self._rule_target:

@@ -21,7 +21,7 @@ from sensor_msgs.msg import LaserScan, Range
 from std_msgs.msg import UInt64
 
 from sonar_fusion_common.errors import SonarFusionError
-from sonar_fusion_common.params import declare
+from sonar_fusion_common.params import Param, declare_all
 from sonar_fusion_common.ring import make_ring
 from sonar_fusion_common.ros_messages import (
     MAP_QOS,
@@ -43,43 +43,55 @@ from ..simulate import Noise, free_pose_cells, measure, simulate
 MODES = ('random_points', 'wander', 'teleop')
 
 
+_LASER = Laser()
+PARAMETERS = (
+    Param('world', 'lab', 'lab | hospital | path to a map_server YAML'),
+    Param('num_points', 4500, 'sensing instants to publish', lo=0),
+    Param('seed', 1, 'random seed (poses, noise)', lo=0),
+    Param('range_noise_std', Noise().range_std, 'std dev of range noise (m)', lo=0.0, hi=10.0),
+    Param('bearing_noise_std_deg', math.degrees(Noise().bearing_std),
+          'std dev of beam direction noise (deg)', lo=0.0, hi=90.0),
+    Param('rate', 100.0, 'sensing instants per second', lo=0.1, hi=10000.0),
+    Param('mode', 'random_points', 'random_points | wander | teleop', choices=MODES),
+    Param('echo_model', 'cone',
+          "cone (a real sonar: the nearest echo anywhere in the beam, the default, which the mapper's defaults "
+          "model) | axis (the paper's: the echo on the beam's axis; map it with fov_scale 0.3 and "
+          'clear_on_max_reading false, as the launch file does)', choices=ECHO_MODELS),
+    Param('num_sonars', 8, 'sonars evenly spaced on the perimeter', lo=1, hi=64),
+    Param('reliable', True, 'publish readings reliably (else best effort)'),
+    Param('wait_for_subscribers', 1,
+          'start sensing once every Range topic and odom have this many subscribers (1: a mapper started later '
+          'misses nothing; 0: at once)', lo=0, hi=1000),
+    Param('laser', False, 'also publish a laser scanner on scan (sensor_msgs/LaserScan)'),
+    Param('laser_mount', [_LASER.x, _LASER.y, _LASER.yaw], 'x, y (m), yaw (rad) of laser_link in the base frame'),
+    Param('laser_range_noise_std', _LASER.range_std, 'std dev of laser range noise (m)', lo=0.0, hi=10.0),
+    Param('odom_frame', 'odom', 'frame of odom and of the world'),
+    Param('base_frame', 'base_link', 'robot body frame'),
+)
+
+
 class SonarSimNode(Node):
     """The simulator: one timer tick = one sensing instant of the whole ring."""
 
     def __init__(self) -> None:
         super().__init__('sonar_sim_node')
-        world = declare(self, 'world', 'lab', 'lab | hospital | path to a map_server YAML', read_only=True)
-        self.num_points = declare(self, 'num_points', 4500, 'sensing instants to publish', lo=0, read_only=True)
-        seed = declare(self, 'seed', 1, 'random seed (poses, noise)', lo=0, read_only=True)
-        range_std = declare(self, 'range_noise_std', Noise().range_std, 'std dev of range noise (m)', lo=0.0,
-                            hi=10.0, read_only=True)
-        bearing_deg = declare(self, 'bearing_noise_std_deg', math.degrees(Noise().bearing_std),
-                              'std dev of beam direction noise (deg)', lo=0.0, hi=90.0, read_only=True)
-        self.rate = declare(self, 'rate', 100.0, 'sensing instants per second', lo=0.1, hi=10000.0,
-                            read_only=True)
-        self.mode = declare(self, 'mode', 'random_points', 'random_points | wander | teleop', read_only=True,
-                            choices=MODES)
-        echo_model = declare(self, 'echo_model', 'cone',
-                             'cone (a real sonar: the nearest echo anywhere in the beam, the default, which the '
-                             "mapper's defaults model) | axis (the paper's: the echo on the beam's axis; map it "
-                             'with fov_scale 0.3 and clear_on_max_reading false, as the launch file does)',
-                             read_only=True, choices=ECHO_MODELS)
-        sonars = declare(self, 'num_sonars', 8, 'sonars evenly spaced on the perimeter', lo=1, hi=64,
-                         read_only=True)
-        reliable = declare(self, 'reliable', True, 'publish readings reliably (else best effort)', read_only=True)
-        self.wait_for = declare(self, 'wait_for_subscribers', 1,
-                                'start sensing once every Range topic and odom have this many subscribers '
-                                '(1: a mapper started later misses nothing; 0: at once)',
-                                lo=0, hi=1000, read_only=True)
-        use_laser = declare(self, 'laser', False, 'also publish a laser scanner on scan (sensor_msgs/LaserScan)',
-                            read_only=True)
-        defaults = Laser()
-        mount = declare(self, 'laser_mount', [defaults.x, defaults.y, defaults.yaw],
-                        'x, y (m), yaw (rad) of laser_link in the base frame', read_only=True)
-        laser_std = declare(self, 'laser_range_noise_std', defaults.range_std, 'std dev of laser range noise (m)',
-                            lo=0.0, hi=10.0, read_only=True)
-        self.odom_frame = declare(self, 'odom_frame', 'odom', 'frame of odom and of the world', read_only=True)
-        self.base_frame = declare(self, 'base_frame', 'base_link', 'robot body frame', read_only=True)
+        p = declare_all(self, PARAMETERS)
+        world = p['world']
+        self.num_points = p['num_points']
+        seed = p['seed']
+        range_std = p['range_noise_std']
+        bearing_deg = p['bearing_noise_std_deg']
+        self.rate = p['rate']
+        self.mode = p['mode']
+        echo_model = p['echo_model']
+        sonars = p['num_sonars']
+        reliable = p['reliable']
+        self.wait_for = p['wait_for_subscribers']
+        use_laser = p['laser']
+        mount = p['laser_mount']
+        laser_std = p['laser_range_noise_std']
+        self.odom_frame = p['odom_frame']
+        self.base_frame = p['base_frame']
         if self.mode not in MODES:
             raise SonarFusionError(f'mode must be one of {", ".join(MODES)}, got "{self.mode}"')
         self.world = load_world(world)
