@@ -1,7 +1,8 @@
 """Every way a user or a script stops a node ends it cleanly: exit 0, no traceback, no rosout
 error. Each pattern (SIGINT; SIGTERM; SIGINT then a second SIGINT during the clean-up; SIGTERM
 then SIGINT), sent to the process group as a launch file or a script's group kill does, 20 times
-over the three installed nodes, at varying moments after they are up."""
+over the three installed nodes, the bag recorder (whose bag must be finalised) and the bag player,
+at varying moments after they are up."""
 from __future__ import annotations
 
 import os
@@ -13,23 +14,25 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ros_harness import executable, next_domain
+from ros_harness import ROOT, executable, next_domain
 
-NODES = (('sonar_sim', 'sonar_sim_node'), ('fusion_mapper', 'fusion_mapper_node'),
-         ('astar_planner', 'astar_planner_node'))
+NODES = (('sonar_sim', 'sonar_sim_node', ()), ('fusion_mapper', 'fusion_mapper_node', ()),
+         ('astar_planner', 'astar_planner_node', ()), ('sonar_sim', 'bag_recorder', ('--out', 'rec')),
+         ('sonar_sim', 'bag_player', ('--bag', str(ROOT / 'bags' / 'lab'), '--loop')))
 PATTERNS = {'SIGINT': (signal.SIGINT,), 'SIGTERM': (signal.SIGTERM,),
             'SIGINT twice': (signal.SIGINT, signal.SIGINT), 'SIGTERM then SIGINT': (signal.SIGTERM, signal.SIGINT)}
 RUNS = 20
 BAD = ('Traceback', 'rosout', 'RCLError', 'KeyboardInterrupt', 'Exception')
 
 
-def stop_once(package: str, name: str, signals: tuple[int, ...], delays: tuple[float, float], home: Path) -> str:
+def stop_once(package: str, name: str, args: tuple[str, ...], signals: tuple[int, ...], delays: tuple[float, float],
+              home: Path) -> str:
     """Start a node, wait for its first log line, signal its group; what went wrong ('' if nothing)."""
     log = home / f'{name}.log'
     env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                ROS_HOME=str(home), RCUTILS_LOGGING_BUFFERED_STREAM='0', PYTHONUNBUFFERED='1')
     with log.open('w') as out:
-        proc = subprocess.Popen([str(executable(package, name))], env=env, stdout=out, stderr=subprocess.STDOUT,
+        proc = subprocess.Popen([str(executable(package, name)), *args], env=env, stdout=out, stderr=subprocess.STDOUT,
                                 start_new_session=True, cwd=home)
     try:
         deadline = time.monotonic() + 60
@@ -52,6 +55,8 @@ def stop_once(package: str, name: str, signals: tuple[int, ...], delays: tuple[f
             proc.wait()
     text = log.read_text()
     bad = [line for line in text.splitlines() if any(word in line for word in BAD)]
+    if name == 'bag_recorder' and not (home / 'rec' / 'metadata.yaml').exists():
+        bad.append('the bag was not finalised (no metadata.yaml)')
     return '' if rc == 0 and not bad else f'rc {rc}: {bad[:3] or text[-300:]}'
 
 
@@ -60,10 +65,10 @@ def test_every_stop_is_clean(pattern, tmp_path):
     rng = np.random.default_rng(sorted(PATTERNS).index(pattern))
     jobs = []
     for run in range(RUNS):
-        package, name = NODES[run % len(NODES)]
+        package, name, args = NODES[run % len(NODES)]
         home = tmp_path / f'run{run}'
         home.mkdir()
-        jobs.append((package, name, PATTERNS[pattern], (float(rng.uniform(0, 0.5)), float(rng.uniform(0, 0.2))),
+        jobs.append((package, name, args, PATTERNS[pattern], (float(rng.uniform(0, 0.5)), float(rng.uniform(0, 0.2))),
                      home))
     with ThreadPoolExecutor(max_workers=4) as pool:
         results = list(pool.map(lambda job: stop_once(*job), jobs))

@@ -24,12 +24,20 @@ def spin(node: Node) -> None:
         executor.shutdown(timeout_sec=0)
 
 
-def _ignore_signals() -> None:
+def ignore_signals() -> None:
     """A second Ctrl-C or SIGTERM (a script's group kill, ``timeout -s INT``) must not cut the
     clean-up short with a traceback: from here on both are ignored."""
     import signal
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, signal.SIG_IGN)
+
+
+def python_signals() -> None:
+    """SIGINT and SIGTERM raise KeyboardInterrupt in the main thread, between Python steps (init
+    rclpy with ``SignalHandlerOptions.NO`` so that rclpy installs none of its own)."""
+    import signal
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
 
 
 def run_node(factory, name: str, args: list[str] | None = None, fatal: tuple[type[Exception], ...] = ()) -> None:
@@ -42,7 +50,6 @@ def run_node(factory, name: str, args: list[str] | None = None, fatal: tuple[typ
     under load left the process spinning in an exception unwind for good.) A second signal
     during the clean-up is ignored, and the shutdown summary goes to the console only (rosout's
     publisher goes with the context). Every stop exits 0 without a traceback."""
-    import signal
     import sys
 
     import rclpy
@@ -50,8 +57,7 @@ def run_node(factory, name: str, args: list[str] | None = None, fatal: tuple[typ
     from rclpy.exceptions import NameValidationException, ParameterException
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    python_signals()
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except RCLError as exc:      # e.g. an unparsable -p name:=value
@@ -71,7 +77,7 @@ def run_node(factory, name: str, args: list[str] | None = None, fatal: tuple[typ
         print(f'{name}: {text}', file=sys.stderr, flush=True)
         raise SystemExit(2) from None
     finally:
-        _ignore_signals()
+        ignore_signals()
         if node is not None:
             summary = getattr(node, 'summary', None)
             if summary is not None:
@@ -79,4 +85,4 @@ def run_node(factory, name: str, args: list[str] | None = None, fatal: tuple[typ
                 rclpy.logging.get_logger(f'{node.get_name()}.shutdown').info(summary())
             node.destroy_node()
         rclpy.try_shutdown()
-        _ignore_signals()        # rclpy restores the handlers it found when it shuts down
+        ignore_signals()        # rclpy restores the handlers it found when it shuts down

@@ -16,11 +16,13 @@ from pathlib import Path
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
 
 from sonar_fusion_common.ros_messages import ns_to_stamp, publish_lossless
+from sonar_fusion_common.runner import ignore_signals, python_signals
 from sonar_sim.bag_qos import from_bag_qos, message_class
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -97,9 +99,12 @@ def main(argv: list[str] | None = None) -> int:
         parser.exit(2, 'bag_player: --rate must be > 0\n')
     if not args.bag.exists():
         parser.exit(2, f'bag_player: {args.bag}: no such bag\n')
-    rclpy.init(args=ros_args)
-    node = rclpy.create_node('bag_player')
+    python_signals()        # SIGINT/SIGTERM: KeyboardInterrupt here, between publishes (see runner)
+    rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
     try:
+        node = rclpy.create_node('bag_player')
+        node.get_logger().info(f'playing {args.bag} at rate {args.rate:g}' + (' in a loop' if args.loop else ''))
         n = play(node, args.bag, args.rate, args.start_offset, args.loop,
                  [t for t in args.wait_for.split(',') if t], args.discovery_wait)
         print(f'bag_player: published {n} messages from {args.bag}', flush=True)
@@ -112,6 +117,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f'bag_player: {args.bag}: {" ".join(str(exc).split())}', file=sys.stderr)
         return 2
     finally:
-        node.destroy_node()
+        ignore_signals()    # a second signal must not cut the clean-up short
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
+        ignore_signals()
     return 0

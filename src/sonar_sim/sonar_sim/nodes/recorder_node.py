@@ -19,10 +19,12 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import UInt64
 
+from sonar_fusion_common.runner import ignore_signals, python_signals, spin
 from sonar_sim.bag_qos import message_class, to_bag_qos
 
 DEFAULT_TOPICS = [*(f'/sonar/range_{i}' for i in range(8)), '/odom', '/ground_truth_map']
@@ -41,6 +43,7 @@ class Recorder(Node):
         self.status = self.create_publisher(UInt64, '~/recorded', 10)
         self.create_timer(0.2, self._discover)
         self.create_timer(0.5, lambda: self.status.publish(UInt64(data=self.count)))
+        self.get_logger().info(f'recording {len(topics)} topics as they appear: {", ".join(topics)}')
         self._discover()
 
     def _discover(self) -> None:
@@ -87,15 +90,20 @@ def main(argv: list[str] | None = None) -> int:
     if args.compress:
         writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
     writer.open()
-    rclpy.init(args=ros_args)
-    node = Recorder(writer, args.topics)
+    python_signals()        # SIGINT/SIGTERM: KeyboardInterrupt between callbacks (see runner)
+    rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
     try:
-        rclpy.spin(node)
+        node = Recorder(writer, args.topics)
+        spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        ignore_signals()    # the file is finalised whatever arrives now
         writer.close()
-        print(f'bag_recorder: wrote {node.count} messages to {args.out}', flush=True)
-        node.destroy_node()
+        if node is not None:
+            print(f'bag_recorder: wrote {node.count} messages to {args.out}', flush=True)
+            node.destroy_node()
         rclpy.try_shutdown()
+        ignore_signals()
     return 0
