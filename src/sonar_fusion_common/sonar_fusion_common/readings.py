@@ -70,11 +70,11 @@ class Readings:
         """Broadcast and convert the columns to contiguous float64 (scan: int64, default 0..n-1)."""
         cols = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for v in
                                      (x, y, yaw, range_, fov, min_range, max_range)))
-        cols = [np.ascontiguousarray(c.ravel()) for c in cols]
-        n = cols[0].shape[0]
+        x, y, yaw, range_, fov, min_range, max_range = (np.ascontiguousarray(c.ravel()) for c in cols)
+        n = x.shape[0]
         scan_ids = np.arange(n, dtype=np.int64) if scan is None else \
             np.ascontiguousarray(np.broadcast_to(np.asarray(scan, dtype=np.int64), (n,)))
-        return cls(*cols, scan=scan_ids)
+        return cls(x, y, yaw, range_, fov, min_range, max_range, scan=scan_ids)
 
     @classmethod
     def from_scans(cls, scans: Scans) -> Readings:

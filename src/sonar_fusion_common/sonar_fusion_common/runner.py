@@ -57,6 +57,7 @@ def run_node(factory, name: str, args: list[str] | None = None, fatal: tuple[typ
     except RCLError as exc:      # e.g. an unparsable -p name:=value
         print(f'{name}: invalid arguments: {" ".join(str(exc).split(", at ")[0].split())}', file=sys.stderr, flush=True)
         raise SystemExit(2) from None
+    fatal_errors: tuple[type[BaseException], ...] = (*fatal, ParameterException, NameValidationException, MemoryError)
     node = None
     try:
         node = factory()
@@ -66,7 +67,7 @@ def run_node(factory, name: str, args: list[str] | None = None, fatal: tuple[typ
     except RCLError:
         if rclpy.ok():           # not a shutdown racing the executor: a real error
             raise
-    except (*fatal, ParameterException, NameValidationException, MemoryError) as exc:
+    except fatal_errors as exc:
         text = ' '.join(str(exc).split()) or type(exc).__name__
         print(f'{name}: {text}', file=sys.stderr, flush=True)
         raise SystemExit(2) from None
