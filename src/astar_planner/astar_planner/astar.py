@@ -361,6 +361,12 @@ class GridPlanner:
     are reused across queries, so one instance must not be queried from several threads at once.
     """
 
+    # the search buffers (cell records and heap), all None once a newer planner took them over (reuse=)
+    _cell_f: np.ndarray | None
+    _cell_i: np.ndarray | None
+    _heap_f: np.ndarray | None
+    _heap_i: np.ndarray | None
+
     def __init__(self, prob_map: np.ndarray, resolution: float, origin: tuple[float, float] = (0.0, 0.0),
                  config: PlannerConfig = PlannerConfig(), reuse: GridPlanner | None = None) -> None:
         """Prepare ``prob_map`` for queries. ``reuse``: a planner of an older map of the same shape
@@ -484,6 +490,7 @@ class GridPlanner:
 
     def _found(self, s_idx: int, g_idx: int, expansions: int, t0: float) -> Plan:
         """The plan the last search found from ``s_idx`` to ``g_idx``."""
+        assert self._cell_f is not None and self._cell_i is not None  # the search that just ran had them
         return self._package(_trace(self._cell_i, s_idx, g_idx), float(self._cell_f[_NF * g_idx + _G]), expansions,
                              t0)
 
@@ -520,15 +527,17 @@ class GridPlanner:
 
     def _search(self, s_idx: int, g_idx: int) -> tuple[int, int]:
         """Run the numba kernel with the reusable buffers; returns (status, expansions)."""
-        if self._cell_f is None:
+        cell_f, cell_i, heap_f, heap_i = self._cell_f, self._cell_i, self._heap_f, self._heap_i
+        if cell_f is None:
             raise RuntimeError('this planner gave its search buffers to a newer one (reuse=): plan on that')
+        assert cell_i is not None and heap_f is not None and heap_i is not None  # given away all together
         self._query += 1
         if self._query > _MAX_QUERY:
-            self._cell_i[_STAMP::_NI] = 0
+            cell_i[_STAMP::_NI] = 0
             self._query = 1
         status, expansions = _astar_kernel(
-            self._cell_f, self._cell_i, np.int64(s_idx), np.int64(g_idx), np.int64(self.shape[1]),
-            np.float64(self._h_scale), np.int64(self._query), self._heap_f, self._heap_i)
+            cell_f, cell_i, np.int64(s_idx), np.int64(g_idx), np.int64(self.shape[1]),
+            np.float64(self._h_scale), np.int64(self._query), heap_f, heap_i)
         return int(status), int(expansions)
 
     def _package(self, path: np.ndarray, cost: float, expansions: int, t0: float) -> Plan:
