@@ -115,6 +115,7 @@ def write_bag(out: Path, world: World, scans: Scans, rate: float = 100.0, *, com
                                max_range=float(ring.max_range[s]), range=float(scans.ranges[i, s]), variance=0.0)
                 writer.write(conn, ns, TYPESTORE.serialize_cdr(msg, RANGE))
             if scan is not None:
+                assert laser is not None and laser_ranges is not None  # a /scan connection only with both
                 writer.write(scan, ns, TYPESTORE.serialize_cdr(scan_message(laser_ranges[i], ns, laser), SCAN))
     return out
 

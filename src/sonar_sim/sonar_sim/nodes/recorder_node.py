@@ -12,6 +12,7 @@ by a crash stays readable up to its last complete chunk (bag_to_map reads such f
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 from pathlib import Path
 
@@ -64,7 +65,7 @@ class Recorder(Node):
             conn = self.writer.add_connection(topic, type_name, typestore=TYPESTORE,
                                               offered_qos_profiles=[to_bag_qos(qos)])
             self.connections[topic] = conn
-            self.create_subscription(message_class(type_name), topic, lambda raw, c=conn: self._write(c, raw), qos,
+            self.create_subscription(message_class(type_name), topic, functools.partial(self._write, conn), qos,
                                      raw=True)
             self.get_logger().info(f'recording {topic} ({type_name}{", latched" if latched else ""})')
 

@@ -73,6 +73,8 @@ PARAMETERS = (
 class SonarSimNode(Node):
     """The simulator: one timer tick = one sensing instant of the whole ring."""
 
+    _last_ranges: np.ndarray    # the ring's ranges at the last tick (set by every wander/teleop tick)
+
     def __init__(self) -> None:
         super().__init__('sonar_sim_node')
         p = declare_all(self, PARAMETERS)
