@@ -12,9 +12,12 @@ import sys
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .mcap_bulk import McapSummary, read_summary
+
+if TYPE_CHECKING:
+    from mcap.records import Message
 
 RANGE = 'sensor_msgs/msg/Range'
 SCAN = 'sensor_msgs/msg/LaserScan'
@@ -130,7 +133,7 @@ def _one_line(exc: Exception) -> str:
     return ' '.join(str(exc).split()) or type(exc).__name__
 
 
-def _mcap_records(path: Path, stream: BagStream | None = None) -> Iterator[tuple[str, str, object]]:
+def _mcap_records(path: Path, stream: BagStream | None = None) -> Iterator[tuple[str, str, Message]]:
     """(topic, schema name, message record) straight off the file, stopping at the first damage."""
     from mcap.records import Channel, Message, Schema
     from mcap.stream_reader import StreamReader

@@ -21,6 +21,7 @@ between two certainties.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 from numba import get_num_threads
@@ -72,7 +73,7 @@ class FusionGrid:
 
     _RULE_ID = -1
     _INITIAL = 0.0
-    _ONES = ()                         # state layers that start at 1 (products)
+    _ONES: ClassVar[tuple[int, ...]] = ()   # state layers that start at 1 (products)
 
     def __post_init__(self) -> None:
         self.rule = RULES[self._RULE_ID]
@@ -159,12 +160,13 @@ class FusionGrid:
         if geometry.resolution != self.geometry.resolution or dr < 0 or dc < 0 or \
                 dr + h > geometry.height or dc + w > geometry.width or lattice(geometry)[:2] != (0.0, 0.0):
             raise ValueError(f'cannot grow grid {self.geometry} to {geometry}: not a lattice grid holding it')
-        old = (self._state, self.count, self._mark_scan, self._mark_owner)
+        old: tuple[np.ndarray, ...] = (self._state, self.count, self._mark_scan, self._mark_owner)
         scan_base, stats = self._scan_base, self.stats
         self.geometry = geometry
         self.reset()
         self._scan_base, self.stats = scan_base, stats
-        for new, prev in zip((self._state, self.count, self._mark_scan, self._mark_owner), old, strict=True):
+        grown: tuple[np.ndarray, ...] = (self._state, self.count, self._mark_scan, self._mark_owner)
+        for new, prev in zip(grown, old, strict=True):
             new[..., dr:dr + h, dc:dc + w] = prev
 
     def _bands(self, n_readings: int) -> int:

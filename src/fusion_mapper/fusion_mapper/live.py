@@ -442,10 +442,12 @@ class LiveMapper:
         ok = codes == OK
         waited = now_ns - q['arrival']
         held = np.zeros_like(ok)
-        if not flush and self.scan_hold_ns is None:
-            held = ok & (q['stamp'] == q['stamp'].max())          # offline: its scan may go on in the next batch
-        elif not flush and self.scan_hold_ns > 0:
-            held = ok & (q['stamp'] > self._complete_through(now_ns)) & (waited < self.scan_hold_ns)
+        hold_ns = self.scan_hold_ns
+        if not flush:
+            if hold_ns is None:
+                held = ok & (q['stamp'] == q['stamp'].max())      # offline: its scan may go on in the next batch
+            elif hold_ns > 0:
+                held = ok & (q['stamp'] > self._complete_through(now_ns, hold_ns)) & (waited < hold_ns)
         ready = ok & ~held
         wait = codes == WAIT
         expired = wait & (flush or (self.pose_timeout_ns is not None and waited >= self.pose_timeout_ns))
@@ -459,10 +461,10 @@ class LiveMapper:
         self._fuse_batch(self._to_readings(q, poses, idx), q['topic'][idx], laser=False)
         return len(idx)
 
-    def _complete_through(self, now_ns: int) -> int:
-        """The newest stamp whose scan is complete: every topic heard within scan_hold_ns has
-        delivered that stamp or a later one."""
-        active = [self._newest[t] for t, heard in self._heard.items() if now_ns - heard < self.scan_hold_ns]
+    def _complete_through(self, now_ns: int, hold_ns: int) -> int:
+        """The newest stamp whose scan is complete: every topic heard within ``hold_ns`` (the
+        scan_hold_ns in force) has delivered that stamp or a later one."""
+        active = [self._newest[t] for t, heard in self._heard.items() if now_ns - heard < hold_ns]
         return min(active) if active else np.iinfo(np.int64).max
 
     def _process_scans(self, now_ns: int, flush: bool) -> int:

@@ -11,7 +11,7 @@ def map_image(prob_map: np.ndarray, scale: int = 3) -> Image.Image:
     """A greyscale image of a map in [0, 1]: 0 -> white, 1 -> black; row 0 at the bottom."""
     pixels = np.rint((1.0 - np.clip(prob_map, 0.0, 1.0)) * 255.0).astype(np.uint8)[::-1]
     img = Image.fromarray(pixels, mode='L')
-    return img.resize((img.width * scale, img.height * scale), Image.NEAREST) if scale > 1 else img
+    return img.resize((img.width * scale, img.height * scale), Image.Resampling.NEAREST) if scale > 1 else img
 
 
 def save_png(prob_map: np.ndarray, path: str | Path, scale: int = 3) -> Path:
