@@ -199,6 +199,9 @@ def messages(stream: BagStream, topics: set[str], raw_topics: frozenset[str] = f
 
 def _salvage(stream: BagStream, topics: set[str], raw_topics: frozenset[str]) -> Iterator[tuple[str, int, object]]:
     path = _mcap_file(stream.path)
+    if path is None:    # a damaged sqlite3 or ROS 1 bag: no MCAP file to read up to its last complete record
+        raise BagError(f'{stream.path}: cannot be read again past its damage (only an MCAP file can be): '
+                       f'{stream.warnings[0]}')
     for topic, schema, rec in _mcap_records(path, stream):
         if topic in topics:
             stream.messages_read += 1
