@@ -205,7 +205,7 @@ class FusionMapperNode(Node):
                                beam_stride=beam_stride, laser_beam_width=beam_width or None)
         self.checkpoint_path = self._file_in_save_dir('.checkpoint.npz') if checkpoint_period or resume else None
         resumed = ''
-        if resume and self.checkpoint_path.exists():
+        if resume and self.checkpoint_path is not None and self.checkpoint_path.exists():
             n = load_checkpoint(self.live, self.checkpoint_path)
             resumed = f'; resumed {n} fused readings from {self.checkpoint_path}'
         self._rule_target = (self.live.rule, self.get_parameter('dombi_lambda').value)
@@ -368,6 +368,7 @@ class FusionMapperNode(Node):
     def _from_tf(self, frame: str, stamp: int, set_mount) -> None:
         """TF's mount of a sensor frame the first time it is seen, and with pose_source tf the
         robot pose at the reading's stamp."""
+        assert self.tf is not None  # called only with TF in use
         if frame not in self._tf_mounts:
             mount = self.tf.mount(frame)
             if mount is not None:
@@ -499,6 +500,7 @@ class FusionMapperNode(Node):
                 m.scale.x = 0.02
                 m.points = [Point(x=float(x), y=float(y)) for x, y in outline.tolist()]
                 markers.markers.append(m)
+        assert self.cones_pub is not None  # _publish calls this only with publish_cones
         self.cones_pub.publish(markers)
 
     def _diagnostics(self) -> None:
@@ -543,6 +545,7 @@ class FusionMapperNode(Node):
     def _checkpoint(self) -> None:
         if self.live.version == self._checkpointed:
             return
+        assert self.checkpoint_path is not None  # the checkpoint timer runs only with checkpoint_period
         try:
             save_checkpoint(self.live, self.checkpoint_path)
             self._checkpointed = self.live.version
