@@ -172,7 +172,7 @@ def _mcap_topics(path: Path) -> dict[str, str]:
 
 
 def messages(stream: BagStream, topics: set[str], raw_topics: frozenset[str] = frozenset()
-             ) -> Iterator[tuple[str, int, object]]:
+             ) -> Iterator[tuple[str, int, Any]]:
     """(topic, log time ns, deserialised message) of the chosen topics, in order.
 
     Messages of ``raw_topics`` come as their serialised bytes (for a faster parser)."""
@@ -197,7 +197,7 @@ def messages(stream: BagStream, topics: set[str], raw_topics: frozenset[str] = f
     yield from _salvage(stream, topics, raw_topics)
 
 
-def _salvage(stream: BagStream, topics: set[str], raw_topics: frozenset[str]) -> Iterator[tuple[str, int, object]]:
+def _salvage(stream: BagStream, topics: set[str], raw_topics: frozenset[str]) -> Iterator[tuple[str, int, Any]]:
     path = _mcap_file(stream.path)
     if path is None:    # a damaged sqlite3 or ROS 1 bag: no MCAP file to read up to its last complete record
         raise BagError(f'{stream.path}: cannot be read again past its damage (only an MCAP file can be): '

@@ -245,7 +245,9 @@ class _Batches:
 
 
 def _extend(lo: int | None, hi: int | None, stamp: int) -> tuple[int, int]:
-    return (stamp, stamp) if lo is None else (min(lo, stamp), max(hi, stamp))
+    if lo is None or hi is None:      # no stamp yet (the two are set together)
+        return stamp, stamp
+    return min(lo, stamp), max(hi, stamp)
 
 
 def _span(stamps: list[int]) -> str:
@@ -266,11 +268,15 @@ class _Feed:
         self.range_topics = frozenset(range_topics)
         self.scans = frozenset(scan_topics)
         self.pose_topic = pose_topic
-        self.child_frame = stream.topics.get(pose_topic) == ODOMETRY
+        self.child_frame = pose_topic is not None and stream.topics.get(pose_topic) == ODOMETRY
         self.frames: set[str] = set()          # frames already looked up in the static tree
         self.undecodable: Counter = Counter()
         self.unstamped = 0                     # readings stamped 0: their log time stands in
-        self.r_lo = self.r_hi = self.p_lo = self.p_hi = None   # stamp spans, to explain an empty map
+        # stamp spans of the readings and the poses, to explain an empty map
+        self.r_lo: int | None = None
+        self.r_hi: int | None = None
+        self.p_lo: int | None = None
+        self.p_hi: int | None = None
         self.batch = _Batches(live)
         self.last_t = 0
         self.bar = tqdm(total=total, desc='bag_to_map', unit=' msgs', disable=not progress,
@@ -290,20 +296,21 @@ class _Feed:
         """Hand one message to the mapper; True if it was a usable Range or scan message."""
         live = self.live
         if topic == TF:
+            assert self.dynamic is not None  # /tf is read only for pose_source tf
             m = _decode(msg, TF_TYPE, topic, self.undecodable) if raw else msg
             for stamp, pose in self.dynamic.poses(m.transforms) if m is not None else ():
                 self.p_lo, self.p_hi = _extend(self.p_lo, self.p_hi, stamp)
                 live.add_pose(stamp, pose)
             return False
         if topic == self.pose_topic:
-            fields = parse_pose(msg, self.child_frame) if raw else None
-            if fields is None:                 # not the usual layout, or a ROS 1 bag: a decoded message
+            pose_fields = parse_pose(msg, self.child_frame) if raw else None
+            if pose_fields is None:                 # not the usual layout, or a ROS 1 bag: a decoded message
                 m = _decode(msg, self.stream.topics[topic], topic, self.undecodable) if raw else msg
                 if m is None:
                     return False
                 stamp, pose = stamp_to_ns(m.header.stamp), pose_2d(m.pose.pose)   # Odometry, PoseWithCovarianceStamped
             else:
-                stamp, pose = fields[0], (fields[1], fields[2], quaternion_to_yaw(*fields[3:]))
+                stamp, pose = pose_fields[0], (pose_fields[1], pose_fields[2], quaternion_to_yaw(*pose_fields[3:]))
             self.p_lo, self.p_hi = _extend(self.p_lo, self.p_hi, stamp)
             live.add_pose(stamp, pose)
             return False
@@ -416,6 +423,7 @@ class _Feed:
     def _poses(self, block: Block, rows: np.ndarray) -> None:
         ok, stamp, vals = parse_poses(block.data, block.offset[rows], block.length[rows], self.child_frame)
         if not ok.all():                           # not the usual layout: everything in order, one by one
+            assert self.pose_topic is not None  # pose rows come only from the pose topic
             for i in rows.tolist():
                 self._one(self.pose_topic, int(block.log_time[i]), self._raw(block, i), raw=True)
             return
