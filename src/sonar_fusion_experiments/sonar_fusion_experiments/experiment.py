@@ -8,11 +8,11 @@ import numpy as np
 from tqdm import tqdm
 
 from astar_planner.astar import PlannerConfig
-from astar_planner.metrics import MapEvaluation, TrueMapDistances, evaluate_map
+from astar_planner.metrics import MapEvaluation, PathMetrics, TrueMapDistances, evaluate_map
 from fusion_mapper.laser import scan_readings
 from fusion_mapper.sensor_model import SonarModel
 from sonar_fusion_common.geometry import compose
-from sonar_fusion_common.readings import Readings
+from sonar_fusion_common.readings import Readings, Scans
 from sonar_fusion_common.world import World
 from sonar_sim.laser import Laser, laser_rng, measure_laser
 from sonar_sim.simulate import Noise, simulate
@@ -49,9 +49,12 @@ def run(worlds: list[World], rules: tuple[str, ...], seeds: list[int], *, points
         for world in worlds:
             truth = TrueMapDistances(world)
             for seed in seeds:
-                scans = None if readings_for else simulate(world, num_points=points, seed=seed, noise=noise,
-                                                           echo_model=echo_model)
-                readings = readings_for(world, seed) if readings_for else Readings.from_scans(scans)
+                scans: Scans | None = None
+                if readings_for:
+                    readings = readings_for(world, seed)
+                else:
+                    scans = simulate(world, num_points=points, seed=seed, noise=noise, echo_model=echo_model)
+                    readings = Readings.from_scans(scans)
                 beams = None
                 if sensors != 'sonar':
                     if scans is None:
@@ -85,5 +88,12 @@ def _common_sums(cells: dict[str, list[Cell]], rules: tuple[str, ...]) -> None:
     for ev in latest:
         ev.common = len(common)
         ev.common = len(common) if ev.found else 0
-        ev.sum_length_common_m = sum(ev.path_metrics[i].length_m for i in common) if ev.found else 0.0
-        ev.sum_alpha_common = sum(ev.path_metrics[i].alpha for i in common) if ev.found else 0.0
+        ev.sum_length_common_m = sum(_found(ev, i).length_m for i in common) if ev.found else 0.0
+        ev.sum_alpha_common = sum(_found(ev, i).alpha for i in common) if ev.found else 0.0
+
+
+def _found(ev: MapEvaluation, i: int) -> PathMetrics:
+    """The metrics of pair ``i``'s path, which ``ev`` found (a plan and its metrics are None together)."""
+    m = ev.path_metrics[i]
+    assert m is not None
+    return m

@@ -15,6 +15,7 @@ def figures(out: Path, world: World, cells: dict[str, Cell]) -> list[Path]:
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     g = world.geometry
     extent = (g.origin_x, g.origin_x + g.size_m[0], g.origin_y, g.origin_y + g.size_m[1])
@@ -26,6 +27,7 @@ def figures(out: Path, world: World, cells: dict[str, Cell]) -> list[Path]:
         if ev is not None:
             for plan, m in zip(ev.plans, ev.path_metrics, strict=True):
                 if plan is not None:      # safe paths blue, unsafe ones (too close to a true obstacle) red
+                    assert m is not None      # a found path has its metrics
                     ax.plot(plan.points[:, 0], plan.points[:, 1], lw=1.2 if m.unsafe else 0.8,
                             color='tab:red' if m.unsafe else 'tab:blue')
             title = f'{title}: f={ev.fitness.total:.3f}, {ev.found}/{ev.pairs} paths, {ev.unsafe_paths} unsafe'
@@ -40,7 +42,9 @@ def figures(out: Path, world: World, cells: dict[str, Cell]) -> list[Path]:
     path = out / f'fig_{world.name}.png'
     fig.savefig(path, dpi=110)
     # and one file per panel, as the paper's figures 1-10: <world>_true.png, <world>_<rule>.png
-    renderer = fig.canvas.get_renderer()
+    canvas = fig.canvas
+    assert isinstance(canvas, FigureCanvasAgg)  # matplotlib.use('Agg') above
+    renderer = canvas.get_renderer()
     for ax, (title, _, ev) in zip(np.atleast_1d(axes), panels, strict=True):
         name = 'true' if ev is None else title
         bbox = ax.get_tightbbox(renderer).transformed(fig.dpi_scale_trans.inverted())

@@ -68,6 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.world or BUNDLED_WORLDS:
         world = load_world(name)
         pairs = difficult_pairs(world)
+        assert world.source is not None  # load_world keeps the YAML it read
         path = pairs_path(world.source)
         save_pairs(path, pairs, f'{len(pairs)} difficult start/goal pairs (m) of {world.name}: '
                                 f'sonar_fusion_experiments.pairs seed {SEED}; regenerate with make_pairs')

@@ -9,7 +9,7 @@ from scipy import stats
 from .experiment import Cell
 
 #: Table 1 of the paper: (Sum Len(P) m, Sum alpha_d(P), fitness); Dombi on the hospital was not planned.
-PAPER = {
+PAPER: dict[str, dict[str, tuple[float | None, float | None, float]]] = {
     'lab': {'fuzzy_max': (472.0, 4253.0, 0.8223), 'fuzzy_dombi': (523.0, 3954.0, 0.7349),
             'dempster_shafer': (465.0, 4385.0, 0.8529), 'bayes': (458.0, 3591.0, 0.8753)},
     'hospital': {'fuzzy_max': (592.0, 3568.0, 0.7257), 'fuzzy_dombi': (None, None, 0.2374),
