@@ -8,4 +8,5 @@ bash scripts/setup_env.sh
 source scripts/ros_env.sh
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 python -m ruff check src tests bench
+python -m mypy --config-file mypy.ini   # type-checks the packages under src/ (see mypy.ini)
 python -m pytest "$@"
