@@ -11,6 +11,7 @@ import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -35,7 +36,7 @@ class MapFile:
     mode: str = 'trinary'
 
 
-def _require(meta: dict, key: str, path: Path) -> object:
+def _require(meta: dict, key: str, path: Path) -> Any:  # a YAML value: any type until checked
     if key not in meta:
         raise MapFileError(f'{path}: map YAML has no "{key}" key')
     return meta[key]
@@ -59,7 +60,7 @@ def load_map(yaml_path: str | Path) -> MapFile:
     if not isinstance(meta, dict):
         raise MapFileError(f'{path}: map YAML must be a mapping')
     image_name = str(_require(meta, 'image', path))
-    resolution = float(_require(meta, 'resolution', path))  # type: ignore[arg-type]
+    resolution = float(_require(meta, 'resolution', path))
     origin = _require(meta, 'origin', path)
     if not (isinstance(origin, (list, tuple)) and len(origin) == 3):
         raise MapFileError(f'{path}: origin must be [x, y, yaw]')
