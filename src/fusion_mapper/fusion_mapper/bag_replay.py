@@ -12,9 +12,12 @@ import sys
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .mcap_bulk import McapSummary, read_summary
+
+if TYPE_CHECKING:
+    from mcap.records import Message
 
 RANGE = 'sensor_msgs/msg/Range'
 SCAN = 'sensor_msgs/msg/LaserScan'
@@ -130,7 +133,7 @@ def _one_line(exc: Exception) -> str:
     return ' '.join(str(exc).split()) or type(exc).__name__
 
 
-def _mcap_records(path: Path, stream: BagStream | None = None) -> Iterator[tuple[str, str, object]]:
+def _mcap_records(path: Path, stream: BagStream | None = None) -> Iterator[tuple[str, str, Message]]:
     """(topic, schema name, message record) straight off the file, stopping at the first damage."""
     from mcap.records import Channel, Message, Schema
     from mcap.stream_reader import StreamReader
@@ -169,7 +172,7 @@ def _mcap_topics(path: Path) -> dict[str, str]:
 
 
 def messages(stream: BagStream, topics: set[str], raw_topics: frozenset[str] = frozenset()
-             ) -> Iterator[tuple[str, int, object]]:
+             ) -> Iterator[tuple[str, int, Any]]:
     """(topic, log time ns, deserialised message) of the chosen topics, in order.
 
     Messages of ``raw_topics`` come as their serialised bytes (for a faster parser)."""
@@ -194,8 +197,11 @@ def messages(stream: BagStream, topics: set[str], raw_topics: frozenset[str] = f
     yield from _salvage(stream, topics, raw_topics)
 
 
-def _salvage(stream: BagStream, topics: set[str], raw_topics: frozenset[str]) -> Iterator[tuple[str, int, object]]:
+def _salvage(stream: BagStream, topics: set[str], raw_topics: frozenset[str]) -> Iterator[tuple[str, int, Any]]:
     path = _mcap_file(stream.path)
+    if path is None:    # a damaged sqlite3 or ROS 1 bag: no MCAP file to read up to its last complete record
+        raise BagError(f'{stream.path}: cannot be read again past its damage (only an MCAP file can be): '
+                       f'{stream.warnings[0]}')
     for topic, schema, rec in _mcap_records(path, stream):
         if topic in topics:
             stream.messages_read += 1
