@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
-from rosbags.rosbag2.metadata import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.typesys import Stores, get_typestore
 
 from sonar_fusion_common.geometry import yaw_to_quaternion
@@ -23,6 +22,7 @@ from sonar_fusion_common.readings import Scans
 from sonar_fusion_common.stamps import split_ns
 from sonar_fusion_common.world import DEFAULT_WORLD, World, load_world
 
+from .bag_qos import offered_qos
 from .laser import Laser, laser_rng, measure_laser
 from .simulate import Noise, simulate
 
@@ -30,12 +30,6 @@ START_NS = 1_700_000_000_000_000_000   # a fixed start time keeps recordings byt
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 RANGE, ODOM, GRID = 'sensor_msgs/msg/Range', 'nav_msgs/msg/Odometry', 'nav_msgs/msg/OccupancyGrid'
 SCAN = 'sensor_msgs/msg/LaserScan'
-
-
-def _qos(durability: QosDurability, depth: int) -> Qos:
-    zero = QosTime(0, 0)
-    return Qos(QosHistory.KEEP_LAST, depth, QosReliability.RELIABLE, durability, zero, zero,
-               QosLiveliness.AUTOMATIC, zero, False)
 
 
 def _stamp(ns: int):
@@ -94,16 +88,18 @@ def write_bag(out: Path, world: World, scans: Scans, rate: float = 100.0, *, com
         writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
     ring = scans.ring
     t = TYPESTORE.types
+    latched_qos = offered_qos(reliable=True, transient_local=True, depth=1)
+    stream_qos = offered_qos(reliable=True, transient_local=False, depth=1000)
     with writer:
         latched = writer.add_connection('/ground_truth_map', GRID, typestore=TYPESTORE,
-                                        offered_qos_profiles=[_qos(QosDurability.TRANSIENT_LOCAL, 1)])
+                                        offered_qos_profiles=[latched_qos])
         odom = writer.add_connection('/odom', ODOM, typestore=TYPESTORE,
-                                     offered_qos_profiles=[_qos(QosDurability.VOLATILE, 1000)])
+                                     offered_qos_profiles=[stream_qos])
         ranges = [writer.add_connection(f'/sonar/range_{i}', RANGE, typestore=TYPESTORE,
-                                        offered_qos_profiles=[_qos(QosDurability.VOLATILE, 1000)])
+                                        offered_qos_profiles=[stream_qos])
                   for i in range(len(ring))]
         scan = writer.add_connection('/scan', SCAN, typestore=TYPESTORE,
-                                     offered_qos_profiles=[_qos(QosDurability.VOLATILE, 1000)]) \
+                                     offered_qos_profiles=[stream_qos]) \
             if laser is not None else None
         writer.write(latched, start_ns, TYPESTORE.serialize_cdr(grid_message(world, start_ns), GRID))
         for i in range(len(scans)):
