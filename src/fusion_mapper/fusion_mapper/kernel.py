@@ -40,6 +40,7 @@ _RATIO_MIN = 1.0 / _RATIO_MAX
 SMALL_ATAN_LIMIT = math.radians(20.0)  # cones up to 40 degrees: the off-axis angle from a series
 SPAN_LIMIT = math.radians(80.0)     # cones up to 160 degrees get per-row spans, wider ones whole rows
 _SPAN_MARGIN = 1e-3                 # cells added each side of a span: far beyond its rounding error
+_BOX_MARGIN = 1e-3                  # the same for a beam's box (its corners from sums of angles)
 FUSE, MARK, FUSE_SAFE = range(3)    # what a pass over a beam does
 
 
@@ -57,6 +58,54 @@ def beam_box(ox, oy, res, col0, row0, rows, cols, sx, sy, yaw, half_fov, inner, 
 
 
 @njit(cache=True, inline='always')
+def _index_range(lo, hi, origin, inv_res, first, size):
+    """Local indices (k0, k1) of the cells (global first + k, centres origin + (index + 0.5) res)
+    whose centres may lie in [lo, hi]: widened by _BOX_MARGIN cells, clipped to the grid in
+    floating point first (no integer overflow), k1 < k0 when none."""
+    f0 = min(max((lo - origin) * inv_res - 0.5 - _BOX_MARGIN, first - 1.0), first + float(size))
+    f1 = min(max((hi - origin) * inv_res - 0.5 + _BOX_MARGIN, first - 1.0), first + float(size))
+    return max(int(math.ceil(f0)) - first, 0), min(int(math.floor(f1)) - first, size - 1)
+
+
+@njit(cache=True, inline='always')
+def _cone_boxes(ox, oy, inv_res, col0, row0, rows, cols, sx, sy, yaw, c, s, ch, sh, half_fov, inner, reach, box):
+    """:func:`beam_box` of the whole beam into box[0:4] and, when ``inner`` >= 0, of its part
+    beyond ``inner`` into box[4:8], from the cosine and sine of the yaw (c, s) and of the half-angle
+    (ch, sh): the edges' directions by sums of angles (no trigonometric call; the margins cover
+    their rounding). The extreme points of the arc are those of annulus_bounds."""
+    ca0 = c * ch + s * sh            # cos(yaw - half_fov)
+    sa0 = s * ch - c * sh
+    ca1 = c * ch - s * sh            # cos(yaw + half_fov)
+    sa1 = s * ch + c * sh
+    a0 = yaw - half_fov
+    a1 = yaw + half_fov
+    k_first = math.ceil(a0 / (0.5 * math.pi))
+    for part in range(2):
+        r_in = 0.0 if part == 0 else inner
+        if r_in < 0.0:
+            break
+        xmin = min(sx + r_in * ca0, sx + r_in * ca1, sx + reach * ca0, sx + reach * ca1)
+        xmax = max(sx + r_in * ca0, sx + r_in * ca1, sx + reach * ca0, sx + reach * ca1)
+        ymin = min(sy + r_in * sa0, sy + r_in * sa1, sy + reach * sa0, sy + reach * sa1)
+        ymax = max(sy + r_in * sa0, sy + r_in * sa1, sy + reach * sa0, sy + reach * sa1)
+        k = k_first
+        while k * 0.5 * math.pi <= a1:
+            q = int(k) % 4
+            if q == 0:
+                xmax = sx + reach
+            elif q == 1:
+                ymax = sy + reach
+            elif q == 2:
+                xmin = sx - reach
+            else:
+                ymin = sy - reach
+            k += 1
+        b = 4 * part
+        box[b], box[b + 1] = _index_range(ymin, ymax, oy, inv_res, row0, rows)
+        box[b + 2], box[b + 3] = _index_range(xmin, xmax, ox, inv_res, col0, cols)
+
+
+@njit(cache=True, inline='always')
 def small_atan(z):
     """atan(z) for |z| <= tan(20 deg): Taylor series to z^23, Estrin's scheme (error < 1e-12 rad)."""
     x = z * z
@@ -69,60 +118,78 @@ def small_atan(z):
     return z * (b0 + x4 * b1 + x8 * b2)
 
 
-@njit(cache=True)
-def list_evidence(m_o, m_e, t, n, gx, dy, res, bx, c, s, hf, tan_hf, wide, reach2, inner2, r, echo,
-                  k_e, k_o, dr, profile, rho_v):
-    """m_O, m_E (into m_o, m_e; t is scratch) of the n listed cells, 0 outside the beam.
+@njit(cache=True, inline='always')
+def _model(t, rho2, in_cone, inv_hf, reach2, inner2, r, echo, k_e, k_o, dr, inv_dr, profile):
+    """(m_O, m_E) of a cell at angle t off the axis and squared distance rho2 (0 outside the beam)."""
+    inside = in_cone & (rho2 <= reach2) & (rho2 >= inner2)
+    rho = math.sqrt(rho2)
+    q = t * inv_hf
+    h = 1.0 - q * q
+    d = abs(rho - r)
+    u = (dr - d) * inv_dr
+    w = d * inv_dr
+    g_o = (u * u if profile == 0 else 1.0 - w * w) if d <= dr else 0.0
+    v = (r - rho) * inv_dr
+    g_e = 1.0 if rho < r - dr else (v * v if rho < r else 0.0)
+    if not echo:
+        g_o = 0.0
+        g_e = 1.0 if rho < r else 0.0
+    return (k_o * h * g_o if inside else 0.0), (k_e * h * g_e if inside else 0.0)
 
-    Cell k's centre is at x offset gx[k] * res + bx from the sensor (gx: its global column
-    + 0.5; bx: grid anchor minus sensor x) and y offset dy[k]. Mirrors
-    sensor_model.cell_evidence; the off-axis angle comes from a short series (cones up to 40
-    degrees) or, for wider cones, from atan2 in a separate loop.
+
+@njit(cache=True)
+def cell_list_evidence(m_o, m_e, t, n, dx, dy, c, s, hf, tan_hf, wide, reach2, inner2, r, echo,
+                       k_e, k_o, dr, profile, rho_v):
+    """m_O, m_E (into m_o, m_e; t is scratch) of the n listed cells at offsets (dx[k], dy[k])
+    from the sensor, 0 outside the beam, for a beam along (c, s).
+
+    Mirrors sensor_model.cell_evidence; the off-axis angle comes from a short series (cones up to
+    40 degrees) or, for wider cones, from atan2 in a loop of its own (a call: not vectorised).
     """
     inv_dr = 1.0 / dr
     inv_hf = 1.0 / hf
-    for k in range(n):
-        dx = gx[k] * res + bx
-        along = dx * c + dy[k] * s
-        across = dy[k] * c - dx * s
-        z = across / along if along > 0.0 else 0.0
-        t[k] = small_atan(min(max(z, -tan_hf), tan_hf))
-        m_e[k] = 1.0 if (along > 0.0) & (abs(across) <= along * tan_hf) else 0.0     # in the cone
     if wide:
         for k in range(n):
-            dx = gx[k] * res + bx
-            t[k] = math.atan2(dy[k] * c - dx * s, dx * c + dy[k] * s)
-            m_e[k] = 1.0 if abs(t[k]) <= hf else 0.0
-    for k in range(n):
-        dx = gx[k] * res + bx
-        rho2 = dx * dx + dy[k] * dy[k]
-        inside = (m_e[k] > 0.0) & (rho2 <= reach2) & (rho2 >= inner2)
-        rho = math.sqrt(rho2)
-        q = t[k] * inv_hf
-        h = 1.0 - q * q
-        d = abs(rho - r)
-        u = (dr - d) * inv_dr
-        w = d * inv_dr
-        g_o = (u * u if profile == 0 else 1.0 - w * w) if d <= dr else 0.0
-        v = (r - rho) * inv_dr
-        g_e = 1.0 if rho < r - dr else (v * v if rho < r else 0.0)
-        if not echo:
-            g_o = 0.0
-            g_e = 1.0 if rho < r else 0.0
-        m_o[k] = k_o * h * g_o if inside else 0.0
-        m_e[k] = k_e * h * g_e if inside else 0.0
+            t[k] = math.atan2(dy[k] * c - dx[k] * s, dx[k] * c + dy[k] * s)
+        for k in range(n):
+            x = dx[k]
+            y = dy[k]
+            m_o[k], m_e[k] = _model(t[k], x * x + y * y, abs(t[k]) <= hf, inv_hf, reach2, inner2, r, echo,
+                                    k_e, k_o, dr, inv_dr, profile)
+    else:
+        for k in range(n):
+            x = dx[k]
+            y = dy[k]
+            along = x * c + y * s
+            across = y * c - x * s
+            z = across / along if along > 0.0 else 0.0
+            tk = small_atan(min(max(z, -tan_hf), tan_hf))
+            in_cone = (along > 0.0) & (abs(across) <= along * tan_hf)
+            m_o[k], m_e[k] = _model(tk, x * x + y * y, in_cone, inv_hf, reach2, inner2, r, echo,
+                                    k_e, k_o, dr, inv_dr, profile)
     if rho_v > 0.0:
         for k in range(n):
-            dx = gx[k] * res + bx
-            att = 0.5 * (1.0 + math.tanh(2.0 * (rho_v - math.sqrt(dx * dx + dy[k] * dy[k]))))
+            att = 0.5 * (1.0 + math.tanh(2.0 * (rho_v - math.sqrt(dx[k] * dx[k] + dy[k] * dy[k]))))
             m_o[k] *= att
             m_e[k] *= att
 
 
 @njit(cache=True)
-def list_update(state, count, rule, lam, n, cell, m_o, m_e):
+def list_evidence(m_o, m_e, t, n, gx, dy, res, bx, c, s, hf, tan_hf, wide, reach2, inner2, r, echo,
+                  k_e, k_o, dr, profile, rho_v):
+    """:func:`cell_list_evidence` of cells given by x offsets gx[k] * res + bx (gx: the global
+    column + 0.5; bx: grid anchor minus sensor x) and y offsets dy[k]."""
+    dx = np.empty(n)
+    for k in range(n):
+        dx[k] = gx[k] * res + bx
+    cell_list_evidence(m_o, m_e, t, n, dx, dy, c, s, hf, tan_hf, wide, reach2, inner2, r, echo, k_e, k_o, dr,
+                       profile, rho_v)
+
+
+@njit(cache=True)
+def list_update(state, count, rule, lam, n, cell, m_o, m_e, t):
     """Combine the evidence of the n listed cells (flat indices ``cell``) into the rule's state
-    (layers of flat cells) and count the cells that got any."""
+    (layers of flat cells) and count the cells that got any (t is scratch)."""
     if rule == FUZZY_MAX:
         e_layer = state[0]
         o_layer = state[1]
@@ -130,39 +197,46 @@ def list_update(state, count, rule, lam, n, cell, m_o, m_e):
             i = cell[k]
             e_layer[i] = max(e_layer[i], m_e[k])
             o_layer[i] = max(o_layer[i], m_o[k])
+            count[i] += 1 if (m_o[k] > 0.0) | (m_e[k] > 0.0) else 0
     elif rule == FUZZY_DOMBI:
         for layer in range(2):
             total = state[layer]
             m = m_e if layer == 0 else m_o
-            for k in range(n):
-                if m[k] > 0.0:
+            if lam == 4.0 or lam == 2.0 or lam == 1.0:
+                # the powers over the list first (vectorised), then the sums
+                for k in range(n):
                     ratio = m[k] / (1.0 - m[k]) if m[k] < 1.0 else math.inf
-                    if lam == 4.0:
-                        sq = ratio * ratio
-                        total[cell[k]] += sq * sq
-                    elif lam == 2.0:
-                        total[cell[k]] += ratio * ratio
-                    elif lam == 1.0:
-                        total[cell[k]] += ratio
-                    else:
+                    sq = ratio * ratio
+                    t[k] = sq * sq if lam == 4.0 else (sq if lam == 2.0 else ratio)
+                for k in range(n):
+                    if m[k] > 0.0:
+                        total[cell[k]] += t[k]
+            else:
+                for k in range(n):
+                    if m[k] > 0.0:
+                        ratio = m[k] / (1.0 - m[k]) if m[k] < 1.0 else math.inf
                         total[cell[k]] += math.pow(ratio, lam)
+        for k in range(n):
+            count[cell[k]] += 1 if (m_o[k] > 0.0) | (m_e[k] > 0.0) else 0
     elif rule == BAYES:
         # log-odds L plus a pending product Q of odds ratios: L + log Q is the cell's log-odds.
         # Multiplying saves a logarithm per update; Q is folded into L before it could overflow.
         log_odds = state[0]
         pending = state[1]
         for k in range(n):
+            # odds of eq. 11's P = (1 + m_O - m_E)/2: (1 + d)/(1 - d), d = m_O - m_E
+            d = m_o[k] - m_e[k]
+            t[k] = min(max((1.0 + d) / max(1.0 - d, _TINY), _RATIO_MIN), _RATIO_MAX)
+        for k in range(n):
             if m_o[k] == 0.0 and m_e[k] == 0.0:
                 continue
             i = cell[k]
-            # odds of eq. 11's P = (1 + m_O - m_E)/2: (1 + d)/(1 - d), d = m_O - m_E
-            d = m_o[k] - m_e[k]
-            ratio = min(max((1.0 + d) / max(1.0 - d, _TINY), _RATIO_MIN), _RATIO_MAX)
-            q = pending[i] * ratio
+            q = pending[i] * t[k]
             if q > 1e100 or q < 1e-100:
                 log_odds[i] += math.log(q)
                 q = 1.0
             pending[i] = q
+            count[i] += 1 if (m_o[k] > 0.0) | (m_e[k] > 0.0) else 0
     else:
         a_layer = state[0]
         b_layer = state[1]
@@ -183,17 +257,16 @@ def list_update(state, count, rule, lam, n, cell, m_o, m_e):
                 c_layer[i] += min(math.log1p(-ign), a, b) if ign < 1.0 else -math.inf
             else:
                 c_layer[i] += a       # log m_I' = log(1 - m_E') when m_O' = 0
-    for k in range(n):
-        count[cell[k]] += 1 if (m_o[k] > 0.0) | (m_e[k] > 0.0) else 0
+            count[i] += 1 if (mo > 0.0) | (me > 0.0) else 0
 
 
 @njit(cache=True)
-def _apply(state, count, rule, lam, n, cell, gx, dy, m_o, m_e, t, res, bx, c, s, hf, tan_hf, wide, reach2, inner2,
+def _apply(state, count, rule, lam, n, cell, dx, dy, m_o, m_e, t, c, s, hf, tan_hf, wide, reach2, inner2,
            r, echo, k_e, k_o, dr, profile, rho_v, mode, scan_id, j, mark_scan, mark_owner):
     """Evidence of the listed cells, then the pass's work: mark the occupied ones (MARK), or
     update the state (FUSE; FUSE_SAFE with no emptiness where another reading of the scan marked)."""
-    list_evidence(m_o, m_e, t, n, gx, dy, res, bx, c, s, hf, tan_hf, wide, reach2, inner2, r, echo, k_e, k_o,
-                  dr, profile, rho_v)
+    cell_list_evidence(m_o, m_e, t, n, dx, dy, c, s, hf, tan_hf, wide, reach2, inner2, r, echo, k_e, k_o,
+                       dr, profile, rho_v)
     if mode == MARK:
         for k in range(n):
             if m_o[k] > 0.0:
@@ -209,7 +282,7 @@ def _apply(state, count, rule, lam, n, cell, gx, dy, m_o, m_e, t, res, bx, c, s,
             i = cell[k]
             if mark_scan[i] == scan_id and mark_owner[i] != j:
                 m_e[k] = 0.0
-    list_update(state, count, rule, lam, n, cell, m_o, m_e)
+    list_update(state, count, rule, lam, n, cell, m_o, m_e, t)
 
 
 @njit(cache=True, inline='always')
@@ -268,10 +341,16 @@ def line_bounds(v, c, s, t, p, reach2):
 def columns(lo, hi, bx, gx, res, n):
     """Local indices (k0, k1) of the cells whose centres' offsets u = (gx + k) res + bx lie in
     [lo, hi], widened by _SPAN_MARGIN cells each side and clipped to [0, n - 1]; k1 < k0 when none."""
+    return _columns(lo, hi, bx, gx, 1.0 / res, n)
+
+
+@njit(cache=True, inline='always')
+def _columns(lo, hi, bx, gx, inv_res, n):
+    """:func:`columns` with the inverse of the resolution (the margin covers the product's rounding)."""
     if lo > hi:
         return 0, -1
-    f0 = min(max((lo - bx) / res - gx - _SPAN_MARGIN, -1.0), float(n))
-    f1 = min(max((hi - bx) / res - gx + _SPAN_MARGIN, -1.0), float(n))
+    f0 = min(max((lo - bx) * inv_res - gx - _SPAN_MARGIN, -1.0), float(n))
+    f1 = min(max((hi - bx) * inv_res - gx + _SPAN_MARGIN, -1.0), float(n))
     return max(int(math.ceil(f0)), 0), min(int(math.floor(f1)), n - 1)
 
 
@@ -289,7 +368,7 @@ def _spans(v, c, s, t, p, reach2, inner2):
 @njit(cache=True)
 def _beam(state, count, rule, lam, j, sx, sy, r, echo, half_fov, geom, boxes, ox, oy, res, col0, row0, cols,
           k_e, k_o, dr, profile, rho_v, mode, scan_id, mark_scan, mark_owner, row_lo, row_hi,
-          cell, gx_list, dy_list, m_o, m_e, t):
+          cell, dx_list, dy_list, m_o, m_e, t):
     """One pass (FUSE, MARK or FUSE_SAFE) over the cells of beam j in rows [row_lo, row_hi).
 
     A cell belongs to the beam when its centre is within the cone (|t| <= fov/2) and within
@@ -299,6 +378,8 @@ def _beam(state, count, rule, lam, j, sx, sy, r, echo, half_fov, geom, boxes, ox
     taller than it is wide (the same cells with the same numbers, fewer and longer lines).
     ``geom[j]``: cos and sin of the yaw, tan of the half-angle (for the series, and for the
     spans); ``boxes[j]``: the beam's box and its occupied band's (see :func:`fuse_kernel`).
+    A listed cell's offsets from the sensor are (global index + 0.5) res + anchor - sensor in
+    each axis, so a grown grid computes bitwise what a pre-sized one does.
     """
     if mode == MARK and not echo[j]:
         return
@@ -320,52 +401,59 @@ def _beam(state, count, rule, lam, j, sx, sy, r, echo, half_fov, geom, boxes, ox
     c1 = boxes[j, b + 3]
     if r1 < r0 or c1 < c0:
         return
-    # cell centres from global lattice indices: a grown grid computes bitwise what a pre-sized one does
     bx = ox - sx[j]
     by = oy - sy[j]
+    inv_res = 1.0 / res
     reach2 = reach * reach
     by_rows = r1 - r0 <= c1 - c0
-    p = line_coefficients(c, s, t_span) if by_rows else line_coefficients(s, c, t_span)
+    if by_rows:                      # lines are rows: u along them is x, v across is y
+        p = line_coefficients(c, s, t_span)
+        cu, su = c, s
+        first, last = r0, r1
+        v_first, v_offset = row0 + 0.5, by
+        g_start, width, offset = col0 + c0 + 0.5, c1 - c0 + 1, bx
+    else:                            # columns: u is y, v is x
+        p = line_coefficients(s, c, t_span)
+        cu, su = s, c
+        first, last = c0, c1
+        v_first, v_offset = col0 + 0.5, bx
+        g_start, width, offset = row0 + r0 + 0.5, r1 - r0 + 1, by
     n = 0
-    first, last = (r0, r1) if by_rows else (c0, c1)
     for line in range(first, last + 1):
-        if by_rows:
-            v = (row0 + line + 0.5) * res + by              # the row's y offset from the sensor
-            lo, hi, lo2, hi2 = _spans(v, c, s, t_span, p, reach2, inner2)
-            g_start, width, offset = col0 + c0 + 0.5, c1 - c0 + 1, bx
-        else:
-            v = (col0 + line + 0.5) * res + bx              # the column's x offset
-            lo, hi, lo2, hi2 = _spans(v, s, c, t_span, p, reach2, inner2)
-            g_start, width, offset = row0 + r0 + 0.5, r1 - r0 + 1, by
+        v = (v_first + line) * res + v_offset          # the line's offset across (exact index sums)
+        lo, hi, lo2, hi2 = _spans(v, cu, su, t_span, p, reach2, inner2)
         for part in range(2):
-            k0, k1 = columns(lo, hi, offset, g_start, res, width) if part == 0 else \
-                columns(lo2, hi2, offset, g_start, res, width)
+            if part == 0:
+                k0, k1 = _columns(lo, hi, offset, g_start, inv_res, width)
+            elif lo2 <= hi2:
+                k0, k1 = _columns(lo2, hi2, offset, g_start, inv_res, width)
+            else:
+                break
             while k0 <= k1:
                 take = min(k1 - k0 + 1, CELLS - n)
+                g0 = g_start + k0
                 if by_rows:
                     base = line * cols + c0 + k0
-                    g0 = col0 + c0 + k0 + 0.5
                     for q in range(take):
                         cell[n + q] = base + q
-                        gx_list[n + q] = g0 + q
+                        dx_list[n + q] = (g0 + q) * res + bx
                         dy_list[n + q] = v
                 else:
                     base = (r0 + k0) * cols + line
-                    g = col0 + line + 0.5
                     for q in range(take):
                         cell[n + q] = base + q * cols
-                        gx_list[n + q] = g
-                        dy_list[n + q] = (row0 + r0 + k0 + q + 0.5) * res + by
+                        dx_list[n + q] = v
+                        dy_list[n + q] = (g0 + q) * res + by
                 n += take
                 k0 += take
                 if n == CELLS:
-                    _apply(state, count, rule, lam, n, cell, gx_list, dy_list, m_o, m_e, t, res, bx, c, s, hf,
-                           tan_hf, wide, reach2, inner2, rj, ej, k_e, k_o, dr, profile, rho_v, mode, scan_id, j,
-                           mark_scan, mark_owner)
+                    _apply(state, count, rule, lam, n, cell, dx_list, dy_list, m_o, m_e, t, c, s, hf, tan_hf, wide,
+                           reach2, inner2, rj, ej, k_e, k_o, dr, profile, rho_v, mode, scan_id, j, mark_scan,
+                           mark_owner)
                     n = 0
     if n:
-        _apply(state, count, rule, lam, n, cell, gx_list, dy_list, m_o, m_e, t, res, bx, c, s, hf, tan_hf, wide,
-               reach2, inner2, rj, ej, k_e, k_o, dr, profile, rho_v, mode, scan_id, j, mark_scan, mark_owner)
+        _apply(state, count, rule, lam, n, cell, dx_list, dy_list, m_o, m_e, t, c, s, hf, tan_hf, wide, reach2,
+               inner2, rj, ej, k_e, k_o, dr, profile, rho_v, mode, scan_id, j, mark_scan, mark_owner)
 
 
 @njit(cache=True)
@@ -375,7 +463,7 @@ def _fuse_band(state, count, rule, lam, sx, sy, r, echo, half_fov, geom, boxes, 
     the beams whose box misses it at once; ``needs``: which neighbour-safe passes each beam needs)."""
     n = sx.shape[0]
     cell = np.zeros(CELLS, dtype=np.int64)
-    gx_list = np.zeros(CELLS)
+    dx_list = np.zeros(CELLS)
     dy_list = np.zeros(CELLS)
     m_o = np.zeros(CELLS)
     m_e = np.zeros(CELLS)
@@ -391,14 +479,14 @@ def _fuse_band(state, count, rule, lam, sx, sy, r, echo, half_fov, geom, boxes, 
                 if needs[j, 0] and boxes[j, 5] >= row_lo and boxes[j, 4] < row_hi:
                     _beam(state, count, rule, lam, j, sx, sy, r, echo, half_fov, geom, boxes, ox, oy, res, col0, row0,
                           cols, k_e, k_o, dr, profile, rho_v, MARK, scan_id, mark_scan, mark_owner, row_lo, row_hi,
-                          cell, gx_list, dy_list, m_o, m_e, t)
+                          cell, dx_list, dy_list, m_o, m_e, t)
         for j in range(i, end):
             if boxes[j, 1] < row_lo or boxes[j, 0] >= row_hi:
                 continue
             mode = FUSE_SAFE if neighbour_safe and needs[j, 1] else FUSE
             _beam(state, count, rule, lam, j, sx, sy, r, echo, half_fov, geom, boxes, ox, oy, res, col0, row0, cols,
                   k_e, k_o, dr, profile, rho_v, mode, scan_id, mark_scan, mark_owner, row_lo, row_hi,
-                  cell, gx_list, dy_list, m_o, m_e, t)
+                  cell, dx_list, dy_list, m_o, m_e, t)
         i = end
 
 
@@ -449,20 +537,26 @@ def fuse_kernel(state, count, rule, lam, sx, sy, syaw, r, echo, half_fov, scan, 
     n = sx.shape[0]
     geom = np.empty((n, 4))                             # cos yaw, sin yaw, tan for the series, for the spans
     boxes = np.full((n, 8), -1, dtype=np.int64)       # beam box, band box (r0, r1, c0, c1)
+    inv_res = 1.0 / res
+    # the half-angle's functions, computed once for the batch's first (usually the only) half-angle
+    hf_first = half_fov[0] if n else 0.0
+    first = np.array([math.tan(min(hf_first, SMALL_ATAN_LIMIT)), math.tan(hf_first), math.cos(hf_first),
+                      math.sin(hf_first)])
     for j in prange(n):
         hf = half_fov[j]
-        tan_hf = math.tan(min(hf, SMALL_ATAN_LIMIT))
-        geom[j, 0] = math.cos(syaw[j])
-        geom[j, 1] = math.sin(syaw[j])
+        same = hf == hf_first
+        tan_hf = first[0] if same else math.tan(min(hf, SMALL_ATAN_LIMIT))
+        c = math.cos(syaw[j])
+        s = math.sin(syaw[j])
+        geom[j, 0] = c
+        geom[j, 1] = s
         geom[j, 2] = tan_hf
-        geom[j, 3] = tan_hf if hf <= SMALL_ATAN_LIMIT else (math.tan(hf) if hf < SPAN_LIMIT else -1.0)
+        geom[j, 3] = tan_hf if hf <= SMALL_ATAN_LIMIT else \
+            ((first[1] if same else math.tan(hf)) if hf < SPAN_LIMIT else -1.0)
         reach = r[j] + dr if echo[j] else r[j]
-        r0, r1, c0, c1 = beam_box(ox, oy, res, col0, row0, rows, cols, sx[j], sy[j], syaw[j], hf, 0.0, reach)
-        boxes[j, 0], boxes[j, 1], boxes[j, 2], boxes[j, 3] = r0, r1, c0, c1
-        if echo[j]:
-            inner = r[j] - dr if r[j] - dr > 0.0 else 0.0
-            b0, b1, b2, b3 = beam_box(ox, oy, res, col0, row0, rows, cols, sx[j], sy[j], syaw[j], hf, inner, reach)
-            boxes[j, 4], boxes[j, 5], boxes[j, 6], boxes[j, 7] = b0, b1, b2, b3
+        inner = (r[j] - dr if r[j] - dr > 0.0 else 0.0) if echo[j] else -1.0
+        _cone_boxes(ox, oy, inv_res, col0, row0, rows, cols, sx[j], sy[j], syaw[j], c, s,
+                    first[2] if same else math.cos(hf), first[3] if same else math.sin(hf), hf, inner, reach, boxes[j])
     needs = np.zeros((n, 2), dtype=np.bool_)
     if neighbour_safe:
         _neighbour_needs(boxes, echo, scan, needs)
