@@ -32,6 +32,7 @@ from sonar_sim.raytrace import annulus_bounds
 
 FUZZY_MAX, FUZZY_DOMBI, BAYES, DEMPSTER_SHAFER = range(4)
 CELLS = 1024                    # cells listed at once (per thread)
+LANES = 16                      # cells of a line listed (and evaluated) at once
 _EPS = 2.0 ** -53               # 1 - _EPS is the largest double below 1
 _LOGIT_MAX = 36.7368005696771   # logit(1 - 2^-53)
 _TINY = 1e-300
@@ -68,9 +69,9 @@ def _index_range(lo, hi, origin, inv_res, first, size):
 
 
 @njit(cache=True, inline='always')
-def _cone_boxes(ox, oy, inv_res, col0, row0, rows, cols, sx, sy, yaw, c, s, ch, sh, half_fov, inner, reach, box):
-    """:func:`beam_box` of the whole beam into box[0:4] and, when ``inner`` >= 0, of its part
-    beyond ``inner`` into box[4:8], from the cosine and sine of the yaw (c, s) and of the half-angle
+def _cone_boxes(ox, oy, inv_res, col0, row0, rows, cols, sx, sy, yaw, c, s, ch, sh, half_fov, inner, reach, boxes, j):
+    """:func:`beam_box` of the whole beam into boxes[j, 0:4] and, when ``inner`` >= 0, of its part
+    beyond ``inner`` into boxes[j, 4:8], from the cosine and sine of the yaw (c, s) and of the half-angle
     (ch, sh): the edges' directions by sums of angles (no trigonometric call; the margins cover
     their rounding). The extreme points of the arc are those of annulus_bounds."""
     ca0 = c * ch + s * sh            # cos(yaw - half_fov)
@@ -101,8 +102,8 @@ def _cone_boxes(ox, oy, inv_res, col0, row0, rows, cols, sx, sy, yaw, c, s, ch, 
                 ymin = sy - reach
             k += 1
         b = 4 * part
-        box[b], box[b + 1] = _index_range(ymin, ymax, oy, inv_res, row0, rows)
-        box[b + 2], box[b + 3] = _index_range(xmin, xmax, ox, inv_res, col0, cols)
+        boxes[j, b], boxes[j, b + 1] = _index_range(ymin, ymax, oy, inv_res, row0, rows)
+        boxes[j, b + 2], boxes[j, b + 3] = _index_range(xmin, xmax, ox, inv_res, col0, cols)
 
 
 @njit(cache=True, inline='always')
@@ -191,16 +192,13 @@ def list_update(state, count, rule, lam, n, cell, m_o, m_e, t):
     """Combine the evidence of the n listed cells (flat indices ``cell``) into the rule's state
     (layers of flat cells) and count the cells that got any (t is scratch)."""
     if rule == FUZZY_MAX:
-        e_layer = state[0]
-        o_layer = state[1]
         for k in range(n):
             i = cell[k]
-            e_layer[i] = max(e_layer[i], m_e[k])
-            o_layer[i] = max(o_layer[i], m_o[k])
+            state[0, i] = max(state[0, i], m_e[k])
+            state[1, i] = max(state[1, i], m_o[k])
             count[i] += 1 if (m_o[k] > 0.0) | (m_e[k] > 0.0) else 0
     elif rule == FUZZY_DOMBI:
         for layer in range(2):
-            total = state[layer]
             m = m_e if layer == 0 else m_o
             if lam == 4.0 or lam == 2.0 or lam == 1.0:
                 # the powers over the list first (vectorised), then the sums
@@ -210,19 +208,17 @@ def list_update(state, count, rule, lam, n, cell, m_o, m_e, t):
                     t[k] = sq * sq if lam == 4.0 else (sq if lam == 2.0 else ratio)
                 for k in range(n):
                     if m[k] > 0.0:
-                        total[cell[k]] += t[k]
+                        state[layer, cell[k]] += t[k]
             else:
                 for k in range(n):
                     if m[k] > 0.0:
                         ratio = m[k] / (1.0 - m[k]) if m[k] < 1.0 else math.inf
-                        total[cell[k]] += math.pow(ratio, lam)
+                        state[layer, cell[k]] += math.pow(ratio, lam)
         for k in range(n):
             count[cell[k]] += 1 if (m_o[k] > 0.0) | (m_e[k] > 0.0) else 0
     elif rule == BAYES:
-        # log-odds L plus a pending product Q of odds ratios: L + log Q is the cell's log-odds.
+        # state[0]: log-odds L plus a pending product Q of odds ratios: L + log Q is the cell's log-odds.
         # Multiplying saves a logarithm per update; Q is folded into L before it could overflow.
-        log_odds = state[0]
-        pending = state[1]
         for k in range(n):
             # odds of eq. 11's P = (1 + m_O - m_E)/2: (1 + d)/(1 - d), d = m_O - m_E
             d = m_o[k] - m_e[k]
@@ -231,16 +227,13 @@ def list_update(state, count, rule, lam, n, cell, m_o, m_e, t):
             if m_o[k] == 0.0 and m_e[k] == 0.0:
                 continue
             i = cell[k]
-            q = pending[i] * t[k]
+            q = state[1, i] * t[k]
             if q > 1e100 or q < 1e-100:
-                log_odds[i] += math.log(q)
+                state[0, i] += math.log(q)
                 q = 1.0
-            pending[i] = q
+            state[1, i] = q
             count[i] += 1 if (m_o[k] > 0.0) | (m_e[k] > 0.0) else 0
     else:
-        a_layer = state[0]
-        b_layer = state[1]
-        c_layer = state[2]
         for k in range(n):
             mo = m_o[k]
             me = m_e[k]
@@ -248,25 +241,27 @@ def list_update(state, count, rule, lam, n, cell, m_o, m_e, t):
                 continue
             i = cell[k]
             a = math.log1p(-min(me, 1.0 - _EPS))
-            a_layer[i] += a
+            state[0, i] += a
             if mo > 0.0:
                 b = math.log1p(-min(mo, 1.0 - _EPS))
-                b_layer[i] += b
+                state[1, i] += b
                 ign = mo + me
                 # log m_I' <= min(log(1 - m_E'), log(1 - m_O')) holds exactly; keep it in floats too
-                c_layer[i] += min(math.log1p(-ign), a, b) if ign < 1.0 else -math.inf
+                state[2, i] += min(math.log1p(-ign), a, b) if ign < 1.0 else -math.inf
             else:
-                c_layer[i] += a       # log m_I' = log(1 - m_E') when m_O' = 0
+                state[2, i] += a       # log m_I' = log(1 - m_E') when m_O' = 0
             count[i] += 1 if (mo > 0.0) | (me > 0.0) else 0
 
 
 @njit(cache=True)
 def _apply(state, count, rule, lam, n, cell, dx, dy, m_o, m_e, t, c, s, hf, tan_hf, wide, reach2, inner2,
-           r, echo, k_e, k_o, dr, profile, rho_v, mode, scan_id, j, mark_scan, mark_owner):
-    """Evidence of the listed cells, then the pass's work: mark the occupied ones (MARK), or
-    update the state (FUSE; FUSE_SAFE with no emptiness where another reading of the scan marked)."""
-    cell_list_evidence(m_o, m_e, t, n, dx, dy, c, s, hf, tan_hf, wide, reach2, inner2, r, echo, k_e, k_o,
-                       dr, profile, rho_v)
+           r, echo, k_e, k_o, dr, profile, rho_v, mode, scan_id, j, mark_scan, mark_owner, evaluated):
+    """Evidence of the listed cells (unless ``evaluated``: m_o, m_e hold it), then the pass's work:
+    mark the occupied ones (MARK), or update the state (FUSE; FUSE_SAFE with no emptiness where
+    another reading of the scan marked)."""
+    if not evaluated:
+        cell_list_evidence(m_o, m_e, t, n, dx, dy, c, s, hf, tan_hf, wide, reach2, inner2, r, echo, k_e, k_o,
+                           dr, profile, rho_v)
     if mode == MARK:
         for k in range(n):
             if m_o[k] > 0.0:
@@ -404,6 +399,9 @@ def _beam(state, count, rule, lam, j, sx, sy, r, echo, half_fov, geom, boxes, ox
     bx = ox - sx[j]
     by = oy - sy[j]
     inv_res = 1.0 / res
+    inv_dr = 1.0 / dr
+    inv_hf = 1.0 / hf
+    direct = not wide and rho_v <= 0.0     # evidence computed as the cells are listed (else over the list)
     reach2 = reach * reach
     by_rows = r1 - r0 <= c1 - c0
     if by_rows:                      # lines are rows: u along them is x, v across is y
@@ -412,12 +410,14 @@ def _beam(state, count, rule, lam, j, sx, sy, r, echo, half_fov, geom, boxes, ox
         first, last = r0, r1
         v_first, v_offset = row0 + 0.5, by
         g_start, width, offset = col0 + c0 + 0.5, c1 - c0 + 1, bx
+        step = np.uint64(1)
     else:                            # columns: u is y, v is x
         p = line_coefficients(s, c, t_span)
         cu, su = s, c
         first, last = c0, c1
         v_first, v_offset = col0 + 0.5, bx
         g_start, width, offset = row0 + r0 + 0.5, r1 - r0 + 1, by
+        step = np.uint64(cols)
     n = 0
     for line in range(first, last + 1):
         v = (v_first + line) * res + v_offset          # the line's offset across (exact index sums)
@@ -430,30 +430,42 @@ def _beam(state, count, rule, lam, j, sx, sy, r, echo, half_fov, geom, boxes, ox
             else:
                 break
             while k0 <= k1:
-                take = min(k1 - k0 + 1, CELLS - n)
-                g0 = g_start + k0
-                if by_rows:
-                    base = line * cols + c0 + k0
-                    for q in range(take):
-                        cell[n + q] = base + q
-                        dx_list[n + q] = (g0 + q) * res + bx
-                        dy_list[n + q] = v
-                else:
-                    base = (r0 + k0) * cols + line
-                    for q in range(take):
-                        cell[n + q] = base + q * cols
-                        dx_list[n + q] = v
-                        dy_list[n + q] = (g0 + q) * res + by
-                n += take
-                k0 += take
-                if n == CELLS:
+                if n > CELLS - LANES:
                     _apply(state, count, rule, lam, n, cell, dx_list, dy_list, m_o, m_e, t, c, s, hf, tan_hf, wide,
                            reach2, inner2, rj, ej, k_e, k_o, dr, profile, rho_v, mode, scan_id, j, mark_scan,
-                           mark_owner)
+                           mark_owner, direct)
                     n = 0
+                # LANES cells from k0 on, whatever the line's length (a loop of constant length, vectorised
+                # whole); the cells past its end are written but not counted: the next line overwrites them
+                take = min(k1 - k0 + 1, LANES)
+                g0 = g_start + k0
+                # unsigned indices: no negative-index wrap-around, so the loops vectorise (stores in a row)
+                at = np.uint64(n)
+                base = np.uint64(line * cols + c0 + k0 if by_rows else (r0 + k0) * cols + line)
+                if direct:
+                    for q in range(np.uint64(LANES)):
+                        u = (g0 + q) * res + offset
+                        x = u if by_rows else v
+                        y = v if by_rows else u
+                        along = x * c + y * s
+                        across = y * c - x * s
+                        z = across / along if along > 0.0 else 0.0
+                        tq = small_atan(min(max(z, -tan_hf), tan_hf))
+                        in_cone = (along > 0.0) & (abs(across) <= along * tan_hf)
+                        m_o[at + q], m_e[at + q] = _model(tq, x * x + y * y, in_cone, inv_hf, reach2, inner2, rj,
+                                                          ej, k_e, k_o, dr, inv_dr, profile)
+                        cell[at + q] = base + q * step
+                else:
+                    for q in range(np.uint64(LANES)):
+                        u = (g0 + q) * res + offset
+                        dx_list[at + q] = u if by_rows else v
+                        dy_list[at + q] = v if by_rows else u
+                        cell[at + q] = base + q * step
+                n += take
+                k0 += take
     if n:
         _apply(state, count, rule, lam, n, cell, dx_list, dy_list, m_o, m_e, t, c, s, hf, tan_hf, wide, reach2,
-               inner2, rj, ej, k_e, k_o, dr, profile, rho_v, mode, scan_id, j, mark_scan, mark_owner)
+               inner2, rj, ej, k_e, k_o, dr, profile, rho_v, mode, scan_id, j, mark_scan, mark_owner, direct)
 
 
 @njit(cache=True)
@@ -462,12 +474,12 @@ def _fuse_band(state, count, rule, lam, sx, sy, r, echo, half_fov, geom, boxes, 
     """Fuse every reading, in order, into the cells of rows [row_lo, row_hi) (a band passes over
     the beams whose box misses it at once; ``needs``: which neighbour-safe passes each beam needs)."""
     n = sx.shape[0]
-    cell = np.zeros(CELLS, dtype=np.int64)
-    dx_list = np.zeros(CELLS)
-    dy_list = np.zeros(CELLS)
-    m_o = np.zeros(CELLS)
-    m_e = np.zeros(CELLS)
-    t = np.zeros(CELLS)
+    cell = np.zeros(CELLS + LANES, dtype=np.int64)
+    dx_list = np.zeros(CELLS + LANES)
+    dy_list = np.zeros(CELLS + LANES)
+    m_o = np.zeros(CELLS + LANES)
+    m_e = np.zeros(CELLS + LANES)
+    t = np.zeros(CELLS + LANES)
     i = 0
     while i < n:
         end = i + 1
@@ -491,9 +503,10 @@ def _fuse_band(state, count, rule, lam, sx, sy, r, echo, half_fov, geom, boxes, 
 
 
 @njit(cache=True)
-def _overlap(a, b):
-    """Do boxes (r0, r1, c0, c1) a and b share a cell?"""
-    return a[0] <= b[1] and b[0] <= a[1] and a[2] <= b[3] and b[2] <= a[3]
+def _overlap(boxes, j, a, k, b):
+    """Do boxes (r0, r1, c0, c1) boxes[j, a:a + 4] and boxes[k, b:b + 4] share a cell?"""
+    return boxes[j, a] <= boxes[k, b + 1] and boxes[k, b] <= boxes[j, a + 1] and \
+        boxes[j, a + 2] <= boxes[k, b + 3] and boxes[k, b + 2] <= boxes[j, a + 3]
 
 
 @njit(cache=True)
@@ -516,9 +529,9 @@ def _neighbour_needs(boxes, echo, scan, needs):
             for k in range(i, end):
                 if k == j:
                     continue
-                if echo[j] and _overlap(boxes[j, 4:], boxes[k, :4]):
+                if echo[j] and _overlap(boxes, j, 4, k, 0):
                     needs[j, 0] = True
-                if echo[k] and _overlap(boxes[k, 4:], boxes[j, :4]):
+                if echo[k] and _overlap(boxes, k, 4, j, 0):
                     needs[j, 1] = True
         i = end
 
@@ -556,7 +569,7 @@ def fuse_kernel(state, count, rule, lam, sx, sy, syaw, r, echo, half_fov, scan, 
         reach = r[j] + dr if echo[j] else r[j]
         inner = (r[j] - dr if r[j] - dr > 0.0 else 0.0) if echo[j] else -1.0
         _cone_boxes(ox, oy, inv_res, col0, row0, rows, cols, sx[j], sy[j], syaw[j], c, s,
-                    first[2] if same else math.cos(hf), first[3] if same else math.sin(hf), hf, inner, reach, boxes[j])
+                    first[2] if same else math.cos(hf), first[3] if same else math.sin(hf), hf, inner, reach, boxes, j)
     needs = np.zeros((n, 2), dtype=np.bool_)
     if neighbour_safe:
         _neighbour_needs(boxes, echo, scan, needs)
