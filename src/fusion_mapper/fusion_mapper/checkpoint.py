@@ -55,6 +55,11 @@ def load_checkpoint(live: LiveMapper, path: Path) -> int:
     w, h, res, ox, oy = meta['geometry']
     geometry = GridGeometry(width=int(w), height=int(h), resolution=float(res), origin_x=float(ox),
                             origin_y=float(oy))
+    layers = live.grid._state.shape[0]
+    if 0 < state.ndim and state.shape[0] < layers and min(live.grid._ONES, default=0) >= state.shape[0]:
+        # a checkpoint from before the rule kept pending products (dempster_shafer's layers 3-5):
+        # its sums are whole, so the products it lacks are 1
+        state = np.concatenate([state, np.ones((layers - state.shape[0], *state.shape[1:]))])
     if state.shape != live.grid._state.shape[:1] + geometry.shape or count.shape != geometry.shape:
         raise ValueError(f'{path}: the checkpoint\'s arrays do not match its grid')
     if geometry != live.geometry:

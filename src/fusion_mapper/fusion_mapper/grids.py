@@ -8,7 +8,8 @@ that composes by a simple per-cell reduction (applied by the compiled :mod:`.ker
 - bayes:           L = sum logit(P2) (as L + log of a pending product of odds ratios)
                                                        P = sigmoid(L)        (eq. 11-12 iterated)
 - dempster_shafer: log commonalities a = sum log(1 - m_E'), b = sum log(1 - m_O'),
-                   c = sum log m_I', from which m_O = (e^a - e^c)/(e^a + e^b - e^c),
+                   c = sum log m_I' (each as a sum of logarithms plus the log of a pending
+                   product of its factors), from which m_O = (e^a - e^c)/(e^a + e^b - e^c),
                    m_E = (e^b - e^c)/(...)                                   (eq. 16-17 iterated)
 
 These are the equations rearranged, not approximations: each equals applying the pairwise rule
@@ -33,7 +34,7 @@ from .readings import Kind, Readings
 from .rules import RULES, fuzzy_map, sigmoid
 from .sensor_model import SonarModel
 
-LAYERS = (2, 2, 2, 3)
+LAYERS = (2, 2, 2, 6)
 MAX_GRID_LAMBDA = 64.0
 DEFAULT_DOMBI_LAMBDA = 4.0     # the best of a lambda sweep on the lab world (README)
 
@@ -250,10 +251,16 @@ class DempsterShaferGrid(FusionGrid):
     """Masses m_O, m_E (starting at total ignorance) combined by Dempster's rule (eq. 16-17)."""
 
     _RULE_ID = DEMPSTER_SHAFER
+    _ONES = (3, 4, 5)
+
+    def log_commonalities(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(a, b, c): the sums of log(1 - m_E'), log(1 - m_O') and log m_I' of every cell."""
+        with np.errstate(divide='ignore'):
+            return tuple(self._state[k] + np.log(self._state[k + 3]) for k in range(3))
 
     def masses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(m_O, m_E, m_I) of every cell; they are >= 0 and sum to 1."""
-        a, b, c = self._state
+        a, b, c = self.log_commonalities()
         top = np.maximum(a, b)
         qa = np.exp(a - top)
         qb = np.exp(b - top)

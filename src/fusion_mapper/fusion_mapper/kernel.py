@@ -36,6 +36,7 @@ LANES = 16                      # cells of a line listed (and evaluated) at once
 _EPS = 2.0 ** -53               # 1 - _EPS is the largest double below 1
 _LOGIT_MAX = 36.7368005696771   # logit(1 - 2^-53)
 _TINY = 1e-300
+_FOLD = 1e-30                   # a pending product below this is folded into its sum of logarithms
 _RATIO_MAX = math.exp(_LOGIT_MAX)
 _RATIO_MIN = 1.0 / _RATIO_MAX
 SMALL_ATAN_LIMIT = math.radians(20.0)  # cones up to 40 degrees: the off-axis angle from a series
@@ -234,22 +235,38 @@ def list_update(state, count, rule, lam, n, cell, m_o, m_e, t):
             state[1, i] = q
             count[i] += 1 if (m_o[k] > 0.0) | (m_e[k] > 0.0) else 0
     else:
+        # state[0:3]: log commonalities a, b, c (of 1 - m_E', 1 - m_O', m_I') plus pending products
+        # state[3:6] of the factors, as for bayes: a product is folded into its sum (one logarithm)
+        # before it could underflow, instead of a log1p per factor
         for k in range(n):
             mo = m_o[k]
             me = m_e[k]
             if mo == 0.0 and me == 0.0:
                 continue
             i = cell[k]
-            a = math.log1p(-min(me, 1.0 - _EPS))
-            state[0, i] += a
+            fa = 1.0 - min(me, 1.0 - _EPS)
             if mo > 0.0:
-                b = math.log1p(-min(mo, 1.0 - _EPS))
-                state[1, i] += b
+                fb = 1.0 - min(mo, 1.0 - _EPS)
                 ign = mo + me
-                # log m_I' <= min(log(1 - m_E'), log(1 - m_O')) holds exactly; keep it in floats too
-                state[2, i] += min(math.log1p(-ign), a, b) if ign < 1.0 else -math.inf
+                # m_I' <= min(1 - m_E', 1 - m_O') holds exactly; keep it in floats too
+                fc = min(1.0 - ign, fa, fb) if ign < 1.0 else 0.0
+                q = state[4, i] * fb
+                if q < _FOLD:
+                    state[1, i] += math.log(q)
+                    q = 1.0
+                state[4, i] = q
             else:
-                state[2, i] += a       # log m_I' = log(1 - m_E') when m_O' = 0
+                fc = fa                # m_I' = 1 - m_E' when m_O' = 0
+            q = state[3, i] * fa
+            if q < _FOLD:
+                state[0, i] += math.log(q)
+                q = 1.0
+            state[3, i] = q
+            q = state[5, i] * fc
+            if q < _FOLD:
+                state[2, i] += math.log(q) if q > 0.0 else -math.inf
+                q = 1.0
+            state[5, i] = q
             count[i] += 1 if (mo > 0.0) | (me > 0.0) else 0
 
 
