@@ -200,21 +200,20 @@ def list_update(state, count, rule, lam, n, cell, m_o, m_e, t):
             count[i] += 1 if (m_o[k] > 0.0) | (m_e[k] > 0.0) else 0
     elif rule == FUZZY_DOMBI:
         for layer in range(2):
+            total = state[layer]
             m = m_e if layer == 0 else m_o
-            if lam == 4.0 or lam == 2.0 or lam == 1.0:
-                # the powers over the list first (vectorised), then the sums
-                for k in range(n):
+            for k in range(n):
+                if m[k] > 0.0:
                     ratio = m[k] / (1.0 - m[k]) if m[k] < 1.0 else math.inf
-                    sq = ratio * ratio
-                    t[k] = sq * sq if lam == 4.0 else (sq if lam == 2.0 else ratio)
-                for k in range(n):
-                    if m[k] > 0.0:
-                        state[layer, cell[k]] += t[k]
-            else:
-                for k in range(n):
-                    if m[k] > 0.0:
-                        ratio = m[k] / (1.0 - m[k]) if m[k] < 1.0 else math.inf
-                        state[layer, cell[k]] += math.pow(ratio, lam)
+                    if lam == 4.0:
+                        sq = ratio * ratio
+                        total[cell[k]] += sq * sq
+                    elif lam == 2.0:
+                        total[cell[k]] += ratio * ratio
+                    elif lam == 1.0:
+                        total[cell[k]] += ratio
+                    else:
+                        total[cell[k]] += math.pow(ratio, lam)
         for k in range(n):
             count[cell[k]] += 1 if (m_o[k] > 0.0) | (m_e[k] > 0.0) else 0
     elif rule == BAYES:
