@@ -519,7 +519,7 @@ def write_outputs(live: LiveMapper, out: Path) -> tuple[Path, Path]:
     """map_server YAML + PGM (trinary) and the evidence .npz (state layers, counts, map)."""
     yaml_path = save_map(live.occupancy(), live.geometry, out.with_suffix('.yaml'))
     npz = out.with_suffix('.npz')
-    np.savez_compressed(npz, state=live.grid._state, count=live.grid.count, map=live.grid.map(),
+    np.savez_compressed(npz, state=live.grid.evidence_layers(), count=live.grid.count, map=live.grid.map(),
                         occupancy=live.occupancy(), rule=live.rule)
     return yaml_path, npz
 

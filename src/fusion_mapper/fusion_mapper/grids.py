@@ -97,6 +97,11 @@ class FusionGrid:
         """The Dombi lambda (only meaningful for fuzzy_dombi)."""
         return 1.0
 
+    def evidence_layers(self) -> np.ndarray:
+        """The rule's evidence per cell, as README "The state each rule keeps" describes it
+        (layer, row, col): what bag_to_map's .npz holds."""
+        return self._state.copy()
+
     def fuse(self, readings: Readings, model: SonarModel | None = None,
              neighbour_safe: bool | None = None) -> FuseStats:
         """Fuse a batch of readings (in order) with the grid's model, or with ``model`` (e.g. the
@@ -259,6 +264,10 @@ class DempsterShaferGrid(FusionGrid):
         """(a, b, c): the sums of log(1 - m_E'), log(1 - m_O') and log m_I' of every cell."""
         with np.errstate(divide='ignore'):
             return tuple(self._state[k] + np.log(self._state[k + 3]) for k in range(3))
+
+    def evidence_layers(self) -> np.ndarray:
+        """The three log commonalities (the pending products folded in), not the kernel's six layers."""
+        return np.stack(self.log_commonalities())
 
     def masses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(m_O, m_E, m_I) of every cell; they are >= 0 and sum to 1."""
