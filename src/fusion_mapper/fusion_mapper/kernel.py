@@ -30,6 +30,8 @@ from numba import njit, prange
 
 from sonar_fusion_common.beam_bounds import annulus_bounds
 
+from .sensor_model import cell_evidence
+
 FUZZY_MAX, FUZZY_DOMBI, BAYES, DEMPSTER_SHAFER = range(4)
 CELLS = 1024                    # cells listed at once (per thread)
 LANES = 16                      # cells of a line listed (and evaluated) at once
@@ -124,19 +126,8 @@ def small_atan(z):
 def _model(t, rho2, in_cone, inv_hf, reach2, inner2, r, echo, k_e, k_o, dr, inv_dr, profile):
     """(m_O, m_E) of a cell at angle t off the axis and squared distance rho2 (0 outside the beam)."""
     inside = in_cone & (rho2 <= reach2) & (rho2 >= inner2)
-    rho = math.sqrt(rho2)
-    q = t * inv_hf
-    h = 1.0 - q * q
-    d = abs(rho - r)
-    u = (dr - d) * inv_dr
-    w = d * inv_dr
-    g_o = (u * u if profile == 0 else 1.0 - w * w) if d <= dr else 0.0
-    v = (r - rho) * inv_dr
-    g_e = 1.0 if rho < r - dr else (v * v if rho < r else 0.0)
-    if not echo:
-        g_o = 0.0
-        g_e = 1.0 if rho < r else 0.0
-    return (k_o * h * g_o if inside else 0.0), (k_e * h * g_e if inside else 0.0)
+    m_o, m_e = cell_evidence(t, math.sqrt(rho2), r, echo, inv_hf, k_e, k_o, dr, inv_dr, profile)
+    return (m_o if inside else 0.0), (m_e if inside else 0.0)
 
 
 @njit(cache=True)
@@ -145,7 +136,7 @@ def cell_list_evidence(m_o, m_e, t, n, dx, dy, c, s, hf, tan_hf, wide, reach2, i
     """m_O, m_E (into m_o, m_e; t is scratch) of the n listed cells at offsets (dx[k], dy[k])
     from the sensor, 0 outside the beam, for a beam along (c, s).
 
-    Mirrors sensor_model.cell_evidence; the off-axis angle comes from a short series (cones up to
+    The model is sensor_model.cell_evidence; the off-axis angle comes from a short series (cones up to
     40 degrees) or, for wider cones, from atan2 in a loop of its own (a call: not vectorised).
     """
     inv_dr = 1.0 / dr

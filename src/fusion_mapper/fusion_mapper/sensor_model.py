@@ -87,43 +87,38 @@ class SonarModel:
 
 
 @njit(cache=True, inline='always')
-def cell_evidence(rho, t, r, echo, half_fov, k_e, k_o, dr, profile, rho_v):
-    """(m_O, m_E) of one cell; ``echo`` False means a no-echo beam cleared up to r = max_range."""
-    if abs(t) > half_fov:
-        return 0.0, 0.0
-    q = t / half_fov
+def cell_evidence(t, rho, r, echo, inv_hf, k_e, k_o, dr, inv_dr, profile):
+    """(m_O, m_E) of a cell inside the model's cone, at angle ``t`` off the axis (|t| <= the
+    half-angle, whose inverse is ``inv_hf``) and distance ``rho``, for a reading ``r``; ``echo``
+    False: a no-echo beam clearing up to r = max_range. The one copy of the model: the fusion
+    kernel evaluates it for every listed cell (the far-range attenuation multiplies afterwards)."""
+    q = t * inv_hf
     h = 1.0 - q * q
-    if rho_v > 0.0:
-        h *= 0.5 * (1.0 + math.tanh(2.0 * (rho_v - rho)))
-    if not echo:
-        if rho < r:
-            return 0.0, k_e * h
-        return 0.0, 0.0
     d = abs(rho - r)
-    g_o = 0.0
-    if d <= dr:
-        if profile == 0:
-            u = (dr - d) / dr
-            g_o = u * u
-        else:
-            u = d / dr
-            g_o = 1.0 - u * u
-    if rho < r - dr:
-        g_e = 1.0
-    elif rho < r:
-        u = (r - rho) / dr
-        g_e = u * u
-    else:
-        g_e = 0.0
+    u = (dr - d) * inv_dr
+    w = d * inv_dr
+    g_o = (u * u if profile == 0 else 1.0 - w * w) if d <= dr else 0.0
+    v = (r - rho) * inv_dr
+    g_e = 1.0 if rho < r - dr else (v * v if rho < r else 0.0)
+    if not echo:
+        g_o = 0.0
+        g_e = 1.0 if rho < r else 0.0
     return k_o * h * g_o, k_e * h * g_e
 
 
 @njit(cache=True)
 def _evidence_many(rho, t, r, echo, half_fov, k_e, k_o, dr, profile, rho_v):
-    m_o = np.empty(rho.shape[0])
-    m_e = np.empty(rho.shape[0])
+    m_o = np.zeros(rho.shape[0])
+    m_e = np.zeros(rho.shape[0])
+    inv_dr = 1.0 / dr
     for i in range(rho.shape[0]):
-        m_o[i], m_e[i] = cell_evidence(rho[i], t[i], r[i], echo[i], half_fov[i], k_e, k_o, dr, profile, rho_v)
+        if abs(t[i]) <= half_fov[i]:
+            m_o[i], m_e[i] = cell_evidence(t[i], rho[i], r[i], echo[i], 1.0 / half_fov[i], k_e, k_o, dr, inv_dr,
+                                           profile)
+            if rho_v > 0.0:
+                att = 0.5 * (1.0 + math.tanh(2.0 * (rho_v - rho[i])))
+                m_o[i] *= att
+                m_e[i] *= att
     return m_o, m_e
 
 
