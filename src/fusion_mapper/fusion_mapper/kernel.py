@@ -24,6 +24,7 @@ then every reading of the scan is fused, with no emptiness where another reading
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit, prange
@@ -46,6 +47,14 @@ SPAN_LIMIT = math.radians(80.0)     # cones up to 160 degrees get per-row spans,
 _SPAN_MARGIN = 1e-3                 # cells added each side of a span: far beyond its rounding error
 _BOX_MARGIN = 1e-3                  # the same for a beam's box (its corners from sums of angles)
 FUSE, MARK, FUSE_SAFE = range(3)    # what a pass over a beam does
+
+# What the passes share, grouped (numba passes named tuples by value; fields are read at compile time)
+Grid = namedtuple('Grid', ['state', 'count', 'ox', 'oy', 'res', 'col0', 'row0', 'cols'])  # state (layers, cells)
+Beams = namedtuple('Beams', ['sx', 'sy', 'r', 'echo', 'half_fov', 'geom', 'boxes'])      # one row per reading
+Model = namedtuple('Model', ['rule', 'lam', 'k_e', 'k_o', 'dr', 'profile', 'rho_v'])       # the rule and eq. 2
+Marks = namedtuple('Marks', ['scan', 'owner'])             # neighbour-safe marks: scan id and reading per cell
+Lists = namedtuple('Lists', ['cell', 'dx', 'dy', 'm_o', 'm_e', 't'])   # the listed cells (scratch, per band)
+Cone = namedtuple('Cone', ['c', 's', 'hf', 'tan_hf', 'wide', 'reach2', 'inner2', 'r', 'echo'])  # one beam's pass
 
 
 @njit(cache=True, inline='always')
@@ -261,14 +270,16 @@ def list_update(state, count, rule, lam, n, cell, m_o, m_e, t):
 
 
 @njit(cache=True)
-def _apply(state, count, rule, lam, n, cell, dx, dy, m_o, m_e, t, c, s, hf, tan_hf, wide, reach2, inner2,
-           r, echo, k_e, k_o, dr, profile, rho_v, mode, scan_id, j, mark_scan, mark_owner, evaluated):
-    """Evidence of the listed cells (unless ``evaluated``: m_o, m_e hold it), then the pass's work:
-    mark the occupied ones (MARK), or update the state (FUSE; FUSE_SAFE with no emptiness where
-    another reading of the scan marked)."""
+def _apply(state, count, mark_scan, mark_owner, cell, dx, dy, m_o, m_e, t, model, cone, n, j, mode, scan_id,
+           evaluated):
+    """Evidence of the n listed cells (unless ``evaluated``: m_o, m_e hold it), then the pass's
+    work for beam j: mark the occupied ones (MARK), or update the state (FUSE; FUSE_SAFE with no
+    emptiness where another reading of the scan marked). The arrays come one by one (unpacking
+    them from named tuples in this hot call cost up to a third of the run)."""
     if not evaluated:
-        cell_list_evidence(m_o, m_e, t, n, dx, dy, c, s, hf, tan_hf, wide, reach2, inner2, r, echo, k_e, k_o,
-                           dr, profile, rho_v)
+        cell_list_evidence(m_o, m_e, t, n, dx, dy, cone.c, cone.s, cone.hf, cone.tan_hf, cone.wide,
+                           cone.reach2, cone.inner2, cone.r, cone.echo, model.k_e, model.k_o, model.dr,
+                           model.profile, model.rho_v)
     if mode == MARK:
         for k in range(n):
             if m_o[k] > 0.0:
@@ -284,7 +295,7 @@ def _apply(state, count, rule, lam, n, cell, dx, dy, m_o, m_e, t, c, s, hf, tan_
             i = cell[k]
             if mark_scan[i] == scan_id and mark_owner[i] != j:
                 m_e[k] = 0.0
-    list_update(state, count, rule, lam, n, cell, m_o, m_e, t)
+    list_update(state, count, model.rule, model.lam, n, cell, m_o, m_e, t)
 
 
 @njit(cache=True, inline='always')
@@ -368,9 +379,7 @@ def _spans(v, c, s, t, p, reach2, inner2):
 
 
 @njit(cache=True)
-def _beam(state, count, rule, lam, j, sx, sy, r, echo, half_fov, geom, boxes, ox, oy, res, col0, row0, cols,
-          k_e, k_o, dr, profile, rho_v, mode, scan_id, mark_scan, mark_owner, row_lo, row_hi,
-          cell, dx_list, dy_list, m_o, m_e, t):
+def _beam(grid, beams, model, marks, lists, j, mode, scan_id, row_lo, row_hi):
     """One pass (FUSE, MARK or FUSE_SAFE) over the cells of beam j in rows [row_lo, row_hi).
 
     A cell belongs to the beam when its centre is within the cone (|t| <= fov/2) and within
@@ -383,14 +392,19 @@ def _beam(state, count, rule, lam, j, sx, sy, r, echo, half_fov, geom, boxes, ox
     A listed cell's offsets from the sensor are (global index + 0.5) res + anchor - sensor in
     each axis, so a grown grid computes bitwise what a pre-sized one does.
     """
-    if mode == MARK and not echo[j]:
+    geom, boxes = beams.geom, beams.boxes
+    ox, oy, res, col0, row0, cols = grid.ox, grid.oy, grid.res, grid.col0, grid.row0, grid.cols
+    k_e, k_o, dr, profile, rho_v = model.k_e, model.k_o, model.dr, model.profile, model.rho_v
+    cell, dx_list, dy_list, m_o, m_e, t_list = lists.cell, lists.dx, lists.dy, lists.m_o, lists.m_e, lists.t
+    state, count, mark_scan, mark_owner = grid.state, grid.count, marks.scan, marks.owner
+    if mode == MARK and not beams.echo[j]:
         return
-    rj = r[j]
-    ej = echo[j]
+    rj = beams.r[j]
+    ej = beams.echo[j]
     reach = rj + dr if ej else rj
     inner = rj - dr if mode == MARK and rj - dr > 0.0 else 0.0
     inner2 = inner * inner
-    hf = half_fov[j]
+    hf = beams.half_fov[j]
     c = geom[j, 0]
     s = geom[j, 1]
     tan_hf = geom[j, 2]
@@ -403,13 +417,14 @@ def _beam(state, count, rule, lam, j, sx, sy, r, echo, half_fov, geom, boxes, ox
     c1 = boxes[j, b + 3]
     if r1 < r0 or c1 < c0:
         return
-    bx = ox - sx[j]
-    by = oy - sy[j]
+    bx = ox - beams.sx[j]
+    by = oy - beams.sy[j]
     inv_res = 1.0 / res
     inv_dr = 1.0 / dr
     inv_hf = 1.0 / hf
     direct = not wide and rho_v <= 0.0     # evidence computed as the cells are listed (else over the list)
     reach2 = reach * reach
+    cone = Cone(c, s, hf, tan_hf, wide, reach2, inner2, rj, ej)
     by_rows = r1 - r0 <= c1 - c0
     if by_rows:                      # lines are rows: u along them is x, v across is y
         p = line_coefficients(c, s, t_span)
@@ -438,9 +453,8 @@ def _beam(state, count, rule, lam, j, sx, sy, r, echo, half_fov, geom, boxes, ox
                 break
             while k0 <= k1:
                 if n > CELLS - LANES:
-                    _apply(state, count, rule, lam, n, cell, dx_list, dy_list, m_o, m_e, t, c, s, hf, tan_hf, wide,
-                           reach2, inner2, rj, ej, k_e, k_o, dr, profile, rho_v, mode, scan_id, j, mark_scan,
-                           mark_owner, direct)
+                    _apply(state, count, mark_scan, mark_owner, cell, dx_list, dy_list, m_o, m_e, t_list, model,
+                           cone, n, j, mode, scan_id, direct)
                     n = 0
                 # LANES cells from k0 on, whatever the line's length (a loop of constant length, vectorised
                 # whole); the cells past its end are written but not counted: the next line overwrites them
@@ -471,22 +485,18 @@ def _beam(state, count, rule, lam, j, sx, sy, r, echo, half_fov, geom, boxes, ox
                 n += take
                 k0 += take
     if n:
-        _apply(state, count, rule, lam, n, cell, dx_list, dy_list, m_o, m_e, t, c, s, hf, tan_hf, wide, reach2,
-               inner2, rj, ej, k_e, k_o, dr, profile, rho_v, mode, scan_id, j, mark_scan, mark_owner, direct)
+        _apply(state, count, mark_scan, mark_owner, cell, dx_list, dy_list, m_o, m_e, t_list, model, cone, n, j,
+                           mode, scan_id, direct)
 
 
 @njit(cache=True)
-def _fuse_band(state, count, rule, lam, sx, sy, r, echo, half_fov, geom, boxes, scan, ox, oy, res, col0, row0, cols,
-               k_e, k_o, dr, profile, rho_v, neighbour_safe, scan_base, mark_scan, mark_owner, row_lo, row_hi, needs):
+def _fuse_band(grid, beams, model, marks, scan, neighbour_safe, scan_base, row_lo, row_hi, needs):
     """Fuse every reading, in order, into the cells of rows [row_lo, row_hi) (a band passes over
     the beams whose box misses it at once; ``needs``: which neighbour-safe passes each beam needs)."""
-    n = sx.shape[0]
-    cell = np.zeros(CELLS + LANES, dtype=np.int64)
-    dx_list = np.zeros(CELLS + LANES)
-    dy_list = np.zeros(CELLS + LANES)
-    m_o = np.zeros(CELLS + LANES)
-    m_e = np.zeros(CELLS + LANES)
-    t = np.zeros(CELLS + LANES)
+    n = beams.sx.shape[0]
+    boxes = beams.boxes
+    lists = Lists(np.zeros(CELLS + LANES, dtype=np.int64), np.zeros(CELLS + LANES), np.zeros(CELLS + LANES),
+                  np.zeros(CELLS + LANES), np.zeros(CELLS + LANES), np.zeros(CELLS + LANES))
     i = 0
     while i < n:
         end = i + 1
@@ -496,16 +506,12 @@ def _fuse_band(state, count, rule, lam, sx, sy, r, echo, half_fov, geom, boxes, 
         if neighbour_safe and end - i > 1:
             for j in range(i, end):
                 if needs[j, 0] and boxes[j, 5] >= row_lo and boxes[j, 4] < row_hi:
-                    _beam(state, count, rule, lam, j, sx, sy, r, echo, half_fov, geom, boxes, ox, oy, res, col0, row0,
-                          cols, k_e, k_o, dr, profile, rho_v, MARK, scan_id, mark_scan, mark_owner, row_lo, row_hi,
-                          cell, dx_list, dy_list, m_o, m_e, t)
+                    _beam(grid, beams, model, marks, lists, j, MARK, scan_id, row_lo, row_hi)
         for j in range(i, end):
             if boxes[j, 1] < row_lo or boxes[j, 0] >= row_hi:
                 continue
             mode = FUSE_SAFE if neighbour_safe and needs[j, 1] else FUSE
-            _beam(state, count, rule, lam, j, sx, sy, r, echo, half_fov, geom, boxes, ox, oy, res, col0, row0, cols,
-                  k_e, k_o, dr, profile, rho_v, mode, scan_id, mark_scan, mark_owner, row_lo, row_hi,
-                  cell, dx_list, dy_list, m_o, m_e, t)
+            _beam(grid, beams, model, marks, lists, j, mode, scan_id, row_lo, row_hi)
         i = end
 
 
@@ -580,7 +586,10 @@ def fuse_kernel(state, count, rule, lam, sx, sy, syaw, r, echo, half_fov, scan, 
     needs = np.zeros((n, 2), dtype=np.bool_)
     if neighbour_safe:
         _neighbour_needs(boxes, echo, scan, needs)
+    grid = Grid(flat, count_flat, ox, oy, res, col0, row0, cols)
+    beams = Beams(sx, sy, r, echo, half_fov, geom, boxes)
+    model = Model(rule, lam, k_e, k_o, dr, profile, rho_v)
+    marks = Marks(scan_flat, owner_flat)
     for b in prange(bands):
-        _fuse_band(flat, count_flat, rule, lam, sx, sy, r, echo, half_fov, geom, boxes, scan, ox, oy, res, col0, row0,
-                   cols, k_e, k_o, dr, profile, rho_v, neighbour_safe, scan_base, scan_flat, owner_flat,
-                   rows * b // bands, rows * (b + 1) // bands, needs)
+        _fuse_band(grid, beams, model, marks, scan, neighbour_safe, scan_base, rows * b // bands,
+                   rows * (b + 1) // bands, needs)
