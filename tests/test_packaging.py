@@ -51,6 +51,8 @@ def test_launch_file_follows_launch_ros_and_is_installed(workspace):
     nodes = [c for c in ast.walk(tree) if isinstance(c, ast.Call) and getattr(c.func, 'id', '') == 'Node']
     started = {(kw.value.value) for c in nodes for kw in c.keywords if kw.arg == 'executable'}
     assert started == {'sonar_sim_node', 'fusion_mapper_node', 'astar_planner_node'}
+    # a node that ends (say the planner on world:=nowhere) ends the launch
+    assert all('on_exit' in {kw.arg for kw in c.keywords} for c in nodes)
     args = [c for c in ast.walk(tree) if isinstance(c, ast.Call) and getattr(c.func, 'id', '') ==
             'DeclareLaunchArgument']
     assert 'fusion_rule' in {a.args[0].value for a in args}

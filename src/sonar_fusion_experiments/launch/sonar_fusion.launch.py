@@ -6,7 +6,7 @@ with plain ros2 run give this file's map). Written to the launch_ros documentati
 PyPI, so it runs on a full ROS 2 install.
 """
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, Shutdown
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution, PythonExpression
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
@@ -20,6 +20,9 @@ def generate_launch_description() -> LaunchDescription:
     world = LaunchConfiguration('world')
     echo = LaunchConfiguration('echo_model')
     config = lambda pkg, name: PathJoinSubstitution([FindPackageShare(pkg), 'config', name])  # noqa: E731
+    # one node ending (a bad world, a bad parameter: one line and exit status 2) ends the launch,
+    # rather than leaving the others running on a graph that no longer makes sense
+    stop = lambda name: Shutdown(reason=f'{name} ended')  # noqa: E731
     return LaunchDescription([
         DeclareLaunchArgument('fusion_rule', default_value='bayes', choices=RULES,
                               description='fusion rule of the mapper'),
@@ -28,16 +31,17 @@ def generate_launch_description() -> LaunchDescription:
                               description="the simulator's echo model: cone (a real sonar; the nodes' defaults) "
                                           "or axis (the paper's Table 1)"),
         Node(package='sonar_sim', executable='sonar_sim_node', name='sonar_sim_node', output='screen',
-             parameters=[config('sonar_sim', 'sim.yaml'), {'world': world, 'echo_model': echo,
-                                                            'wait_for_subscribers': 1}]),
+             on_exit=stop('sonar_sim_node'),
+             parameters=[config('sonar_sim', 'sim.yaml'), {'world': world, 'echo_model': echo}]),
         Node(package='fusion_mapper', executable='fusion_mapper_node', name='fusion_mapper_node',
-             output='screen',
+             output='screen', on_exit=stop('fusion_mapper_node'),
              parameters=[config('fusion_mapper', 'mapper.yaml'), {
-                 'fusion_rule': rule, 'sensor_qos': 'reliable',
+                 'fusion_rule': rule,
                  # a reading of the axis echo model says nothing about the cone's sides
                  # (SonarModel.for_echo_model): no clearing on silence, the model's cone cut to 0.3
                  'clear_on_max_reading': PythonExpression(["'", echo, "' != 'axis'"]),
                  'fov_scale': PythonExpression([f"{AXIS_FOV_SCALE} if '", echo, "' == 'axis' else 1.0"])}]),
         Node(package='astar_planner', executable='astar_planner_node', name='astar_planner_node',
-             output='screen', parameters=[config('astar_planner', 'planner.yaml'), {'world': world}]),
+             output='screen', on_exit=stop('astar_planner_node'),
+             parameters=[config('astar_planner', 'planner.yaml'), {'world': world}]),
     ])
