@@ -29,7 +29,7 @@ from collections import namedtuple
 import numpy as np
 from numba import njit, prange
 
-from sonar_fusion_common.beam_bounds import annulus_bounds
+from sonar_fusion_common.beam_bounds import annulus_bounds, edge_bounds
 
 from .sensor_model import cell_evidence
 
@@ -85,34 +85,18 @@ def _cone_boxes(ox, oy, inv_res, col0, row0, rows, cols, sx, sy, yaw, c, s, ch, 
     """:func:`beam_box` of the whole beam into boxes[j, 0:4] and, when ``inner`` >= 0, of its part
     beyond ``inner`` into boxes[j, 4:8], from the cosine and sine of the yaw (c, s) and of the half-angle
     (ch, sh): the edges' directions by sums of angles (no trigonometric call; the margins cover
-    their rounding). The extreme points of the arc are those of annulus_bounds."""
+    their rounding), the box itself by :func:`~sonar_fusion_common.beam_bounds.edge_bounds`."""
     ca0 = c * ch + s * sh            # cos(yaw - half_fov)
     sa0 = s * ch - c * sh
     ca1 = c * ch - s * sh            # cos(yaw + half_fov)
     sa1 = s * ch + c * sh
     a0 = yaw - half_fov
     a1 = yaw + half_fov
-    k_first = math.ceil(a0 / (0.5 * math.pi))
     for part in range(2):
         r_in = 0.0 if part == 0 else inner
         if r_in < 0.0:
             break
-        xmin = min(sx + r_in * ca0, sx + r_in * ca1, sx + reach * ca0, sx + reach * ca1)
-        xmax = max(sx + r_in * ca0, sx + r_in * ca1, sx + reach * ca0, sx + reach * ca1)
-        ymin = min(sy + r_in * sa0, sy + r_in * sa1, sy + reach * sa0, sy + reach * sa1)
-        ymax = max(sy + r_in * sa0, sy + r_in * sa1, sy + reach * sa0, sy + reach * sa1)
-        k = k_first
-        while k * 0.5 * math.pi <= a1:
-            q = int(k) % 4
-            if q == 0:
-                xmax = sx + reach
-            elif q == 1:
-                ymax = sy + reach
-            elif q == 2:
-                xmin = sx - reach
-            else:
-                ymin = sy - reach
-            k += 1
+        xmin, xmax, ymin, ymax = edge_bounds(sx, sy, ca0, sa0, ca1, sa1, a0, a1, r_in, reach)
         b = 4 * part
         boxes[j, b], boxes[j, b + 1] = _index_range(ymin, ymax, oy, inv_res, row0, rows)
         boxes[j, b + 2], boxes[j, b + 3] = _index_range(xmin, xmax, ox, inv_res, col0, cols)

@@ -8,19 +8,15 @@ import math
 from numba import njit
 
 
-@njit(cache=True)
-def annulus_bounds(x0, y0, theta, half_fov, inner, outer):
-    """Axis-aligned bounding box (xmin, xmax, ymin, ymax) of the part of a cone between two radii.
-
-    With inner = 0 this is the whole circular sector, apex included.
-    """
-    a0 = theta - half_fov
-    a1 = theta + half_fov
-    c0, s0, c1, s1 = math.cos(a0), math.sin(a0), math.cos(a1), math.sin(a1)
-    xmin = min(x0 + inner * c0, x0 + inner * c1, x0 + outer * c0, x0 + outer * c1)
-    xmax = max(x0 + inner * c0, x0 + inner * c1, x0 + outer * c0, x0 + outer * c1)
-    ymin = min(y0 + inner * s0, y0 + inner * s1, y0 + outer * s0, y0 + outer * s1)
-    ymax = max(y0 + inner * s0, y0 + inner * s1, y0 + outer * s0, y0 + outer * s1)
+@njit(cache=True, inline='always')
+def edge_bounds(x0, y0, ca0, sa0, ca1, sa1, a0, a1, inner, outer):
+    """Axis-aligned bounding box (xmin, xmax, ymin, ymax) of the part between two radii of a cone
+    from (x0, y0) whose edges point at angles a0 <= a1, with cosines and sines (ca0, sa0) and
+    (ca1, sa1) (given, so that a caller with them at hand makes no trigonometric call)."""
+    xmin = min(x0 + inner * ca0, x0 + inner * ca1, x0 + outer * ca0, x0 + outer * ca1)
+    xmax = max(x0 + inner * ca0, x0 + inner * ca1, x0 + outer * ca0, x0 + outer * ca1)
+    ymin = min(y0 + inner * sa0, y0 + inner * sa1, y0 + outer * sa0, y0 + outer * sa1)
+    ymax = max(y0 + inner * sa0, y0 + inner * sa1, y0 + outer * sa0, y0 + outer * sa1)
     # the outer arc's extreme points where it crosses a multiple of pi/2
     k = math.ceil(a0 / (0.5 * math.pi))
     while k * 0.5 * math.pi <= a1:
@@ -35,3 +31,14 @@ def annulus_bounds(x0, y0, theta, half_fov, inner, outer):
             ymin = y0 - outer
         k += 1
     return xmin, xmax, ymin, ymax
+
+
+@njit(cache=True)
+def annulus_bounds(x0, y0, theta, half_fov, inner, outer):
+    """Axis-aligned bounding box (xmin, xmax, ymin, ymax) of the part of a cone between two radii.
+
+    With inner = 0 this is the whole circular sector, apex included.
+    """
+    a0 = theta - half_fov
+    a1 = theta + half_fov
+    return edge_bounds(x0, y0, math.cos(a0), math.sin(a0), math.cos(a1), math.sin(a1), a0, a1, inner, outer)
