@@ -27,14 +27,20 @@ from sonar_fusion_common.ros_messages import (
 SCANS = 300
 
 
-def test_checkpoint_round_trip_and_refusals(tmp_path):
-    g = GridGeometry(width=50, height=50, resolution=0.1)
-    live = LiveMapper(g, load_ring('sim_ring8'), scan_hold_ns=0)
+def ten_scans(g: GridGeometry, rule: str = 'bayes') -> LiveMapper:
+    """A live mapper that fused ten scans of the ring turning on the spot."""
+    live = LiveMapper(g, load_ring('sim_ring8'), scan_hold_ns=0, rule=rule)
     for k in range(10):
         live.add_pose(k, (2.5, 2.5, 0.3 * k))
         for i in range(8):
             live.add_range('/r', f'sonar_{i}_link', k, 1.0 + 0.1 * i, 0.5, 0.15, 10.0, 0)
     live.process(0)
+    return live
+
+
+def test_checkpoint_round_trip_and_refusals(tmp_path):
+    g = GridGeometry(width=50, height=50, resolution=0.1)
+    live = ten_scans(g)
     path = save_checkpoint(live, tmp_path / 'm.checkpoint.npz')
     back = LiveMapper(g, load_ring('sim_ring8'))
     assert load_checkpoint(back, path) == 80
@@ -46,17 +52,11 @@ def test_checkpoint_round_trip_and_refusals(tmp_path):
         load_checkpoint(back, tmp_path / 'junk.npz')
 
 
-
 def test_a_dempster_shafer_checkpoint_of_three_layers_still_loads(tmp_path):
     """Checkpoints written before dempster_shafer kept pending products (3 layers of sums) load
     with products of 1: the same map to rounding."""
     g = GridGeometry(width=50, height=50, resolution=0.1)
-    live = LiveMapper(g, load_ring('sim_ring8'), scan_hold_ns=0, rule='dempster_shafer')
-    for k in range(10):
-        live.add_pose(k, (2.5, 2.5, 0.3 * k))
-        for i in range(8):
-            live.add_range('/r', f'sonar_{i}_link', k, 1.0 + 0.1 * i, 0.5, 0.15, 10.0, 0)
-    live.process(0)
+    live = ten_scans(g, 'dempster_shafer')
     path = save_checkpoint(live, tmp_path / 'm.checkpoint.npz')
     with np.load(path) as data:
         old = dict(data)
@@ -65,6 +65,7 @@ def test_a_dempster_shafer_checkpoint_of_three_layers_still_loads(tmp_path):
     back = LiveMapper(g, load_ring('sim_ring8'), rule='dempster_shafer')
     assert load_checkpoint(back, tmp_path / 'old.npz') == 80
     assert np.allclose(back.grid.map(), live.grid.map(), atol=1e-12, rtol=0)
+
 
 @pytest.mark.nodes
 def test_a_mapper_killed_with_sigkill_resumes_from_its_checkpoint(ros, tmp_path):
