@@ -202,3 +202,19 @@ def test_best_effort_losses_are_estimated_from_the_stamp_cadence(ros):
     for i in range(8):
         assert int(counters[f'sonar/range_{i}/dropped_transport']) >= 3
         assert 57 <= accounted(i) <= 59
+
+
+def test_a_publisher_the_input_qos_cannot_match_is_named_in_a_warning(ros):
+    """A best-effort driver and a reliable mapper never match, and DDS says nothing of it by
+    itself: the mapper names the topic once in a warning, and says how to fix it."""
+    from sensor_msgs.msg import Range
+
+    from sonar_fusion_common.ros_messages import sensor_qos
+    procs, client = ros
+    procs.start('fusion_mapper', 'fusion_mapper_node', params={'sensor_qos': 'reliable'})
+    client.spin_until(lambda: 'ready' in procs.logs(), 60, lambda: 'the mapper to start\n' + procs.logs())
+    client.node.create_publisher(Range, 'sonar/range_3', sensor_qos(False))
+    client.spin_until(lambda: 'does not match' in procs.logs(), 30,
+                      lambda: 'the incompatible-QoS warning\n' + procs.logs())
+    line = next(line for line in procs.logs().splitlines() if 'does not match' in line)
+    assert 'sonar/range_3' in line and 'sensor_qos' in line and '[WARN]' in line
