@@ -99,3 +99,31 @@ def test_astar_planner_table1_forwards_to_the_harness_or_says_it_is_missing():
                          timeout=120)
     assert res.returncode == 2 and 'Traceback' not in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1 and 'sonar_fusion_experiments' in res.stderr
+
+
+#: the rosdep key of each third-party module (rosbags and mcap have none: pip only, README)
+ROSDEP = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'yaml': 'python3-yaml', 'PIL': 'python3-pil',
+          'numba': 'python3-numba', 'tqdm': 'python3-tqdm', 'matplotlib': 'python3-matplotlib'}
+PIP_ONLY = {'rosbags', 'mcap', 'zstandard', 'lz4'}
+OPTIONAL = {'launch', 'launch_ros'}      # the launch file's, outside the Python packages
+
+
+def third_party_imports(path: Path) -> set[str]:
+    """Top-level names of the non-stdlib modules a file imports (ROS packages included)."""
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names |= {a.name.split('.')[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module.split('.')[0])
+    return {n for n in names if n not in sys.stdlib_module_names and n != '__future__'} - set(OURS)
+
+
+@pytest.mark.parametrize('package', OURS)
+def test_package_xml_names_every_dependency_its_code_imports(package):
+    own = ROOT / 'src' / package
+    xml = ET.parse(own / 'package.xml').getroot()
+    depends = {e.text for e in xml if e.tag in ('exec_depend', 'depend')}
+    imported = set().union(*(third_party_imports(p) for p in (own / package).rglob('*.py')))
+    missing = {ROSDEP.get(name, name) for name in imported - PIP_ONLY - OPTIONAL} - depends
+    assert not missing, f'{package}/package.xml lacks {sorted(missing)}'
