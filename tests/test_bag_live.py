@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import OccupancyGrid, Odometry
+from ros_harness import mapper_counters
 from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import Range
 from std_msgs.msg import UInt64
@@ -55,6 +56,21 @@ def test_live_replay_of_a_bundled_bag_equals_bag_to_map(ros):
     truth: list[OccupancyGrid] = []
     client.node.create_subscription(OccupancyGrid, '/ground_truth_map', truth.append, MAP_QOS)
     client.spin_until(lambda: truth, 20, 'the re-latched ground_truth_map')
+
+
+def test_bag_player_at_rate_4_into_a_mapper_with_its_defaults_loses_nothing(ros):
+    """`bag_player --rate 4` into a mapper started with no parameters: sensor_qos auto takes the
+    player's reliable offer, and every reading arrives (best effort lost 23-60 % of them)."""
+    procs, client = ros
+    counters = mapper_counters(client)
+    procs.start('fusion_mapper', 'fusion_mapper_node')
+    client.spin_until(lambda: 'ready' in procs.logs(), 60, lambda: 'the mapper to start\n' + procs.logs())
+    topics = ','.join(['/odom'] + [f'/sonar/range_{i}' for i in range(8)])
+    procs.start('sonar_sim', 'bag_player', '--bag', str(ROOT / 'bags' / 'lab'), '--rate', '4', '--wait-for', topics)
+    client.spin_until(lambda: counters.get('handled') == str(4500 * 8), 120,
+                      lambda: f'all 36,000 readings handled (counters {counters})\n' + procs.logs())
+    assert counters['received'] == str(4500 * 8) and 'dropped_transport' not in counters
+    assert 'sonar/range_0: 1 publisher(s), subscribed reliable' in procs.procs[0][1].read_text()
 
 
 def test_recorder_keeps_every_message_and_finalises_on_sigterm(ros, tmp_path):

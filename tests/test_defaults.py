@@ -45,6 +45,6 @@ def test_plain_ros2_run_of_the_three_nodes_gives_the_launch_files_map(ros):
     for name in ('dropped_no_pose', 'dropped_stale_pose', 'dropped_unknown_frame'):
         assert counters[name] == '0', (name, counters)
     assert 'dropped_transport' not in counters        # no best-effort input to estimate losses on
-    log = procs.logs()
+    log = procs.procs[1][1].read_text()              # the mapper's whole log
     # the mapper's auto QoS took the simulator's reliable offer: nothing lost even to a late match
     assert 'sonar/range_0: 1 publisher(s), subscribed reliable' in log and 'odom: 1 publisher(s)' in log
