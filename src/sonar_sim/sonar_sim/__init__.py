@@ -1,4 +1,5 @@
-"""sonar_sim: worlds (true maps), a sonar-ring robot and noisy ray tracing.
+"""sonar_sim: the paper's worlds drawn (``world_designs``; the files and their loader live in
+sonar_fusion_common), a sonar-ring robot in them and noisy ray tracing; bag recording and playback.
 
-The modules here import no ROS; ``sonar_sim.nodes`` holds the thin rclpy wrappers.
+The modules here import no ROS, except ``sonar_sim.nodes`` (the thin rclpy wrappers).
 """
