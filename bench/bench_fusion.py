@@ -4,7 +4,8 @@ Prints readings/s and cell updates/s of the compiled grids, and the same for the
 per-cell Python loop (fusion_mapper.reference) on a subset, measured in the same run, as a ratio.
 Then the floor: the workload's (cell, m_O, m_E) updates, collected once with the kernel's own
 row spans and evidence, applied as a scattered list by a compiled loop (state[cell] += value),
-and each rule's time over it, with one thread and with all.
+and each rule's time over it, with one thread and with all; last, the four rules fused from one
+listing of the cones (fuse_together, as table1 fuses them), per rule.
 
     python bench/bench_fusion.py [--subset 40]
 """
@@ -17,7 +18,7 @@ import time
 import numpy as np
 from numba import get_num_threads, njit, prange, set_num_threads
 
-from fusion_mapper.grids import make_grid
+from fusion_mapper.grids import fuse_together, make_grid
 from fusion_mapper.kernel import (
     SMALL_ATAN_LIMIT,
     SPAN_LIMIT,
@@ -193,6 +194,20 @@ def main() -> int:
             row.append(best_of(run, args.repeat))
         set_num_threads(threads)
         print(f'{rule:<16} {row[0]:10.3f} {row[0] / f1:8.1f} {row[1]:12.3f} {row[1] / fall:8.1f}')
+    # the four rules from one listing of the cones (fuse_together, as table1 fuses): per rule
+    row = []
+    for n in (1, threads):
+        set_num_threads(n)
+        grids = [make_grid(rule, world.geometry, model) for rule in RULES]
+
+        def run_all(grids=grids):
+            for grid in grids:
+                grid.reset()
+            fuse_together(grids, readings)
+        row.append(best_of(run_all, args.repeat) / len(RULES))
+    set_num_threads(threads)
+    print(f'{"all 4 together":<16} {row[0]:10.3f} {row[0] / f1:8.1f} {row[1]:12.3f} {row[1] / fall:8.1f}'
+          '   (s per rule)')
     return 0
 
 

@@ -108,33 +108,10 @@ class FusionGrid:
         laser's, :func:`fusion_mapper.laser.laser_model`); ``neighbour_safe`` overrides the grid's
         (a laser's beams tile their scan: there is no neighbour's cone to protect). Returns this
         batch's counts."""
-        m = self.model if model is None else model
-        kinds = readings.kinds()
-        echo = kinds == Kind.ECHO
-        no_echo = kinds == Kind.NO_ECHO
-        use = echo | (no_echo & m.clear_on_max_reading)
-        stats = FuseStats(fused=int(use.sum()), echo=int(echo.sum()), no_echo=int(no_echo.sum()),
-                          too_close=int((kinds == Kind.TOO_CLOSE).sum()),
-                          invalid=int((kinds == Kind.INVALID).sum()),
-                          no_echo_skipped=int((no_echo & ~use).sum()))
-        if stats.fused:
-            sel = readings if stats.fused == len(readings) else readings.subset(np.flatnonzero(use))
-            g = self.geometry
-            r = self._clamped_range(sel, echo[use], m.delta_r)
-            yaw = (sel.yaw + np.pi) % (2.0 * np.pi) - np.pi
-            scan = sel.scan - sel.scan[0]
-            ax, ay, col0, row0 = lattice(g)
-            fuse_kernel(self._state, self.count, self._RULE_ID, float(self.lam), sel.x, sel.y,
-                         np.ascontiguousarray(yaw), np.ascontiguousarray(r), np.ascontiguousarray(echo[use]),
-                         np.ascontiguousarray(sel.fov / 2.0 * m.fov_scale), np.ascontiguousarray(scan),
-                         ax, ay, float(g.resolution), col0, row0,
-                         float(m.k_e), float(m.k_o), float(m.delta_r), m.profile_id, m.rho_v,
-                         bool(self.neighbour_safe if neighbour_safe is None else neighbour_safe), self._scan_base,
-                         self._mark_scan, self._mark_owner,
-                         self._bands(stats.fused))
-            self._scan_base += int(scan[-1]) + 1
-        self.stats.add(stats)
-        return stats
+        return _fuse([self], readings, model, neighbour_safe)
+
+    def _flat_state(self) -> np.ndarray:
+        return self._state.reshape(self._state.shape[0], -1)
 
     def _clamped_range(self, sel: Readings, echo: np.ndarray, delta_r: float) -> np.ndarray:
         """Each beam's range (max_range for no-echo beams), cut where it cannot matter: no cell of
@@ -186,6 +163,66 @@ class FusionGrid:
     def map(self) -> np.ndarray:
         """The rule's map in [0, 1] (0 free, 1 occupied)."""
         raise NotImplementedError
+
+
+def fuse_together(grids: list[FusionGrid], readings: Readings) -> FuseStats:
+    """Fuse one batch into several grids of different rules at once: every cone is listed and
+    its evidence computed once, and each rule updates its own state from the list. Each grid
+    ends bitwise as ``grid.fuse(readings)`` leaves it. The grids must share geometry, model,
+    neighbour_safe and history (the same readings fused so far), as table1's do."""
+    first = grids[0]
+    for g in grids[1:]:
+        if (g.geometry, g.model, g.neighbour_safe, g._scan_base) != \
+                (first.geometry, first.model, first.neighbour_safe, first._scan_base) or \
+                not np.array_equal(g.count, first.count):
+            raise ValueError('fuse_together needs grids of one geometry, model and history')
+    return _fuse(grids, readings, None, None)
+
+
+def _fuse(grids: list[FusionGrid], readings: Readings, model: SonarModel | None,
+          neighbour_safe: bool | None) -> FuseStats:
+    """The kernel call behind :meth:`FusionGrid.fuse` and :func:`fuse_together`: the first grid's
+    count and marks are the kernel's, and the others' are copied from them."""
+    grid = grids[0]
+    m = grid.model if model is None else model
+    kinds = readings.kinds()
+    echo = kinds == Kind.ECHO
+    no_echo = kinds == Kind.NO_ECHO
+    use = echo | (no_echo & m.clear_on_max_reading)
+    stats = FuseStats(fused=int(use.sum()), echo=int(echo.sum()), no_echo=int(no_echo.sum()),
+                      too_close=int((kinds == Kind.TOO_CLOSE).sum()),
+                      invalid=int((kinds == Kind.INVALID).sum()),
+                      no_echo_skipped=int((no_echo & ~use).sum()))
+    if stats.fused:
+        sel = readings if stats.fused == len(readings) else readings.subset(np.flatnonzero(use))
+        g = grid.geometry
+        r = grid._clamped_range(sel, echo[use], m.delta_r)
+        yaw = (sel.yaw + np.pi) % (2.0 * np.pi) - np.pi
+        scan = sel.scan - sel.scan[0]
+        ax, ay, col0, row0 = lattice(g)
+        layers = np.cumsum([0] + [x._state.shape[0] for x in grids]).astype(np.int64)
+        state = grid._flat_state() if len(grids) == 1 else np.concatenate([x._flat_state() for x in grids])
+        fuse_kernel(state, layers, grid.count, np.array([x._RULE_ID for x in grids], dtype=np.int64),
+                    np.array([x.lam for x in grids], dtype=np.float64), sel.x, sel.y,
+                    np.ascontiguousarray(yaw), np.ascontiguousarray(r), np.ascontiguousarray(echo[use]),
+                    np.ascontiguousarray(sel.fov / 2.0 * m.fov_scale), np.ascontiguousarray(scan),
+                    ax, ay, float(g.resolution), col0, row0,
+                    float(m.k_e), float(m.k_o), float(m.delta_r), m.profile_id, m.rho_v,
+                    bool(grid.neighbour_safe if neighbour_safe is None else neighbour_safe), grid._scan_base,
+                    grid._mark_scan, grid._mark_owner,
+                    grid._bands(stats.fused))
+        if len(grids) > 1:               # the rules' layers back into their grids
+            for other, lo, hi in zip(grids, layers[:-1], layers[1:], strict=True):
+                other._flat_state()[...] = state[lo:hi]
+        for other in grids:
+            if other is not grid:
+                other.count[...] = grid.count
+                other._mark_scan[...] = grid._mark_scan
+                other._mark_owner[...] = grid._mark_owner
+            other._scan_base += int(scan[-1]) + 1
+    for other in grids:
+        other.stats.add(stats)
+    return stats
 
 
 class FuzzyMaxGrid(FusionGrid):

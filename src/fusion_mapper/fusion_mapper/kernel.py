@@ -49,9 +49,11 @@ _BOX_MARGIN = 1e-3                  # the same for a beam's box (its corners fro
 FUSE, MARK, FUSE_SAFE = range(3)    # what a pass over a beam does
 
 # What the passes share, grouped (numba passes named tuples by value; fields are read at compile time)
-Grid = namedtuple('Grid', ['state', 'count', 'ox', 'oy', 'res', 'col0', 'row0', 'cols'])  # state (layers, cells)
+# state: the (layers, cells) of every rule fused at once, rule q's layers offsets[q]:offsets[q + 1]; count, and
+# scratch counts for the rules after the first
+Grid = namedtuple('Grid', ['state', 'offsets', 'count', 'scratch', 'ox', 'oy', 'res', 'col0', 'row0', 'cols'])
 Beams = namedtuple('Beams', ['sx', 'sy', 'r', 'echo', 'half_fov', 'geom', 'boxes'])      # one row per reading
-Model = namedtuple('Model', ['rule', 'lam', 'k_e', 'k_o', 'dr', 'profile', 'rho_v'])       # the rule and eq. 2
+Model = namedtuple('Model', ['rules', 'lams', 'k_e', 'k_o', 'dr', 'profile', 'rho_v'])     # the rules and eq. 2
 Marks = namedtuple('Marks', ['scan', 'owner'])             # neighbour-safe marks: scan id and reading per cell
 Lists = namedtuple('Lists', ['cell', 'dx', 'dy', 'm_o', 'm_e', 't'])   # the listed cells (scratch, per band)
 Cone = namedtuple('Cone', ['c', 's', 'hf', 'tan_hf', 'wide', 'reach2', 'inner2', 'r', 'echo'])  # one beam's pass
@@ -254,8 +256,8 @@ def list_update(state, count, rule, lam, n, cell, m_o, m_e, t):
 
 
 @njit(cache=True)
-def _apply(state, count, mark_scan, mark_owner, cell, dx, dy, m_o, m_e, t, model, cone, n, j, mode, scan_id,
-           evaluated):
+def _apply(state, offsets, count, scratch, mark_scan, mark_owner, cell, dx, dy, m_o, m_e, t, model, cone, n, j,
+           mode, scan_id, evaluated):
     """Evidence of the n listed cells (unless ``evaluated``: m_o, m_e hold it), then the pass's
     work for beam j: mark the occupied ones (MARK), or update the state (FUSE; FUSE_SAFE with no
     emptiness where another reading of the scan marked). The arrays come one by one (unpacking
@@ -279,7 +281,13 @@ def _apply(state, count, mark_scan, mark_owner, cell, dx, dy, m_o, m_e, t, model
             i = cell[k]
             if mark_scan[i] == scan_id and mark_owner[i] != j:
                 m_e[k] = 0.0
-    list_update(state, count, model.rule, model.lam, n, cell, m_o, m_e, t)
+    rules = model.rules
+    if rules.shape[0] == 1:
+        list_update(state, count, rules[0], model.lams[0], n, cell, m_o, m_e, t)
+        return
+    for q in range(rules.shape[0]):    # every rule fused at once takes the same list (counted once)
+        list_update(state[offsets[q]:offsets[q + 1]], count if q == 0 else scratch, rules[q], model.lams[q], n, cell,
+                    m_o, m_e, t)
 
 
 @njit(cache=True, inline='always')
@@ -380,7 +388,8 @@ def _beam(grid, beams, model, marks, lists, j, mode, scan_id, row_lo, row_hi):
     ox, oy, res, col0, row0, cols = grid.ox, grid.oy, grid.res, grid.col0, grid.row0, grid.cols
     k_e, k_o, dr, profile, rho_v = model.k_e, model.k_o, model.dr, model.profile, model.rho_v
     cell, dx_list, dy_list, m_o, m_e, t_list = lists.cell, lists.dx, lists.dy, lists.m_o, lists.m_e, lists.t
-    state, count, mark_scan, mark_owner = grid.state, grid.count, marks.scan, marks.owner
+    state, offsets, count, scratch = grid.state, grid.offsets, grid.count, grid.scratch
+    mark_scan, mark_owner = marks.scan, marks.owner
     if mode == MARK and not beams.echo[j]:
         return
     rj = beams.r[j]
@@ -437,8 +446,8 @@ def _beam(grid, beams, model, marks, lists, j, mode, scan_id, row_lo, row_hi):
                 break
             while k0 <= k1:
                 if n > CELLS - LANES:
-                    _apply(state, count, mark_scan, mark_owner, cell, dx_list, dy_list, m_o, m_e, t_list, model,
-                           cone, n, j, mode, scan_id, direct)
+                    _apply(state, offsets, count, scratch, mark_scan, mark_owner, cell, dx_list, dy_list, m_o, m_e,
+                           t_list, model, cone, n, j, mode, scan_id, direct)
                     n = 0
                 # LANES cells from k0 on, whatever the line's length (a loop of constant length, vectorised
                 # whole); the cells past its end are written but not counted: the next line overwrites them
@@ -469,8 +478,8 @@ def _beam(grid, beams, model, marks, lists, j, mode, scan_id, row_lo, row_hi):
                 n += take
                 k0 += take
     if n:
-        _apply(state, count, mark_scan, mark_owner, cell, dx_list, dy_list, m_o, m_e, t_list, model, cone, n, j,
-                           mode, scan_id, direct)
+        _apply(state, offsets, count, scratch, mark_scan, mark_owner, cell, dx_list, dy_list, m_o, m_e, t_list, model,
+               cone, n, j, mode, scan_id, direct)
 
 
 @njit(cache=True)
@@ -534,14 +543,17 @@ def _neighbour_needs(boxes, echo, scan, needs):
 
 
 @njit(cache=True, parallel=True)
-def fuse_kernel(state, count, rule, lam, sx, sy, syaw, r, echo, half_fov, scan, ox, oy, res, col0, row0,
+def fuse_kernel(state, offsets, count, rules, lams, sx, sy, syaw, r, echo, half_fov, scan, ox, oy, res, col0, row0,
                 k_e, k_o, dr, profile, rho_v, neighbour_safe, scan_base, mark_scan, mark_owner, bands):
-    """Fuse readings (sensor poses, ranges, echo flags, model half-angles, scan ids) into a grid's
-    state (layers, rows, cols), its count and its neighbour-safe marks, split into ``bands``
-    bands of rows (one per thread)."""
-    layers, rows, cols = state.shape
-    flat = state.reshape(layers, rows * cols)
+    """Fuse readings (sensor poses, ranges, echo flags, model half-angles, scan ids) into the
+    states of one or more rules (``state``: their (layers, rows * cols), rule q's layers
+    offsets[q]:offsets[q + 1]; ``rules``, ``lams``: their rule ids and Dombi lambdas), their count
+    (rows, cols) and neighbour-safe marks,
+    split into ``bands`` bands of rows (one per thread). The rules share every cone's listing and
+    evidence; each gets the updates a single-rule run gives it, in the same order."""
+    rows, cols = count.shape
     count_flat = count.reshape(rows * cols)
+    scratch = np.zeros(rows * cols if rules.shape[0] > 1 else 1, dtype=count.dtype)   # the later rules' counts
     scan_flat = mark_scan.reshape(rows * cols)
     owner_flat = mark_owner.reshape(rows * cols)
     n = sx.shape[0]
@@ -570,9 +582,9 @@ def fuse_kernel(state, count, rule, lam, sx, sy, syaw, r, echo, half_fov, scan, 
     needs = np.zeros((n, 2), dtype=np.bool_)
     if neighbour_safe:
         _neighbour_needs(boxes, echo, scan, needs)
-    grid = Grid(flat, count_flat, ox, oy, res, col0, row0, cols)
+    grid = Grid(state, offsets, count_flat, scratch, ox, oy, res, col0, row0, cols)
     beams = Beams(sx, sy, r, echo, half_fov, geom, boxes)
-    model = Model(rule, lam, k_e, k_o, dr, profile, rho_v)
+    model = Model(rules, lams, k_e, k_o, dr, profile, rho_v)
     marks = Marks(scan_flat, owner_flat)
     for b in prange(bands):
         _fuse_band(grid, beams, model, marks, scan, neighbour_safe, scan_base, rows * b // bands,

@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from fusion_mapper.grids import DempsterShaferGrid, make_grid
+from fusion_mapper.grids import DempsterShaferGrid, fuse_together, make_grid
 from fusion_mapper.reference import reference_fuse
 from fusion_mapper.rules import RULES
 from fusion_mapper.sensor_model import SonarModel
@@ -47,6 +47,29 @@ def test_grid_equals_pairwise_reference(rule, neighbour_safe, fov_scale, small_r
     ref_map, ref_count = reference_fuse(rule, world.geometry, small_readings, model, 1.5, neighbour_safe)
     assert np.array_equal(grid.count, ref_count)
     assert np.allclose(grid.map(), ref_map, atol=1e-9, rtol=0)
+
+
+@pytest.mark.parametrize('neighbour_safe', [False, True])
+@pytest.mark.parametrize('fov_scale', [1.0, 0.3])
+def test_fusing_the_rules_together_equals_fusing_each(neighbour_safe, fov_scale, small_readings):
+    """One listing of the cones for all four rules (table1's case) leaves each grid bitwise as its
+    own fuse does, over two batches (the marks and scan ids carried over)."""
+    world = small_world()
+    model = replace(MODEL, fov_scale=fov_scale)
+    half = len(small_readings) // 2
+    batches = (small_readings.subset(np.arange(half)), small_readings.subset(np.arange(half, len(small_readings))))
+    alone = [make_grid(r, world.geometry, model, dombi_lambda=1.5, neighbour_safe=neighbour_safe) for r in RULES]
+    together = [make_grid(r, world.geometry, model, dombi_lambda=1.5, neighbour_safe=neighbour_safe) for r in RULES]
+    for batch in batches:
+        for grid in alone:
+            grid.fuse(batch)
+        fuse_together(together, batch)
+    for a, b in zip(alone, together, strict=True):
+        assert np.array_equal(a._state, b._state) and np.array_equal(a.count, b.count)
+        assert np.array_equal(a._mark_scan, b._mark_scan) and np.array_equal(a._mark_owner, b._mark_owner)
+        assert a.stats == b.stats
+    with pytest.raises(ValueError, match='one geometry, model and history'):
+        fuse_together([make_grid('bayes', world.geometry, model), together[0]], batches[0])
 
 
 @pytest.mark.parametrize('ring_size', [8, 72])
@@ -194,6 +217,12 @@ for rule in RULES:
     grid.fuse(sonar)
     grid.fuse(beams, laser_model(), neighbour_safe=False)
     print(rule, hashlib.sha256(grid._state.tobytes() + grid.count.tobytes()).hexdigest())
+from fusion_mapper.grids import fuse_together
+grids = [make_grid(rule, world.geometry) for rule in RULES]
+fuse_together(grids, sonar)
+for grid in grids:
+    grid.fuse(beams, laser_model(), neighbour_safe=False)
+    print(grid.rule, hashlib.sha256(grid._state.tobytes() + grid.count.tobytes()).hexdigest())
 """
 
 
@@ -209,7 +238,11 @@ def test_the_thread_count_changes_no_bit():
         env = dict(os.environ, NUMBA_NUM_THREADS=str(threads))
         lines = subprocess.run([sys.executable, '-c', _THREADS_PROBE], env=env, check=True, capture_output=True,
                                text=True).stdout.split()
-        assert lines[0] == str(threads) and set(lines[1:][0::3]) == {str(threads)}    # threads, then bands
+        single = lines[1:1 + 3 * len(RULES)]                  # per rule: bands, rule, hash
+        assert lines[0] == str(threads) and set(single[0::3]) == {str(threads)}    # threads, then bands
         out[threads] = lines[1:]
-    hashes = {threads: [v for i, v in enumerate(lines) if i % 3 == 2] for threads, lines in out.items()}
+    n = 3 * len(RULES)
+    hashes = {threads: [v for i, v in enumerate(lines[:n]) if i % 3 == 2] for threads, lines in out.items()}
     assert len(hashes[1]) == len(RULES) and hashes[1] == hashes[2]
+    together = {threads: lines[n + 1::2] for threads, lines in out.items()}
+    assert together[1] == together[2] == hashes[1]         # the rules fused together: the same bits

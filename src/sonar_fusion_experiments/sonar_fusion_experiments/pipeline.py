@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fusion_mapper.grids import DEFAULT_DOMBI_LAMBDA, FusionGrid, make_grid
+from fusion_mapper.grids import DEFAULT_DOMBI_LAMBDA, FusionGrid, fuse_together, make_grid
 from fusion_mapper.laser import fuse_beams
 from fusion_mapper.rules import RULES
 from fusion_mapper.sensor_model import SonarModel
@@ -33,11 +33,12 @@ def fuse_readings(readings: Readings | None, world: World, rules: tuple[str, ...
 
     ``laser``: laser beams fused into the same grids with ``laser_model`` (default
     :func:`fusion_mapper.laser.laser_model`); ``readings`` may then be None (laser alone)."""
+    grids = [make_grid(rule, world.geometry, model, dombi_lambda=dombi_lambda, neighbour_safe=neighbour_safe)
+             for rule in rules]
+    if readings is not None and grids:
+        fuse_together(grids, readings)        # one listing of the cones for every rule: the same bits
     out = {}
-    for rule in rules:
-        grid = make_grid(rule, world.geometry, model, dombi_lambda=dombi_lambda, neighbour_safe=neighbour_safe)
-        if readings is not None:
-            grid.fuse(readings)
+    for rule, grid in zip(rules, grids, strict=True):
         if laser is not None:
             fuse_beams(grid, laser, laser_model)
         prob = grid.map()
