@@ -9,7 +9,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 
 _INT_LIMIT = 2**62
@@ -93,17 +93,3 @@ def refusal(spec: Sequence[Param], params: Iterable) -> str | None:
         if reason:
             return reason
     return None
-
-
-def enforce(node: Node, spec: Sequence[Param]) -> None:
-    """Refuse run-time changes the spec does not allow (for nodes with no callback of their own)."""
-    def check(params) -> SetParametersResult:
-        reason = refusal(spec, params)
-        return SetParametersResult(successful=reason is None, reason=reason or '')
-    node.add_on_set_parameters_callback(check)
-
-
-def declare(node: Node, name: str, default: Any, description: str, *, lo: float | None = None,
-            hi: float | None = None, read_only: bool = False, choices: tuple[str, ...] | None = None) -> Any:
-    """Declare one parameter outside a spec (the bag tools' nodes); its value."""
-    return declare_all(node, [Param(name, default, description, lo, hi, choices, read_only)])[name]

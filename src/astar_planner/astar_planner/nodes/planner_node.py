@@ -62,14 +62,10 @@ class AstarPlannerNode(Node):
     def __init__(self) -> None:
         super().__init__('astar_planner_node')
         p = declare_all(self, PARAMETERS)
-        world = p['world']
-        self.config = PlannerConfig(
-            lethal_threshold=p['lethal_threshold'],
-            cost_weight=p['cost_weight'],
-            robot_radius=p['robot_radius'],
-            allow_unknown=p['allow_unknown'])
+        self.config = PlannerConfig(lethal_threshold=p['lethal_threshold'], cost_weight=p['cost_weight'],
+                                    robot_radius=p['robot_radius'], allow_unknown=p['allow_unknown'])
         self.unknown_value = p['unknown_fitness_value']
-        self.world: World = load_world(world)
+        self.world: World = load_world(p['world'])
         self.truth = TrueMapDistances(self.world)
         self.map_msg: OccupancyGrid | None = None
         self.planner: GridPlanner | None = None

@@ -153,56 +153,29 @@ class FusionMapperNode(Node):
         clouds = [t for t in p['pointcloud_topics'] if t]
         clouds2 = [t for t in p['pointcloud2_topics'] if t]
         self.pose_source = p['pose_source']
-        fixed_pose = list(p['fixed_pose'])
-        use_tf = p['use_tf']
-        base_frame = p['base_frame']
-        tf_map_frame = p['tf_map_frame']
-        rule = p['fusion_rule']
-        lam = p['dombi_lambda']
-        publish_cones = p['publish_cones']
         self.publish_rate = p['publish_rate']
-        width = p['width']
-        height = p['height']
-        resolution = p['resolution']
-        origin_x = p['origin_x']
-        origin_y = p['origin_y']
-        extent = p['map_extent']
-        max_cells = p['max_cells']
         self.map_frame = p['map_frame']
-        ring_spec = p['sensor_ring']
-        k_e = p['k_e']
-        k_o = p['k_o']
-        delta_r = p['delta_r']
-        profile = p['occupancy_profile']
-        rho_v = p['visibility_range']
-        clear = p['clear_on_max_reading']
-        fov_scale = p['fov_scale']
-        laser_k_e = p['laser_k_e']
-        laser_k_o = p['laser_k_o']
-        laser_dr = p['laser_delta_r']
-        beam_width = p['laser_beam_width']
-        beam_stride = p['beam_stride']
-        safe = p['neighbour_safe']
         self.qos_mode = p['sensor_qos']
-        timeout = p['pose_timeout']
-        max_kept = p['max_kept_readings']
         self.save_dir = Path(p['save_dir'])
         self.map_name = p['map_name']
-        checkpoint_period = p['checkpoint_period']
-        resume = p['resume']
-        self.ring = load_ring(ring_spec)
-        self.tf = make_tf_source(self, base_frame, tf_map_frame) if use_tf or self.pose_source == 'tf' else None
+        self.ring = load_ring(p['sensor_ring'])
+        self.tf = make_tf_source(self, p['base_frame'], p['tf_map_frame']) \
+            if p['use_tf'] or self.pose_source == 'tf' else None
         if self.pose_source == 'tf' and self.tf is None:
             raise ValueError('pose_source "tf" needs tf2_ros, which this installation does not have')
-        geometry = GridGeometry(width=width, height=height, resolution=resolution, origin_x=origin_x,
-                                origin_y=origin_y)
-        model = SonarModel(k_e=k_e, k_o=k_o, delta_r=delta_r, occupancy_profile=profile,
-                           visibility_range=rho_v or None, clear_on_max_reading=clear, fov_scale=fov_scale)
-        self.live = LiveMapper(geometry, self.ring, rule=rule, model=model, dombi_lambda=lam, neighbour_safe=safe,
-                               pose_timeout_ns=int(timeout * 1e9), extent=extent, max_cells=max_cells,
-                               fixed_pose=tuple(fixed_pose) if self.pose_source == 'fixed' else None,
-                               max_kept_readings=max_kept, laser=laser_model(laser_k_e, laser_k_o, laser_dr),
-                               beam_stride=beam_stride, laser_beam_width=beam_width or None)
+        geometry = GridGeometry(width=p['width'], height=p['height'], resolution=p['resolution'],
+                                origin_x=p['origin_x'], origin_y=p['origin_y'])
+        model = SonarModel(k_e=p['k_e'], k_o=p['k_o'], delta_r=p['delta_r'], occupancy_profile=p['occupancy_profile'],
+                           visibility_range=p['visibility_range'] or None,
+                           clear_on_max_reading=p['clear_on_max_reading'], fov_scale=p['fov_scale'])
+        self.live = LiveMapper(geometry, self.ring, rule=p['fusion_rule'], model=model, dombi_lambda=p['dombi_lambda'],
+                               neighbour_safe=p['neighbour_safe'], pose_timeout_ns=int(p['pose_timeout'] * 1e9),
+                               extent=p['map_extent'], max_cells=p['max_cells'],
+                               fixed_pose=tuple(p['fixed_pose']) if self.pose_source == 'fixed' else None,
+                               max_kept_readings=p['max_kept_readings'],
+                               laser=laser_model(p['laser_k_e'], p['laser_k_o'], p['laser_delta_r']),
+                               beam_stride=p['beam_stride'], laser_beam_width=p['laser_beam_width'] or None)
+        checkpoint_period, resume = p['checkpoint_period'], p['resume']
         self.checkpoint_path = self._file_in_save_dir('.checkpoint.npz') if checkpoint_period or resume else None
         resumed = ''
         if resume and self.checkpoint_path is not None and self.checkpoint_path.exists():
@@ -225,7 +198,7 @@ class FusionMapperNode(Node):
             self._subscribe(LaserScan, topic, lambda msg, t=topic: self._on_scan(t, msg))
         for topic in clouds:
             self._subscribe(PointCloud, topic, lambda msg, t=topic: self._on_cloud(
-                t, msg.header, np.array([[p.x, p.y] for p in msg.points], dtype=np.float64).reshape(-1, 2)))
+                t, msg.header, np.array([[q.x, q.y] for q in msg.points], dtype=np.float64).reshape(-1, 2)))
         for topic in clouds2:
             self._subscribe(PointCloud2, topic, lambda msg, t=topic: self._on_cloud(t, msg.header, cloud2_xy(msg)))
         self._pose_sub = None
@@ -233,10 +206,12 @@ class FusionMapperNode(Node):
         if self.pose_source in ('odometry', 'pose'):
             self._subscribe(self._pose_kind, odom_topic, self._on_pose_bytes, raw=True,
                             keep=lambda sub: setattr(self, '_pose_sub', sub))
-        self._adopt_timer = self.create_timer(0.1, self._adopt, clock=Clock(clock_type=ClockType.STEADY_TIME)) \
-            if self._unsubscribed else None
+        # the node's cadence runs on the steady clock: with use_sim_time a stopped /clock (a bag that
+        # ended) must not stop fusing the last readings nor reporting the counters
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._adopt_timer = self.create_timer(0.1, self._adopt, clock=self._steady) if self._unsubscribed else None
         self.map_pub = self.create_publisher(OccupancyGrid, 'map', MAP_QOS)
-        self.cones_pub = self.create_publisher(MarkerArray, '~/cones', 1) if publish_cones else None
+        self.cones_pub = self.create_publisher(MarkerArray, '~/cones', 1) if p['publish_cones'] else None
         self._cones_shown: dict[bool, int] = {}
         self.ign_pub = self.create_publisher(OccupancyGrid, 'map_ignorance', MAP_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -246,9 +221,6 @@ class FusionMapperNode(Node):
         self._warned: set[str] = set()
         self._tf_mounts: set[str] = set()
         self._frame = ''
-        # the node's cadence runs on the steady clock: with use_sim_time a stopped /clock (a bag that
-        # ended) must not stop fusing the last readings nor reporting the counters
-        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.02, self._fuse, clock=self._steady)
         self.create_timer(1.0 / self.publish_rate, self._publish, clock=self._steady)
         self.create_timer(1.0, self._diagnostics, clock=self._steady)
@@ -256,11 +228,12 @@ class FusionMapperNode(Node):
         if checkpoint_period:
             self.create_timer(checkpoint_period, self._checkpoint, clock=self._steady)
         self.get_logger().info(
-            f'rule {rule}, {len(topics)} range topics, {len(scan_topics)} scan topics, {len(clouds) + len(clouds2)} '
-            f'cloud topics, ring "{ring_spec}" ({len(self.ring.mounts)} sensors, {len(self.ring.lasers)} lasers), '
+            f'rule {self.live.rule}, {len(topics)} range topics, {len(scan_topics)} scan topics, '
+            f'{len(clouds) + len(clouds2)} cloud topics, ring "{p["sensor_ring"]}" ({len(self.ring.mounts)} sensors, '
+            f'{len(self.ring.lasers)} lasers), '
             f'mounts from {"TF, the ring YAML as fallback" if self.tf else "the ring YAML (tf2 not in use)"}, '
-            f'poses from {self._pose_text(odom_topic, fixed_pose)}, grid {width}x{height} at {resolution} m '
-            f'({extent} extent), input QoS {self.qos_mode}; ready (kernel loaded in '
+            f'poses from {self._pose_text(odom_topic, p["fixed_pose"])}, grid {geometry.width}x{geometry.height} at '
+            f'{geometry.resolution} m ({p["map_extent"]} extent), input QoS {self.qos_mode}; ready (kernel loaded in '
             f'{compile_s:.1f} s){resumed}')
         self._geometry = self.live.geometry
 

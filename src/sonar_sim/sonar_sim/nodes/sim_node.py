@@ -78,38 +78,28 @@ class SonarSimNode(Node):
     def __init__(self) -> None:
         super().__init__('sonar_sim_node')
         p = declare_all(self, PARAMETERS)
-        world = p['world']
         self.num_points = p['num_points']
-        seed = p['seed']
-        range_std = p['range_noise_std']
-        bearing_deg = p['bearing_noise_std_deg']
         self.rate = p['rate']
-        self.mode = p['mode']
-        echo_model = p['echo_model']
-        sonars = p['num_sonars']
-        reliable = p['reliable']
+        self.mode = p['mode']                    # one of MODES: the spec refuses others
+        self.echo_model = p['echo_model']
         self.wait_for = p['wait_for_subscribers']
-        use_laser = p['laser']
-        mount = p['laser_mount']
-        laser_std = p['laser_range_noise_std']
         self.odom_frame = p['odom_frame']
         self.base_frame = p['base_frame']
-        if self.mode not in MODES:
-            raise SonarFusionError(f'mode must be one of {", ".join(MODES)}, got "{self.mode}"')
-        self.world = load_world(world)
-        self.ring = make_ring(int(sonars))
+        seed = p['seed']
+        self.world = load_world(p['world'])
+        self.ring = make_ring(int(p['num_sonars']))
+        mount = p['laser_mount']
         if len(mount) != 3:
             raise SonarFusionError(f'laser_mount must be [x, y, yaw], got {list(mount)}')
-        self.laser = Laser(x=float(mount[0]), y=float(mount[1]), yaw=float(mount[2]), range_std=laser_std) \
-            if use_laser else None
-        self.noise = Noise(range_std=range_std, bearing_std=math.radians(bearing_deg))
-        self.echo_model = echo_model
+        self.laser = Laser(x=float(mount[0]), y=float(mount[1]), yaw=float(mount[2]),
+                           range_std=p['laser_range_noise_std']) if p['laser'] else None
+        self.noise = Noise(range_std=p['range_noise_std'], bearing_std=math.radians(p['bearing_noise_std_deg']))
         self.rng = np.random.default_rng(seed + 1_000_003)  # wander/teleop noise; random_points uses seed
-        self.scans = simulate(self.world, self.ring, self.num_points, seed, self.noise, echo_model) \
+        self.scans = simulate(self.world, self.ring, self.num_points, seed, self.noise, self.echo_model) \
             if self.mode == 'random_points' else None
         self.laser_ranges = measure_laser(self.world, self.laser, self.scans.poses, laser_rng(seed)) \
             if self.laser is not None and self.scans is not None else None
-        qos = sensor_qos(reliable)
+        qos = sensor_qos(p['reliable'])
         self.scan_pub = self.create_publisher(LaserScan, 'scan', qos) if self.laser is not None else None
         self.range_pubs = [self.create_publisher(Range, f'sonar/range_{i}', qos) for i in range(len(self.ring))]
         self.odom_pub = self.create_publisher(Odometry, 'odom', qos)
@@ -127,7 +117,7 @@ class SonarSimNode(Node):
         self.get_logger().info(
             f'world "{self.world.name}" ({self.world.geometry.width}x{self.world.geometry.height} cells), '
             f'{len(self.ring)} sonars, mode {self.mode}, {self.num_points} points at {self.rate:g} Hz, '
-            f'echo model {echo_model}' + (f', laser on scan ({self.laser.beams} beams)' if self.laser else ''))
+            f'echo model {self.echo_model}' + (f', laser on scan ({self.laser.beams} beams)' if self.laser else ''))
         if self.wait_for > 0 and self.num_points > 0:
             self.get_logger().info(f'waiting for {self.wait_for} subscriber(s) on every Range topic and odom '
                                    '(wait_for_subscribers; 0 starts at once)')
