@@ -22,15 +22,15 @@ from fusion_mapper.grids import fuse_together, make_grid
 from fusion_mapper.kernel import (
     SMALL_ATAN_LIMIT,
     SPAN_LIMIT,
-    beam_box,
+    cell_list_evidence,
     columns,
     line_bounds,
     line_coefficients,
-    list_evidence,
 )
 from fusion_mapper.reference import reference_fuse
 from fusion_mapper.rules import RULES
 from fusion_mapper.sensor_model import SonarModel
+from sonar_fusion_common.beam_bounds import annulus_bounds
 from sonar_fusion_common.extent import lattice
 from sonar_fusion_common.readings import Readings
 from sonar_fusion_common.world import load_world
@@ -44,6 +44,32 @@ def best_of(fn, repeat: int) -> float:
         fn()
         times.append(time.perf_counter() - t0)
     return min(times)
+
+
+# the floor's list is made the kernel's way, one beam and one row at a time, by these two
+@njit(cache=True, inline='always')
+def beam_box(ox, oy, res, col0, row0, rows, cols, sx, sy, yaw, half_fov, inner, reach):
+    """Local (r0, r1, c0, c1) of the cells whose centres may lie in the beam, clipped to the grid
+    in floating point first (no integer overflow whatever the beam)."""
+    xmin, xmax, ymin, ymax = annulus_bounds(sx, sy, yaw, half_fov, inner, reach)
+    # global lattice indices, clamped in floating point to one cell beyond the grid
+    c0 = int(math.ceil(min(max((xmin - ox) / res - 0.5, col0 - 1.0), col0 + float(cols)))) - col0
+    c1 = int(math.floor(min(max((xmax - ox) / res - 0.5, col0 - 1.0), col0 + float(cols)))) - col0
+    r0 = int(math.ceil(min(max((ymin - oy) / res - 0.5, row0 - 1.0), row0 + float(rows)))) - row0
+    r1 = int(math.floor(min(max((ymax - oy) / res - 0.5, row0 - 1.0), row0 + float(rows)))) - row0
+    return max(r0, 0), min(r1, rows - 1), max(c0, 0), min(c1, cols - 1)
+
+
+@njit(cache=True)
+def list_evidence(m_o, m_e, t, n, gx, dy, res, bx, c, s, hf, tan_hf, wide, reach2, inner2, r, echo,
+                  k_e, k_o, dr, profile, rho_v):
+    """The kernel's cell_list_evidence of cells given by x offsets gx[k] * res + bx (gx: the global
+    column + 0.5; bx: grid anchor minus sensor x) and y offsets dy[k]."""
+    dx = np.empty(n)
+    for k in range(n):
+        dx[k] = gx[k] * res + bx
+    cell_list_evidence(m_o, m_e, t, n, dx, dy, c, s, hf, tan_hf, wide, reach2, inner2, r, echo, k_e, k_o, dr,
+                       profile, rho_v)
 
 
 @njit(cache=True)
@@ -74,7 +100,7 @@ def _collect(sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0, rows, col
         for iy in range(r0, r1 + 1):
             dy = (row0 + iy + 0.5) * res + oy - sy[j]
             lo, hi = line_bounds(dy, c, s, t_span, p, reach * reach)
-            k0, k1 = columns(lo, hi, bx, gx, res, width)
+            k0, k1 = columns(lo, hi, bx, gx, 1.0 / res, width)
             if k1 < k0:
                 continue
             m = k1 - k0 + 1

@@ -29,7 +29,7 @@ from collections import namedtuple
 import numpy as np
 from numba import njit, prange
 
-from sonar_fusion_common.beam_bounds import annulus_bounds, edge_bounds
+from sonar_fusion_common.beam_bounds import edge_bounds
 
 from .sensor_model import cell_evidence
 
@@ -60,19 +60,6 @@ Cone = namedtuple('Cone', ['c', 's', 'hf', 'tan_hf', 'wide', 'reach2', 'inner2',
 
 
 @njit(cache=True, inline='always')
-def beam_box(ox, oy, res, col0, row0, rows, cols, sx, sy, yaw, half_fov, inner, reach):
-    """Local (r0, r1, c0, c1) of the cells whose centres may lie in the beam, clipped to the grid
-    in floating point first (no integer overflow whatever the beam)."""
-    xmin, xmax, ymin, ymax = annulus_bounds(sx, sy, yaw, half_fov, inner, reach)
-    # global lattice indices, clamped in floating point to one cell beyond the grid
-    c0 = int(math.ceil(min(max((xmin - ox) / res - 0.5, col0 - 1.0), col0 + float(cols)))) - col0
-    c1 = int(math.floor(min(max((xmax - ox) / res - 0.5, col0 - 1.0), col0 + float(cols)))) - col0
-    r0 = int(math.ceil(min(max((ymin - oy) / res - 0.5, row0 - 1.0), row0 + float(rows)))) - row0
-    r1 = int(math.floor(min(max((ymax - oy) / res - 0.5, row0 - 1.0), row0 + float(rows)))) - row0
-    return max(r0, 0), min(r1, rows - 1), max(c0, 0), min(c1, cols - 1)
-
-
-@njit(cache=True, inline='always')
 def _index_range(lo, hi, origin, inv_res, first, size):
     """Local indices (k0, k1) of the cells (global first + k, centres origin + (index + 0.5) res)
     whose centres may lie in [lo, hi]: widened by _BOX_MARGIN cells, clipped to the grid in
@@ -84,7 +71,8 @@ def _index_range(lo, hi, origin, inv_res, first, size):
 
 @njit(cache=True, inline='always')
 def _cone_boxes(ox, oy, inv_res, col0, row0, rows, cols, sx, sy, yaw, c, s, ch, sh, half_fov, inner, reach, boxes, j):
-    """:func:`beam_box` of the whole beam into boxes[j, 0:4] and, when ``inner`` >= 0, of its part
+    """Local (r0, r1, c0, c1) of the cells whose centres may lie in the whole beam into
+    boxes[j, 0:4] and, when ``inner`` >= 0, of its part
     beyond ``inner`` into boxes[j, 4:8], from the cosine and sine of the yaw (c, s) and of the half-angle
     (ch, sh): the edges' directions by sums of angles (no trigonometric call; the margins cover
     their rounding), the box itself by :func:`~sonar_fusion_common.beam_bounds.edge_bounds`."""
@@ -160,18 +148,6 @@ def cell_list_evidence(m_o, m_e, t, n, dx, dy, c, s, hf, tan_hf, wide, reach2, i
             att = 0.5 * (1.0 + math.tanh(2.0 * (rho_v - math.sqrt(dx[k] * dx[k] + dy[k] * dy[k]))))
             m_o[k] *= att
             m_e[k] *= att
-
-
-@njit(cache=True)
-def list_evidence(m_o, m_e, t, n, gx, dy, res, bx, c, s, hf, tan_hf, wide, reach2, inner2, r, echo,
-                  k_e, k_o, dr, profile, rho_v):
-    """:func:`cell_list_evidence` of cells given by x offsets gx[k] * res + bx (gx: the global
-    column + 0.5; bx: grid anchor minus sensor x) and y offsets dy[k]."""
-    dx = np.empty(n)
-    for k in range(n):
-        dx[k] = gx[k] * res + bx
-    cell_list_evidence(m_o, m_e, t, n, dx, dy, c, s, hf, tan_hf, wide, reach2, inner2, r, echo, k_e, k_o, dr,
-                       profile, rho_v)
 
 
 @njit(cache=True)
@@ -343,15 +319,10 @@ def line_bounds(v, c, s, t, p, reach2):
 
 
 @njit(cache=True, inline='always')
-def columns(lo, hi, bx, gx, res, n):
-    """Local indices (k0, k1) of the cells whose centres' offsets u = (gx + k) res + bx lie in
-    [lo, hi], widened by _SPAN_MARGIN cells each side and clipped to [0, n - 1]; k1 < k0 when none."""
-    return _columns(lo, hi, bx, gx, 1.0 / res, n)
-
-
-@njit(cache=True, inline='always')
-def _columns(lo, hi, bx, gx, inv_res, n):
-    """:func:`columns` with the inverse of the resolution (the margin covers the product's rounding)."""
+def columns(lo, hi, bx, gx, inv_res, n):
+    """Local indices (k0, k1) of the cells whose centres' offsets u = (gx + k) / inv_res + bx lie in
+    [lo, hi], widened by _SPAN_MARGIN cells each side (they cover the product's rounding) and
+    clipped to [0, n - 1]; k1 < k0 when none."""
     if lo > hi:
         return 0, -1
     f0 = min(max((lo - bx) * inv_res - gx - _SPAN_MARGIN, -1.0), float(n))
@@ -439,9 +410,9 @@ def _beam(grid, beams, model, marks, lists, j, mode, scan_id, row_lo, row_hi):
         lo, hi, lo2, hi2 = _spans(v, cu, su, t_span, p, reach2, inner2)
         for part in range(2):
             if part == 0:
-                k0, k1 = _columns(lo, hi, offset, g_start, inv_res, width)
+                k0, k1 = columns(lo, hi, offset, g_start, inv_res, width)
             elif lo2 <= hi2:
-                k0, k1 = _columns(lo2, hi2, offset, g_start, inv_res, width)
+                k0, k1 = columns(lo2, hi2, offset, g_start, inv_res, width)
             else:
                 break
             while k0 <= k1:

@@ -86,7 +86,6 @@ def _common_sums(cells: dict[str, list[Cell]], rules: tuple[str, ...]) -> None:
     planners = [ev for ev in latest if ev.found] or latest
     common = [i for i in range(latest[0].pairs) if all(ev.plans[i] is not None for ev in planners)]
     for ev in latest:
-        ev.common = len(common)
         ev.common = len(common) if ev.found else 0
         ev.sum_length_common_m = sum(_found(ev, i).length_m for i in common) if ev.found else 0.0
         ev.sum_alpha_common = sum(_found(ev, i).alpha for i in common) if ev.found else 0.0
