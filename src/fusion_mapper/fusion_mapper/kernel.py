@@ -13,9 +13,9 @@ A list holds at most ``CELLS`` cells; a longer cone is done in pieces (each cell
 No fast-math: every operation is IEEE, so a cell's value depends only on its reading and its
 position, never on where the vectoriser puts it in a list, on list pieces or on threads.
 
-Threads: the grid is cut into bands of rows, one per thread; each band sees every reading in
-the same order, so every cell gets the same updates in the same order as in a serial run (the
-result is bitwise independent of the thread count).
+Threads: the grid is cut into bands of rows of about equal work (from the beams' boxes), one per
+thread; each band sees every reading in the same order, so every cell gets the same updates in
+the same order as in a serial run (the result is bitwise independent of the thread count).
 
 Neighbour-safe scans (readings with one scan id): first each echo's occupied band
 [r - dr, r + dr] is marked, cell by cell, with the reading that marked it (-1 when two did);
@@ -513,6 +513,45 @@ def _neighbour_needs(boxes, echo, scan, needs):
         i = end
 
 
+@njit(cache=True)
+def _band_edges(boxes, rows, bands):
+    """Row edges of ``bands`` bands of about equal work: each beam's box spreads its area over
+    its rows (a band's time is close to the cells its rows list), cut at equal shares of the total.
+    Any edges give bitwise the same result; these only balance the threads (no work: even rows)."""
+    edges = np.zeros(bands + 1, dtype=np.int64)
+    edges[bands] = rows
+    if bands == 1:
+        return edges
+    diff = np.zeros(rows + 1)
+    for j in range(boxes.shape[0]):
+        r0, r1, c0, c1 = boxes[j, 0], boxes[j, 1], boxes[j, 2], boxes[j, 3]
+        if r1 >= r0 and c1 >= c0:
+            w = float(c1 - c0 + 1) + 8.0       # the columns listed per row, plus a row's own cost
+            diff[r0] += w
+            diff[r1 + 1] -= w
+    total = 0.0
+    work = np.empty(rows)
+    level = 0.0
+    for i in range(rows):
+        level += diff[i]
+        work[i] = level
+        total += level
+    if total <= 0.0:
+        for k in range(1, bands):
+            edges[k] = rows * k // bands
+        return edges
+    b = 1
+    acc = 0.0
+    for i in range(rows):
+        acc += work[i]
+        while b < bands and acc >= total * b / bands:
+            edges[b] = i + 1
+            b += 1
+    for k in range(b, bands):
+        edges[k] = rows
+    return edges
+
+
 @njit(cache=True, parallel=True)
 def fuse_kernel(state, offsets, count, rules, lams, sx, sy, syaw, r, echo, half_fov, scan, ox, oy, res, col0, row0,
                 k_e, k_o, dr, profile, rho_v, neighbour_safe, scan_base, mark_scan, mark_owner, bands):
@@ -557,6 +596,6 @@ def fuse_kernel(state, offsets, count, rules, lams, sx, sy, syaw, r, echo, half_
     beams = Beams(sx, sy, r, echo, half_fov, geom, boxes)
     model = Model(rules, lams, k_e, k_o, dr, profile, rho_v)
     marks = Marks(scan_flat, owner_flat)
+    edges = _band_edges(boxes, rows, bands)
     for b in prange(bands):
-        _fuse_band(grid, beams, model, marks, scan, neighbour_safe, scan_base, rows * b // bands,
-                   rows * (b + 1) // bands, needs)
+        _fuse_band(grid, beams, model, marks, scan, neighbour_safe, scan_base, edges[b], edges[b + 1], needs)

@@ -246,3 +246,26 @@ def test_the_thread_count_changes_no_bit():
     assert len(hashes[1]) == len(RULES) and hashes[1] == hashes[2]
     together = {threads: lines[n + 1::2] for threads, lines in out.items()}
     assert together[1] == together[2] == hashes[1]         # the rules fused together: the same bits
+
+
+def test_bands_share_the_work_not_the_rows():
+    """Threads get bands of about equal work: with every beam in the top tenth of the grid the
+    cut between two bands falls inside that tenth (an even split of the rows would leave one
+    thread idle); the edges always run from 0 to the last row, in order, whatever the beams."""
+    from fusion_mapper.kernel import _band_edges
+
+    def boxes(spans):
+        b = np.full((len(spans), 8), -1, dtype=np.int64)
+        b[:, :4] = np.array(spans, dtype=np.int64).reshape(-1, 4)
+        return b
+    top = boxes([(0, 9, 0, 99)] * 50)
+    edges = _band_edges(top, 100, 2)
+    assert edges[0] == 0 and edges[2] == 100 and 1 <= edges[1] <= 10
+    even = boxes([(r, r, 0, 9) for r in range(100)])
+    assert abs(_band_edges(even, 100, 2)[1] - 50) <= 1
+    assert list(_band_edges(even, 100, 4)) == [0, 25, 50, 75, 100]
+    for spans in ([(-1, -1, -1, -1)], [(5, 5, 0, 0)], [(0, 99, 0, 0)] * 3):
+        for bands in (1, 2, 3, 7):
+            e = _band_edges(boxes(spans), 100, bands)
+            assert e[0] == 0 and e[-1] == 100 and len(e) == bands + 1 and np.all(np.diff(e) >= 0)
+    assert list(_band_edges(boxes([]), 100, 2)) == [0, 50, 100]        # no work: rows shared evenly
