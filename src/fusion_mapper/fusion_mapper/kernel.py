@@ -47,6 +47,11 @@ SPAN_LIMIT = math.radians(80.0)     # cones up to 160 degrees get per-row spans,
 _SPAN_MARGIN = 1e-3                 # cells added each side of a span: far beyond its rounding error
 _BOX_MARGIN = 1e-3                  # the same for a beam's box (its corners from sums of angles)
 FUSE, MARK, FUSE_SAFE = range(3)    # what a pass over a beam does
+_WHOLE, _NO_ECHO, _FREE = range(3)  # which form of the model a chunk of a line takes
+# a chunk is surely free when its squared distances are below ((1 - _FREE_MARGIN)(r - delta_r))^2, with
+# r - delta_r > 1e-3 r: so far inside r - delta_r (over 1e5 rounding errors of r) that rho < r - delta_r and
+# |rho - r| > delta_r hold in doubles too
+_FREE_MARGIN = 1e-7
 
 # What the passes share, grouped (numba passes named tuples by value; fields are read at compile time)
 # state: the (layers, cells) of every rule fused at once, rule q's layers offsets[q]:offsets[q + 1]; count, and
@@ -111,6 +116,41 @@ def _model(t, rho2, in_cone, inv_hf, reach2, inner2, r, echo, k_e, k_o, dr, inv_
     inside = in_cone & (rho2 <= reach2) & (rho2 >= inner2)
     m_o, m_e = cell_evidence(t, math.sqrt(rho2), r, echo, inv_hf, k_e, k_o, dr, inv_dr, profile)
     return (m_o if inside else 0.0), (m_e if inside else 0.0)
+
+
+@njit(cache=True, inline='always')
+def _no_echo_model(t, rho2, in_cone, inv_hf, reach2, inner2, k_e, k_o, limit2):
+    """:func:`_model` of a no-echo beam, bitwise, without the square root: its only use there is
+    rho < r, and rho2 <= limit2 (:func:`sqrt_below`) is the same test."""
+    inside = in_cone & (rho2 <= reach2) & (rho2 >= inner2)
+    q = t * inv_hf
+    h = 1.0 - q * q
+    g_e = 1.0 if rho2 <= limit2 else 0.0
+    return (k_o * h * 0.0 if inside else 0.0), (k_e * h * g_e if inside else 0.0)
+
+
+@njit(cache=True, inline='always')
+def _free_model(t, rho2, in_cone, inv_hf, reach2, inner2, k_e, k_o):
+    """:func:`_model` of an echo's cell known to lie nearer than r - delta_r by a margin (see
+    _FREE_MARGIN): g_E = 1, g_O = 0, bitwise, without the square root."""
+    inside = in_cone & (rho2 <= reach2) & (rho2 >= inner2)
+    q = t * inv_hf
+    h = 1.0 - q * q
+    return (k_o * h * 0.0 if inside else 0.0), (k_e * h * 1.0 if inside else 0.0)
+
+
+@njit(cache=True, inline='always')
+def sqrt_below(r):
+    """The largest double x with sqrt(x) < r (IEEE sqrt is monotonic: sqrt(x) < r exactly when
+    x <= it), -1 when there is none (r <= 0)."""
+    if not r > 0.0:
+        return -1.0
+    x = r * r
+    while x > 0.0 and math.sqrt(x) >= r:
+        x = np.nextafter(x, -math.inf)
+    while math.sqrt(np.nextafter(x, math.inf)) < r:
+        x = np.nextafter(x, math.inf)
+    return x
 
 
 @njit(cache=True)
@@ -341,6 +381,32 @@ def _spans(v, c, s, t, p, reach2, inner2):
     return lo, hi, 1.0, -1.0
 
 
+@njit(cache=True, inline='always')
+def _direct_lanes(which, m_o, m_e, cell, at, base, step, g0, res, offset, v, by_rows, c, s, tan_hf, inv_hf, reach2,
+                  inner2, r, echo, k_e, k_o, dr, inv_dr, profile, limit2):
+    """Evidence and flat index of LANES cells of a line from list position ``at`` on (a loop of
+    constant length, vectorised whole; cells past the line's end are written, not counted), with
+    the whole model (_WHOLE) or one of its square-root-free cases (:func:`_no_echo_model`, :func:`_free_model`)."""
+    for q in range(np.uint64(LANES)):
+        u = (g0 + q) * res + offset
+        x = u if by_rows else v
+        y = v if by_rows else u
+        along = x * c + y * s
+        across = y * c - x * s
+        z = across / along if along > 0.0 else 0.0
+        tq = small_atan(min(max(z, -tan_hf), tan_hf))
+        in_cone = (along > 0.0) & (abs(across) <= along * tan_hf)
+        rho2 = x * x + y * y
+        if which == _NO_ECHO:
+            m_o[at + q], m_e[at + q] = _no_echo_model(tq, rho2, in_cone, inv_hf, reach2, inner2, k_e, k_o, limit2)
+        elif which == _FREE:
+            m_o[at + q], m_e[at + q] = _free_model(tq, rho2, in_cone, inv_hf, reach2, inner2, k_e, k_o)
+        else:
+            m_o[at + q], m_e[at + q] = _model(tq, rho2, in_cone, inv_hf, reach2, inner2, r, echo, k_e, k_o, dr,
+                                              inv_dr, profile)
+        cell[at + q] = base + q * step
+
+
 @njit(cache=True)
 def _beam(grid, beams, model, marks, lists, j, mode, scan_id, row_lo, row_hi):
     """One pass (FUSE, MARK or FUSE_SAFE) over the cells of beam j in rows [row_lo, row_hi).
@@ -387,6 +453,9 @@ def _beam(grid, beams, model, marks, lists, j, mode, scan_id, row_lo, row_hi):
     inv_dr = 1.0 / dr
     inv_hf = 1.0 / hf
     direct = not wide and rho_v <= 0.0     # evidence computed as the cells are listed (else over the list)
+    limit2 = sqrt_below(rj) if not ej else -1.0    # a no-echo beam's rho < r as rho2 <= limit2
+    near = (1.0 - _FREE_MARGIN) * (rj - dr)
+    free2 = near * near if ej and rj - dr > 1e-3 * rj else -1.0
     reach2 = reach * reach
     cone = Cone(c, s, hf, tan_hf, wide, reach2, inner2, rj, ej)
     by_rows = r1 - r0 <= c1 - c0
@@ -428,18 +497,23 @@ def _beam(grid, beams, model, marks, lists, j, mode, scan_id, row_lo, row_hi):
                 at = np.uint64(n)
                 base = np.uint64(line * cols + c0 + k0 if by_rows else (r0 + k0) * cols + line)
                 if direct:
-                    for q in range(np.uint64(LANES)):
-                        u = (g0 + q) * res + offset
-                        x = u if by_rows else v
-                        y = v if by_rows else u
-                        along = x * c + y * s
-                        across = y * c - x * s
-                        z = across / along if along > 0.0 else 0.0
-                        tq = small_atan(min(max(z, -tan_hf), tan_hf))
-                        in_cone = (along > 0.0) & (abs(across) <= along * tan_hf)
-                        m_o[at + q], m_e[at + q] = _model(tq, x * x + y * y, in_cone, inv_hf, reach2, inner2, rj,
-                                                          ej, k_e, k_o, dr, inv_dr, profile)
-                        cell[at + q] = base + q * step
+                    # which model the LANES cells need: no echo (no square root), all surely free (rho2 at
+                    # the chunk's ends, a convex function's maximum, below free2: no square root), or the whole
+                    if not ej:
+                        which = _NO_ECHO
+                    else:
+                        u_a = g0 * res + offset
+                        u_b = (g0 + (LANES - 1)) * res + offset
+                        which = _FREE if max(u_a * u_a, u_b * u_b) + v * v <= free2 else _WHOLE
+                    if which == _NO_ECHO:
+                        _direct_lanes(_NO_ECHO, m_o, m_e, cell, at, base, step, g0, res, offset, v, by_rows, c, s,
+                                      tan_hf, inv_hf, reach2, inner2, rj, ej, k_e, k_o, dr, inv_dr, profile, limit2)
+                    elif which == _FREE:
+                        _direct_lanes(_FREE, m_o, m_e, cell, at, base, step, g0, res, offset, v, by_rows, c, s,
+                                      tan_hf, inv_hf, reach2, inner2, rj, ej, k_e, k_o, dr, inv_dr, profile, limit2)
+                    else:
+                        _direct_lanes(_WHOLE, m_o, m_e, cell, at, base, step, g0, res, offset, v, by_rows, c, s,
+                                      tan_hf, inv_hf, reach2, inner2, rj, ej, k_e, k_o, dr, inv_dr, profile, limit2)
                 else:
                     for q in range(np.uint64(LANES)):
                         u = (g0 + q) * res + offset

@@ -269,3 +269,55 @@ def test_bands_share_the_work_not_the_rows():
             e = _band_edges(boxes(spans), 100, bands)
             assert e[0] == 0 and e[-1] == 100 and len(e) == bands + 1 and np.all(np.diff(e) >= 0)
     assert list(_band_edges(boxes([]), 100, 2)) == [0, 50, 100]        # no work: rows shared evenly
+
+
+def test_sqrt_below_is_the_exact_limit():
+    """sqrt(x) < r exactly when x <= sqrt_below(r): the no-echo beams' square-root-free test."""
+    from fusion_mapper.kernel import sqrt_below
+    rng = np.random.default_rng(4)
+    rs = np.concatenate([rng.uniform(0.0, 20.0, 2000), 10.0 ** rng.uniform(-300, 300, 500),
+                         [0.5, 1.0, 1.3, 2.5, 5e-324, 1e300, np.finfo(float).max, math.inf]])
+    for r in rs:
+        x = sqrt_below(r)
+        above = math.nextafter(x, math.inf)          # inf past the largest double: sqrt(inf) >= any r
+        assert math.sqrt(x) < r and math.sqrt(above) >= r, r
+    for r in (0.0, -1.0, math.nan):
+        assert sqrt_below(r) == -1.0
+
+
+def test_every_listed_cell_gets_the_model_of_its_centre():
+    """One reading into a fuzzy_max grid leaves each cell at max(0, the model at its centre), the
+    model evaluated with its square root (cell_list_evidence), bit for bit: so the kernel's
+    shortcuts (no-echo beams and surely free chunks without a square root, the spans) change no
+    cell. Poses on cell centres and ranges at cell-centre distances put cells on the edges r,
+    r - delta_r and r + delta_r; random readings do the rest."""
+    from fusion_mapper.kernel import SMALL_ATAN_LIMIT, cell_list_evidence
+    from sonar_fusion_common.extent import lattice
+    g = GridGeometry(width=64, height=64, resolution=0.1, origin_x=-3.2, origin_y=-3.2)
+    ox, oy, col0, row0 = lattice(g)
+    rng = np.random.default_rng(8)
+    probes = [(0.05, 0.05, math.atan2(4, 3), r, 10.0) for r in (0.5, 0.75, 1.0, 1.25, 1.5, 2.5)]
+    probes += [(0.05, 0.05, math.atan2(4, 3), 10.0, m) for m in (0.5, 1.0, 1.3, 2.5)]       # no echo at m
+    probes += [(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-math.pi, math.pi),
+                rng.choice([rng.uniform(0.3, 2.8), 10.0]), rng.choice([10.0, rng.uniform(0.5, 2.8)]))
+               for _ in range(150)]
+    cols, rows = np.meshgrid(np.arange(g.width), np.arange(g.height))
+    for fov_scale in (1.0, 0.3):
+        model = SonarModel(fov_scale=fov_scale)
+        for x, y, yaw, r, max_range in probes:
+            grid = make_grid('fuzzy_max', g, model, neighbour_safe=False)
+            grid.fuse(Readings.build([x], [y], [yaw], [r], [math.radians(30.0)], [0.1], [max_range]))
+            echo = r < max_range
+            rj = r if echo else max_range
+            reach = rj + model.delta_r if echo else rj
+            hf = math.radians(30.0) / 2 * fov_scale
+            dx = ((col0 + cols.ravel()) + 0.5) * g.resolution + (ox - x)
+            dy = ((row0 + rows.ravel()) + 0.5) * g.resolution + (oy - y)
+            n = dx.size
+            m_o, m_e, t = np.zeros(n), np.zeros(n), np.zeros(n)
+            a = float((np.float64(yaw) + np.pi) % (2.0 * np.pi) - np.pi)     # the yaw as the grid wraps it
+            cell_list_evidence(m_o, m_e, t, n, dx, dy, math.cos(a), math.sin(a), hf,
+                               math.tan(min(hf, SMALL_ATAN_LIMIT)), hf > SMALL_ATAN_LIMIT, reach * reach, 0.0, rj,
+                               echo, model.k_e, model.k_o, model.delta_r, model.profile_id, 0.0)
+            assert np.array_equal(grid.mu_e.ravel(), np.maximum(m_e, 0.0)), (x, y, yaw, r, max_range)
+            assert np.array_equal(grid.mu_o.ravel(), np.maximum(m_o, 0.0)), (x, y, yaw, r, max_range)
