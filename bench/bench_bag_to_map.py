@@ -42,10 +42,11 @@ def best(f, n: int = 3) -> float:
     return min(times)
 
 
-_MEASURED = ('import resource, sys; from fusion_mapper.bag_to_map import main; rc = main(sys.argv[1:]); '
-             'print("peak_rss_kb", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(rc)')
-_ONE_BY_ONE = ('import sys, fusion_mapper.bag_to_map as b; from functools import partial; '
-               'b.replay = partial(b.replay, bulk=False); sys.exit(b.main(sys.argv[1:]))')
+_PEAK = ('import atexit, resource, sys; atexit.register(lambda: print("peak_rss_kb", '
+         'resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)); ')
+_MEASURED = _PEAK + 'from fusion_mapper.bag_to_map import cli; cli(sys.argv[1:])'     # the installed command
+_ONE_BY_ONE = _PEAK + ('import fusion_mapper.bag_to_map as b; from functools import partial; '
+                       'b.replay = partial(b.replay, bulk=False); b.cli(sys.argv[1:])')
 
 
 def command(bag: Path, out: Path, *extra: str, code: str = _MEASURED) -> tuple[float, float, str]:

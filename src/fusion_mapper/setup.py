@@ -23,7 +23,7 @@ setup(
     entry_points={
         'console_scripts': [
             'fusion_mapper_node = fusion_mapper.nodes.mapper_node:main',
-            'bag_to_map = fusion_mapper.bag_to_map:main',
+            'bag_to_map = fusion_mapper.bag_to_map:cli',
         ],
     },
 )

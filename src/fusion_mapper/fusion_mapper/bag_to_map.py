@@ -12,12 +12,14 @@ no ring or TF knows), and every drop is counted.
 from __future__ import annotations
 
 import argparse
+import gc
 import math
 import sys
 import time
 from collections import Counter
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 from tqdm import tqdm
@@ -643,5 +645,14 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def cli(argv: list[str] | None = None) -> NoReturn:
+    """The command: :func:`main`, then exit without the interpreter's final garbage collections
+    (they walk every object numba made, 0.2-0.3 s; frozen, those objects are freed with the
+    process as they would have been)."""
+    status = main(argv)
+    gc.freeze()
+    raise SystemExit(status)
+
+
 if __name__ == '__main__':
-    raise SystemExit(main())
+    cli()

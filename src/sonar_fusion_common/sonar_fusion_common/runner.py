@@ -1,6 +1,8 @@
 """Running a node: init, spin, signals and clean-up the same way for every executable."""
 from __future__ import annotations
 
+import gc
+
 from rclpy.node import Node
 
 WAKE_S = 0.2   # the executor wakes at least this often, so that a signal is acted on promptly
@@ -87,3 +89,5 @@ def run_node(factory, name: str, args: list[str] | None = None, fatal: tuple[typ
             node.destroy_node()
         rclpy.try_shutdown()
         ignore_signals()        # rclpy restores the handlers it found when it shuts down
+        # the process ends here: spare it the final garbage collections over numba's objects (0.2-0.3 s)
+        gc.freeze()
