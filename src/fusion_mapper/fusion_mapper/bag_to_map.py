@@ -22,7 +22,6 @@ from pathlib import Path
 from typing import NoReturn
 
 import numpy as np
-from tqdm import tqdm
 
 from sonar_fusion_common.extent import DEFAULT_MAX_CELLS
 from sonar_fusion_common.geometry import GridGeometry, from_float32, pose_2d, quaternion_to_yaw, quaternions_to_yaw
@@ -281,8 +280,7 @@ class _Feed:
         self.p_hi: int | None = None
         self.batch = _Batches(live)
         self.last_t = 0
-        self.bar = tqdm(total=total, desc='bag_to_map', unit=' msgs', disable=not progress,
-                        file=sys.stderr, unit_scale=True)
+        self.bar = _progress_bar(total, progress)
 
     def _show(self) -> None:
         self.bar.update(self.stream.messages_read - self.bar.n)
@@ -445,6 +443,26 @@ class _Feed:
         for topic, n in sorted(self.undecodable.items()):
             warn(f'{stream.path}: {n} messages on {topic} cannot be decoded as {stream.topics[topic]}; skipped'
                  + (' (counted as dropped_invalid)' if topic in self.range_topics else ''))
+
+
+class _NoBar:
+    """What the replay asks of a progress bar, doing nothing (no terminal: tqdm not even imported)."""
+
+    n = 0
+
+    def update(self, n: int) -> None:
+        self.n += n
+
+    def close(self) -> None:
+        pass
+
+
+def _progress_bar(total: int | None, progress: bool):
+    """A tqdm bar on stderr, or a _NoBar when no progress is shown."""
+    if not progress:
+        return _NoBar()
+    from tqdm import tqdm
+    return tqdm(total=total, desc='bag_to_map', unit=' msgs', file=sys.stderr, unit_scale=True)
 
 
 def _replay(stream: BagStream, opts: ReplayOptions, progress: bool, keep_evidence: bool,

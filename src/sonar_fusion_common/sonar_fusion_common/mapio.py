@@ -11,14 +11,16 @@ import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
-from PIL import Image
 
 from sonar_fusion_common.errors import MapFileError
 from sonar_fusion_common.geometry import GridGeometry
+
+if TYPE_CHECKING:
+    from PIL import Image
 
 UNKNOWN = -1
 TRINARY_FREE_THRESH = 0.196
@@ -75,6 +77,7 @@ def load_map(yaml_path: str | Path) -> MapFile:
     if not 0.0 <= free_t < occ_t <= 1.0:
         raise MapFileError(f'{path}: need 0 <= free_thresh < occupied_thresh <= 1')
     image_path = Path(image_name) if Path(image_name).is_absolute() else path.parent / image_name
+    from PIL import Image  # here, not at import: a command that only writes maps starts faster
     try:
         with Image.open(image_path) as img:
             shade, opaque = _shade(img, with_alpha=mode == 'trinary')
@@ -117,6 +120,7 @@ def _shade(img: Image.Image, with_alpha: bool) -> tuple[np.ndarray, np.ndarray]:
 
 def write_pgm(path: Path, pixels: np.ndarray) -> None:
     """Write an 8-bit binary PGM (P5, Pillow's writer), top row first, byte-for-byte deterministic."""
+    from PIL import Image
     Image.fromarray(np.ascontiguousarray(pixels, dtype=np.uint8), 'L').save(path, format='PPM')
 
 
