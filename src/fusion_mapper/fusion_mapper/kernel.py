@@ -19,7 +19,10 @@ the same order as in a serial run (the result is bitwise independent of the thre
 
 Neighbour-safe scans (readings with one scan id): first each echo's occupied band
 [r - dr, r + dr] is marked, cell by cell, with the reading that marked it (-1 when two did);
-then every reading of the scan is fused, with no emptiness where another reading marked.
+then every reading of the scan is fused, with no emptiness where another reading marked. Both
+passes are left out for a beam whose occupied band (or cone) cannot share a cell with another
+beam of its scan: their boxes apart, or convex hulls of the cones apart (a ring of radial sonars
+whose cones do not overlap needs no pass at all).
 """
 from __future__ import annotations
 
@@ -560,31 +563,107 @@ def _overlap(boxes, j, a, k, b):
         boxes[j, a + 2] <= boxes[k, b + 3] and boxes[k, b + 2] <= boxes[j, a + 3]
 
 
-@njit(cache=True)
-def _neighbour_needs(boxes, echo, scan, needs):
+_HULL_LIMIT = math.radians(60.0)    # cones up to 120 degrees get a polygon hull; wider ones their box alone
+_HULL_MARGIN = 1e-6                 # metres a hull is widened by: far beyond the rounding of a cell's tests
+
+
+@njit(cache=True, inline='always')
+def _hull(sx, sy, c, s, hf, inner, outer, hulls, j, h):
+    """Into hulls[j, h]: a convex pentagon (points 0:5) holding the part of a cone (apex (sx, sy),
+    axis (c, s), half-angle hf <= _HULL_LIMIT) between radii inner and outer (the edges' points at
+    both radii and the meeting point of the outer arc's end tangents; the inner points coincide at
+    the apex when inner = 0), then its edges' unit normals (5:10; zero for the apex's zero edge)."""
+    ch = math.cos(hf)
+    sh = math.sin(hf)
+    c0, s0 = c * ch + s * sh, s * ch - c * sh       # edge directions yaw - hf, yaw + hf
+    c1, s1 = c * ch - s * sh, s * ch + c * sh
+    tip = outer / ch
+    poly = hulls[j, h]
+    poly[0, 0], poly[0, 1] = sx + inner * c0, sy + inner * s0
+    poly[1, 0], poly[1, 1] = sx + outer * c0, sy + outer * s0
+    poly[2, 0], poly[2, 1] = sx + tip * c, sy + tip * s
+    poly[3, 0], poly[3, 1] = sx + outer * c1, sy + outer * s1
+    poly[4, 0], poly[4, 1] = sx + inner * c1, sy + inner * s1
+    for e in range(5):
+        nx = poly[(e + 1) % 5, 1] - poly[e, 1]
+        ny = poly[e, 0] - poly[(e + 1) % 5, 0]
+        norm = math.sqrt(nx * nx + ny * ny)
+        poly[5 + e, 0] = nx / norm if norm > 1e-12 else 0.0
+        poly[5 + e, 1] = ny / norm if norm > 1e-12 else 0.0
+
+
+@njit(cache=True, inline='always')
+def _apart(p, q):
+    """Do the convex pentagons of :func:`_hull` lie more than _HULL_MARGIN apart along one of
+    their edges' normals (separating axes)?"""
+    for a in range(2):
+        axes = p if a == 0 else q
+        for e in range(5, 10):
+            nx = axes[e, 0]
+            ny = axes[e, 1]
+            p_lo = p_hi = p[0, 0] * nx + p[0, 1] * ny
+            q_lo = q_hi = q[0, 0] * nx + q[0, 1] * ny
+            for k in range(1, 5):
+                u = p[k, 0] * nx + p[k, 1] * ny
+                w = q[k, 0] * nx + q[k, 1] * ny
+                p_lo, p_hi = min(p_lo, u), max(p_hi, u)
+                q_lo, q_hi = min(q_lo, w), max(q_hi, w)
+            if p_hi + _HULL_MARGIN < q_lo or q_hi + _HULL_MARGIN < p_lo:
+                return True
+    return False
+
+
+@njit(cache=True, parallel=True)
+def _hulls(sx, sy, geom, half_fov, r, echo, dr):
+    """Every beam's two hulls (:func:`_hull`): [j, 0] its occupied band (echoes), [j, 1] its cone."""
+    n = sx.shape[0]
+    hulls = np.zeros((n, 2, 10, 2))
+    for j in prange(n):
+        if half_fov[j] <= _HULL_LIMIT:
+            reach = r[j] + dr if echo[j] else r[j]
+            if echo[j]:
+                _hull(sx[j], sy[j], geom[j, 0], geom[j, 1], half_fov[j], max(r[j] - dr, 0.0), reach, hulls, j, 0)
+            _hull(sx[j], sy[j], geom[j, 0], geom[j, 1], half_fov[j], 0.0, reach, hulls, j, 1)
+    return hulls
+
+
+@njit(cache=True, inline='always')
+def _reaches(boxes, hulls, half_fov, j, k):
+    """Can echo j's occupied band [r - dr, r + dr] share a cell with beam k's cone? Their boxes
+    first, then, for cones up to _HULL_LIMIT, their hulls (no cell's centre lies in both when the
+    hulls are apart, so leaving the passes out changes nothing)."""
+    if not _overlap(boxes, j, 4, k, 0):
+        return False
+    if half_fov[j] > _HULL_LIMIT or half_fov[k] > _HULL_LIMIT:
+        return True
+    return not _apart(hulls[j, 0], hulls[k, 1])
+
+
+@njit(cache=True, parallel=True)
+def _neighbour_needs(boxes, echo, scan, hulls, half_fov, needs):
     """needs[j] = (mark, safe): whether beam j's marks can reach another beam of its scan, and
-    whether another beam's marks can reach beam j. ``boxes[j]``: the beam's box, then its
-    occupied band's box (the cells a MARK pass visits). A pass is left out only where no cell
-    could differ; scans of more than 64 readings get both passes everywhere."""
+    whether another beam's marks can reach beam j (:func:`_reaches`). ``boxes[j]``: the beam's
+    box, then its occupied band's box (the cells a MARK pass visits). A pass is left out only where
+    no cell could differ; scans of more than 64 readings get both passes everywhere."""
     n = scan.shape[0]
-    i = 0
-    while i < n:
-        end = i + 1
-        while end < n and scan[end] == scan[i]:
-            end += 1
+    starts = np.flatnonzero(np.diff(scan)) + 1
+    edges = np.empty(starts.shape[0] + 2, dtype=np.int64)
+    edges[0] = 0
+    edges[1:-1] = starts
+    edges[-1] = n
+    for g in prange(edges.shape[0] - 1):
+        i, end = edges[g], edges[g + 1]
         for j in range(i, end):
             if end - i > 64:
                 needs[j, 0] = echo[j]
                 needs[j, 1] = True
                 continue
+            if not echo[j]:
+                continue
             for k in range(i, end):
-                if k == j:
-                    continue
-                if echo[j] and _overlap(boxes, j, 4, k, 0):
+                if k != j and _reaches(boxes, hulls, half_fov, j, k):
                     needs[j, 0] = True
-                if echo[k] and _overlap(boxes, k, 4, j, 0):
-                    needs[j, 1] = True
-        i = end
+                    needs[k, 1] = True
 
 
 @njit(cache=True)
@@ -627,19 +706,9 @@ def _band_edges(boxes, rows, bands):
 
 
 @njit(cache=True, parallel=True)
-def fuse_kernel(state, offsets, count, rules, lams, sx, sy, syaw, r, echo, half_fov, scan, ox, oy, res, col0, row0,
-                k_e, k_o, dr, profile, rho_v, neighbour_safe, scan_base, mark_scan, mark_owner, bands):
-    """Fuse readings (sensor poses, ranges, echo flags, model half-angles, scan ids) into the
-    states of one or more rules (``state``: their (layers, rows * cols), rule q's layers
-    offsets[q]:offsets[q + 1]; ``rules``, ``lams``: their rule ids and Dombi lambdas), their count
-    (rows, cols) and neighbour-safe marks,
-    split into ``bands`` bands of rows (one per thread). The rules share every cone's listing and
-    evidence; each gets the updates a single-rule run gives it, in the same order."""
-    rows, cols = count.shape
-    count_flat = count.reshape(rows * cols)
-    scratch = np.zeros(rows * cols if rules.shape[0] > 1 else 1, dtype=count.dtype)   # the later rules' counts
-    scan_flat = mark_scan.reshape(rows * cols)
-    owner_flat = mark_owner.reshape(rows * cols)
+def beam_geometry(sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0, rows, cols, dr):
+    """Per beam: ``geom`` (cos and sin of the yaw, tan of the half-angle for the series and for the
+    spans) and ``boxes`` (local r0, r1, c0, c1 of the beam's box, then of its occupied band's)."""
     n = sx.shape[0]
     geom = np.empty((n, 4))                             # cos yaw, sin yaw, tan for the series, for the spans
     boxes = np.full((n, 8), -1, dtype=np.int64)       # beam box, band box (r0, r1, c0, c1)
@@ -663,9 +732,38 @@ def fuse_kernel(state, offsets, count, rules, lams, sx, sy, syaw, r, echo, half_
         inner = (r[j] - dr if r[j] - dr > 0.0 else 0.0) if echo[j] else -1.0
         _cone_boxes(ox, oy, inv_res, col0, row0, rows, cols, sx[j], sy[j], syaw[j], c, s,
                     first[2] if same else math.cos(hf), first[3] if same else math.sin(hf), hf, inner, reach, boxes, j)
+    return geom, boxes
+
+
+@njit(cache=True)
+def passes_needed(sx, sy, syaw, r, echo, half_fov, scan, ox, oy, res, col0, row0, rows, cols, dr):
+    """Which neighbour-safe passes each beam of a batch gets, (n, 2): (mark, safe), as fuse_kernel
+    decides them (:func:`_neighbour_needs`; for tests and diagnostics)."""
+    geom, boxes = beam_geometry(sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0, rows, cols, dr)
+    needs = np.zeros((sx.shape[0], 2), dtype=np.bool_)
+    _neighbour_needs(boxes, echo, scan, _hulls(sx, sy, geom, half_fov, r, echo, dr), half_fov, needs)
+    return needs
+
+
+@njit(cache=True, parallel=True)
+def fuse_kernel(state, offsets, count, rules, lams, sx, sy, syaw, r, echo, half_fov, scan, ox, oy, res, col0, row0,
+                k_e, k_o, dr, profile, rho_v, neighbour_safe, scan_base, mark_scan, mark_owner, bands):
+    """Fuse readings (sensor poses, ranges, echo flags, model half-angles, scan ids) into the
+    states of one or more rules (``state``: their (layers, rows * cols), rule q's layers
+    offsets[q]:offsets[q + 1]; ``rules``, ``lams``: their rule ids and Dombi lambdas), their count
+    (rows, cols) and neighbour-safe marks,
+    split into ``bands`` bands of rows (one per thread). The rules share every cone's listing and
+    evidence; each gets the updates a single-rule run gives it, in the same order."""
+    rows, cols = count.shape
+    count_flat = count.reshape(rows * cols)
+    scratch = np.zeros(rows * cols if rules.shape[0] > 1 else 1, dtype=count.dtype)   # the later rules' counts
+    scan_flat = mark_scan.reshape(rows * cols)
+    owner_flat = mark_owner.reshape(rows * cols)
+    n = sx.shape[0]
+    geom, boxes = beam_geometry(sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0, rows, cols, dr)
     needs = np.zeros((n, 2), dtype=np.bool_)
     if neighbour_safe:
-        _neighbour_needs(boxes, echo, scan, needs)
+        _neighbour_needs(boxes, echo, scan, _hulls(sx, sy, geom, half_fov, r, echo, dr), half_fov, needs)
     grid = Grid(state, offsets, count_flat, scratch, ox, oy, res, col0, row0, cols)
     beams = Beams(sx, sy, r, echo, half_fov, geom, boxes)
     model = Model(rules, lams, k_e, k_o, dr, profile, rho_v)

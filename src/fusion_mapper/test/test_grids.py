@@ -321,3 +321,65 @@ def test_every_listed_cell_gets_the_model_of_its_centre():
                                echo, model.k_e, model.k_o, model.delta_r, model.profile_id, 0.0)
             assert np.array_equal(grid.mu_e.ravel(), np.maximum(m_e, 0.0)), (x, y, yaw, r, max_range)
             assert np.array_equal(grid.mu_o.ravel(), np.maximum(m_o, 0.0)), (x, y, yaw, r, max_range)
+
+
+def _ring_batch(sensors: int, poses: int, seed: int) -> Readings:
+    """Readings of a ring of ``sensors`` 30 degree sonars on a 0.2 m circle, one scan per robot
+    pose, random echoes (a quarter of them no echo, max range 3 m)."""
+    rng = np.random.default_rng(seed)
+    x, y, yaw, r = [], [], [], []
+    for _ in range(poses):
+        px, py, pt = rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-math.pi, math.pi)
+        for i in range(sensors):
+            a = pt + 2 * math.pi * i / sensors
+            x.append(px + 0.2 * math.cos(a))
+            y.append(py + 0.2 * math.sin(a))
+            yaw.append(a)
+            r.append(3.0 if rng.random() < 0.25 else rng.uniform(0.3, 2.8))
+    scan = np.repeat(np.arange(poses), sensors)
+    return Readings.build(x, y, yaw, r, math.radians(30.0), 0.1, 3.0, scan=scan)
+
+
+@pytest.mark.parametrize('sensors', [8, 24])
+def test_neighbour_passes_are_kept_wherever_a_cell_could_need_them(sensors):
+    """passes_needed against brute force: wherever a cell that echo j marks occupied gets
+    emptiness from beam k of the same scan, j gets its marking pass and k its protected one. And
+    the passes are left out where no cone reaches another: a ring of 8 radial sonars (45 degrees
+    apart, 30 degree cones) needs none although their boxes overlap; a ring of 24 needs most."""
+    from fusion_mapper.kernel import SMALL_ATAN_LIMIT, cell_list_evidence, passes_needed
+    from sonar_fusion_common.extent import lattice
+    g = GridGeometry(width=96, height=96, resolution=0.1, origin_x=-4.8, origin_y=-4.8)
+    ox, oy, col0, row0 = lattice(g)
+    model = SonarModel()
+    readings = _ring_batch(sensors, 12, seed=sensors)
+    echo = readings.range < readings.max_range
+    r = np.where(echo, readings.range, readings.max_range)
+    yaw = (readings.yaw + np.pi) % (2.0 * np.pi) - np.pi
+    hf = readings.fov / 2.0
+    needs = passes_needed(readings.x, readings.y, yaw, r, echo, hf, readings.scan, ox, oy, g.resolution, col0, row0,
+                          g.height, g.width, model.delta_r)
+    cols, rows = np.meshgrid(np.arange(g.width), np.arange(g.height))
+
+    def evidence(j, inner):
+        dx = ((col0 + cols.ravel()) + 0.5) * g.resolution + (ox - readings.x[j])
+        dy = ((row0 + rows.ravel()) + 0.5) * g.resolution + (oy - readings.y[j])
+        n = dx.size
+        m_o, m_e, t = np.zeros(n), np.zeros(n), np.zeros(n)
+        reach = r[j] + model.delta_r if echo[j] else r[j]
+        cell_list_evidence(m_o, m_e, t, n, dx, dy, math.cos(yaw[j]), math.sin(yaw[j]), hf[j],
+                           math.tan(min(hf[j], SMALL_ATAN_LIMIT)), hf[j] > SMALL_ATAN_LIMIT, reach * reach,
+                           inner * inner, r[j], bool(echo[j]), model.k_e, model.k_o, model.delta_r, model.profile_id,
+                           0.0)
+        return m_o, m_e
+    marked = [evidence(j, max(r[j] - model.delta_r, 0.0))[0] > 0.0 if echo[j] else None for j in range(len(r))]
+    emptied = [evidence(k, 0.0)[1] > 0.0 for k in range(len(r))]
+    truth = np.zeros_like(needs)
+    for j in range(len(r)):
+        for k in range(len(r)):
+            if j != k and readings.scan[j] == readings.scan[k] and echo[j] and (marked[j] & emptied[k]).any():
+                truth[j, 0] = truth[k, 1] = True
+    assert not (truth & ~needs).any()                      # never a pass left out that a cell needs
+    if sensors == 8:
+        assert not needs.any()
+    else:
+        assert truth[:, 0].mean() > 0.5 and needs[:, 0].mean() > 0.5
