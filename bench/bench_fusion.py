@@ -4,8 +4,10 @@ Prints readings/s and cell updates/s of the compiled grids, and the same for the
 per-cell Python loop (fusion_mapper.reference) on a subset, measured in the same run, as a ratio.
 Then the floor: the workload's (cell, m_O, m_E) updates, collected once with the kernel's own
 row spans and evidence, applied as a scattered list by a compiled loop (state[cell] += value),
-and each rule's time over it, with one thread and with all; last, the four rules fused from one
-listing of the cones (fuse_together, as table1 fuses them), per rule.
+and each rule's time over it, with one thread and with all; with it, the time of evaluating the
+sensor model alone at the same cells (a bound no kernel computing the same numbers goes under);
+last, the four rules fused from one listing of the cones (fuse_together, as table1 fuses them),
+per rule.
 
     python bench/bench_fusion.py [--subset 40]
 """
@@ -74,8 +76,9 @@ def list_evidence(m_o, m_e, t, n, gx, dy, res, bx, c, s, hf, tan_hf, wide, reach
 
 @njit(cache=True)
 def _collect(sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0, rows, cols, k_e, k_o, dr, profile, rho_v,
-             cell, m_o, m_e, fill):
-    """Every (flat cell, m_O, m_E) the readings give (their count when ``fill`` is False)."""
+             cell, m_o, m_e, beam, off_x, off_y, fill):
+    """Every (flat cell, m_O, m_E) the readings give, with its reading and offsets from the
+    sensor (their count when ``fill`` is False)."""
     buf_o = np.zeros(cols)
     buf_e = np.zeros(cols)
     buf_t = np.zeros(cols)
@@ -115,6 +118,9 @@ def _collect(sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0, rows, col
                         cell[n] = iy * cols + c0 + k0 + k
                         m_o[n] = buf_o[k]
                         m_e[n] = buf_e[k]
+                        beam[n] = j
+                        off_x[n] = gxs[k] * res + bx
+                        off_y[n] = dys[k]
                     n += 1
     return n
 
@@ -134,8 +140,27 @@ def _scatter_bands(state, cell, value, starts):
             state[cell[i]] += value[i]
 
 
-def update_list(readings: Readings, world, model: SonarModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The workload's updates in reading order: flat cell, m_O, m_E (the kernel's own membership)."""
+@njit(cache=True)
+def _evaluate(beam, dx, dy, geom, r, echo, half_fov, k_e, k_o, dr, profile, rho_v, m_o, m_e, t):
+    """The model at every update's cell, one reading's run at a time (nothing listed, nothing
+    updated): what evaluating the sensor model alone costs. geom[j]: cos, sin, tan of the half-angle."""
+    n = beam.shape[0]
+    i = 0
+    while i < n:
+        j = beam[i]
+        end = i + 1
+        while end < n and beam[end] == j:
+            end += 1
+        reach = r[j] + dr if echo[j] else r[j]
+        cell_list_evidence(m_o[i:end], m_e[i:end], t[i:end], end - i, dx[i:end], dy[i:end], geom[j, 0], geom[j, 1],
+                           half_fov[j], geom[j, 2], half_fov[j] > SMALL_ATAN_LIMIT, reach * reach, 0.0, r[j], echo[j],
+                           k_e, k_o, dr, profile, rho_v)
+        i = end
+
+
+def update_list(readings: Readings, world, model: SonarModel, repeat: int = 0):
+    """The workload's updates in reading order: flat cell, m_O, m_E (the kernel's own membership),
+    and, with ``repeat``, the best time of evaluating the model alone at those cells (_evaluate)."""
     from sonar_fusion_common.readings import Kind
     kinds = readings.kinds()
     echo = kinds == Kind.ECHO
@@ -150,10 +175,18 @@ def update_list(readings: Readings, world, model: SonarModel) -> tuple[np.ndarra
             g.height, g.width, float(model.k_e), float(model.k_o), float(model.delta_r), model.profile_id,
             model.rho_v)
     empty_i, empty_f = np.zeros(0, dtype=np.int64), np.zeros(0)
-    n = _collect(*args, empty_i, empty_f, empty_f, False)
+    n = _collect(*args, empty_i, empty_f, empty_f, empty_i, empty_f, empty_f, False)
     cell, m_o, m_e = np.empty(n, dtype=np.int64), np.empty(n), np.empty(n)
-    _collect(*args, cell, m_o, m_e, True)
-    return cell, m_o, m_e
+    beam, dx, dy = np.empty(n, dtype=np.int64), np.empty(n), np.empty(n)
+    _collect(*args, cell, m_o, m_e, beam, dx, dy, True)
+    hf = args[5]
+    geom = np.column_stack([np.cos(yaw), np.sin(yaw), np.tan(np.minimum(hf, SMALL_ATAN_LIMIT))])
+    out_o, out_e, out_t = np.empty(n), np.empty(n), np.empty(n)
+    model_args = (beam, dx, dy, geom, args[3], args[4], hf, *args[13:18], out_o, out_e, out_t)
+    _evaluate(*model_args)
+    assert np.array_equal(out_o, m_o) and np.array_equal(out_e, m_e)     # the same numbers as the list's
+    evaluation = best_of(lambda: _evaluate(*model_args), repeat) if repeat else math.nan
+    return cell, m_o, m_e, evaluation
 
 
 def floor(world, cell: np.ndarray, value: np.ndarray, repeat: int) -> tuple[float, float]:
@@ -203,10 +236,12 @@ def main() -> int:
         per_reading_py = t_py / len(sub)
         print(f'{rule:<16} {t:10.3f} {len(readings) / t:11.0f} {updates / t:11.3g} '
               f'{per_reading_py:11.4f} {per_reading_py / per_reading_fast:8.0f}x')
-    cell, m_o, m_e = update_list(readings, world, model)
+    cell, m_o, m_e, evaluation = update_list(readings, world, model, args.repeat)
     threads = get_num_threads()
     f1, fall = floor(world, cell, m_o - m_e, args.repeat)
     print(f'\nfloor: {len(cell):,} scattered updates (float64): {f1:.3f} s on 1 thread, {fall:.3f} s on {threads}')
+    print(f'the sensor model alone at those cells (nothing listed or updated), 1 thread: {evaluation:.3f} s = '
+          f'{evaluation / f1:.1f} x the floor')
     print(f'{"rule":<16} {"1 thread s":>10} {"/ floor":>8} {f"{threads} threads s":>12} {"/ floor":>8}')
     for rule in RULES:
         row = []
