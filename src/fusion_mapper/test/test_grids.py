@@ -323,13 +323,14 @@ def test_every_listed_cell_gets_the_model_of_its_centre():
             assert np.array_equal(grid.mu_o.ravel(), np.maximum(m_o, 0.0)), (x, y, yaw, r, max_range)
 
 
-def _ring_batch(sensors: int, poses: int, seed: int) -> Readings:
-    """Readings of a ring of ``sensors`` 30 degree sonars on a 0.2 m circle, one scan per robot
-    pose, random echoes (a quarter of them no echo, max range 3 m)."""
+def _ring_batch(sensors: int, poses: int, seed: int, fov_deg: float = 30.0, at: tuple[float, float] = (0.0, 0.0)
+                ) -> Readings:
+    """Readings of a ring of ``sensors`` sonars of ``fov_deg`` on a 0.2 m circle, one scan per
+    robot pose, random echoes (a quarter of them no echo, max range 3 m)."""
     rng = np.random.default_rng(seed)
     x, y, yaw, r = [], [], [], []
     for _ in range(poses):
-        px, py, pt = rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-math.pi, math.pi)
+        px, py, pt = at[0] + rng.uniform(-1, 1), at[1] + rng.uniform(-1, 1), rng.uniform(-math.pi, math.pi)
         for i in range(sensors):
             a = pt + 2 * math.pi * i / sensors
             x.append(px + 0.2 * math.cos(a))
@@ -337,21 +338,25 @@ def _ring_batch(sensors: int, poses: int, seed: int) -> Readings:
             yaw.append(a)
             r.append(3.0 if rng.random() < 0.25 else rng.uniform(0.3, 2.8))
     scan = np.repeat(np.arange(poses), sensors)
-    return Readings.build(x, y, yaw, r, math.radians(30.0), 0.1, 3.0, scan=scan)
+    return Readings.build(x, y, yaw, r, math.radians(fov_deg), 0.1, 3.0, scan=scan)
 
 
-@pytest.mark.parametrize('sensors', [8, 24])
-def test_neighbour_passes_are_kept_wherever_a_cell_could_need_them(sensors):
+@pytest.mark.parametrize('sensors, fov_deg, at', [(8, 30.0, (0.0, 0.0)), (24, 30.0, (0.0, 0.0)), (8, 100.0, (0.0, 0.0)),
+                                                  (6, 170.0, (0.0, 0.0)), (8, 30.0, (452_000.0, 5_210_000.0)),
+                                                  (24, 30.0, (-452_000.0, 5_210_000.0))])
+def test_neighbour_passes_are_kept_wherever_a_cell_could_need_them(sensors, fov_deg, at):
     """passes_needed against brute force: wherever a cell that echo j marks occupied gets
     emptiness from beam k of the same scan, j gets its marking pass and k its protected one. And
     the passes are left out where no cone reaches another: a ring of 8 radial sonars (45 degrees
-    apart, 30 degree cones) needs none although their boxes overlap; a ring of 24 needs most."""
+    apart, 30 degree cones) needs none although their boxes overlap; a ring of 24 needs most, and
+    so do wide cones (100 degrees: the arctangent path and a wide hull; 170: boxes alone). The
+    same far from the origin (UTM-sized coordinates)."""
     from fusion_mapper.kernel import SMALL_ATAN_LIMIT, cell_list_evidence, passes_needed
     from sonar_fusion_common.extent import lattice
-    g = GridGeometry(width=96, height=96, resolution=0.1, origin_x=-4.8, origin_y=-4.8)
+    g = GridGeometry(width=96, height=96, resolution=0.1, origin_x=at[0] - 4.8, origin_y=at[1] - 4.8)
     ox, oy, col0, row0 = lattice(g)
     model = SonarModel()
-    readings = _ring_batch(sensors, 12, seed=sensors)
+    readings = _ring_batch(sensors, 12, seed=sensors, fov_deg=fov_deg, at=at)
     echo = readings.range < readings.max_range
     r = np.where(echo, readings.range, readings.max_range)
     yaw = (readings.yaw + np.pi) % (2.0 * np.pi) - np.pi
@@ -379,7 +384,7 @@ def test_neighbour_passes_are_kept_wherever_a_cell_could_need_them(sensors):
             if j != k and readings.scan[j] == readings.scan[k] and echo[j] and (marked[j] & emptied[k]).any():
                 truth[j, 0] = truth[k, 1] = True
     assert not (truth & ~needs).any()                      # never a pass left out that a cell needs
-    if sensors == 8:
+    if fov_deg < 45.0 and sensors == 8:
         assert not needs.any()
     else:
         assert truth[:, 0].mean() > 0.5 and needs[:, 0].mean() > 0.5
