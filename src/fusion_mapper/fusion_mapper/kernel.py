@@ -50,7 +50,6 @@ SPAN_LIMIT = math.radians(80.0)     # cones up to 160 degrees get per-row spans,
 _SPAN_MARGIN = 1e-3                 # cells added each side of a span: far beyond its rounding error
 _BOX_MARGIN = 1e-3                  # the same for a beam's box (its corners from sums of angles)
 FUSE, MARK, FUSE_SAFE = range(3)    # what a pass over a beam does
-_WHOLE, _NO_ECHO, _FREE = range(3)  # which form of the model a chunk of a line takes
 # a chunk is surely free when its squared distances are below ((1 - _FREE_MARGIN)(r - delta_r))^2, with
 # r - delta_r > 1e-3 r: so far inside r - delta_r (over 1e5 rounding errors of r) that rho < r - delta_r and
 # |rho - r| > delta_r hold in doubles too
@@ -78,16 +77,19 @@ def _index_range(lo, hi, origin, inv_res, first, size):
 
 
 @njit(cache=True, inline='always')
+def _edge_directions(c, s, ch, sh):
+    """(cos, sin) of yaw - hf and of yaw + hf from those of the yaw (c, s) and of hf (ch, sh)."""
+    return c * ch + s * sh, s * ch - c * sh, c * ch - s * sh, s * ch + c * sh
+
+
+@njit(cache=True, inline='always')
 def _cone_boxes(ox, oy, inv_res, col0, row0, rows, cols, sx, sy, yaw, c, s, ch, sh, half_fov, inner, reach, boxes, j):
     """Local (r0, r1, c0, c1) of the cells whose centres may lie in the whole beam into
     boxes[j, 0:4] and, when ``inner`` >= 0, of its part
     beyond ``inner`` into boxes[j, 4:8], from the cosine and sine of the yaw (c, s) and of the half-angle
     (ch, sh): the edges' directions by sums of angles (no trigonometric call; the margins cover
     their rounding), the box itself by :func:`~sonar_fusion_common.beam_bounds.edge_bounds`."""
-    ca0 = c * ch + s * sh            # cos(yaw - half_fov)
-    sa0 = s * ch - c * sh
-    ca1 = c * ch - s * sh            # cos(yaw + half_fov)
-    sa1 = s * ch + c * sh
+    ca0, sa0, ca1, sa1 = _edge_directions(c, s, ch, sh)
     a0 = yaw - half_fov
     a1 = yaw + half_fov
     for part in range(2):
@@ -122,24 +124,15 @@ def _model(t, rho2, in_cone, inv_hf, reach2, inner2, r, echo, k_e, k_o, dr, inv_
 
 
 @njit(cache=True, inline='always')
-def _no_echo_model(t, rho2, in_cone, inv_hf, reach2, inner2, k_e, k_o, limit2):
-    """:func:`_model` of a no-echo beam, bitwise, without the square root: its only use there is
-    rho < r, and rho2 <= limit2 (:func:`sqrt_below`) is the same test."""
+def _free_model(t, rho2, in_cone, inv_hf, reach2, inner2, k_e, k_o, limit2):
+    """:func:`_model`, bitwise, without the square root, where it reduces to g_O = 0 and g_E = 1
+    up to rho2 <= limit2: a no-echo beam (rho < r is rho2 <= sqrt_below(r)), or an echo's cell
+    known to lie nearer than r - delta_r by a margin (see _FREE_MARGIN; limit2 = inf)."""
     inside = in_cone & (rho2 <= reach2) & (rho2 >= inner2)
     q = t * inv_hf
     h = 1.0 - q * q
     g_e = 1.0 if rho2 <= limit2 else 0.0
     return (k_o * h * 0.0 if inside else 0.0), (k_e * h * g_e if inside else 0.0)
-
-
-@njit(cache=True, inline='always')
-def _free_model(t, rho2, in_cone, inv_hf, reach2, inner2, k_e, k_o):
-    """:func:`_model` of an echo's cell known to lie nearer than r - delta_r by a margin (see
-    _FREE_MARGIN): g_E = 1, g_O = 0, bitwise, without the square root."""
-    inside = in_cone & (rho2 <= reach2) & (rho2 >= inner2)
-    q = t * inv_hf
-    h = 1.0 - q * q
-    return (k_o * h * 0.0 if inside else 0.0), (k_e * h * 1.0 if inside else 0.0)
 
 
 @njit(cache=True, inline='always')
@@ -385,11 +378,11 @@ def _spans(v, c, s, t, p, reach2, inner2):
 
 
 @njit(cache=True, inline='always')
-def _direct_lanes(which, m_o, m_e, cell, at, base, step, g0, res, offset, v, by_rows, c, s, tan_hf, inv_hf, reach2,
+def _direct_lanes(free, m_o, m_e, cell, at, base, step, g0, res, offset, v, by_rows, c, s, tan_hf, inv_hf, reach2,
                   inner2, r, echo, k_e, k_o, dr, inv_dr, profile, limit2):
     """Evidence and flat index of LANES cells of a line from list position ``at`` on (a loop of
     constant length, vectorised whole; cells past the line's end are written, not counted), with
-    the whole model (_WHOLE) or one of its square-root-free cases (:func:`_no_echo_model`, :func:`_free_model`)."""
+    the whole model or, when ``free``, its square-root-free form (:func:`_free_model` up to limit2)."""
     for q in range(np.uint64(LANES)):
         u = (g0 + q) * res + offset
         x = u if by_rows else v
@@ -400,10 +393,8 @@ def _direct_lanes(which, m_o, m_e, cell, at, base, step, g0, res, offset, v, by_
         tq = small_atan(min(max(z, -tan_hf), tan_hf))
         in_cone = (along > 0.0) & (abs(across) <= along * tan_hf)
         rho2 = x * x + y * y
-        if which == _NO_ECHO:
-            m_o[at + q], m_e[at + q] = _no_echo_model(tq, rho2, in_cone, inv_hf, reach2, inner2, k_e, k_o, limit2)
-        elif which == _FREE:
-            m_o[at + q], m_e[at + q] = _free_model(tq, rho2, in_cone, inv_hf, reach2, inner2, k_e, k_o)
+        if free:
+            m_o[at + q], m_e[at + q] = _free_model(tq, rho2, in_cone, inv_hf, reach2, inner2, k_e, k_o, limit2)
         else:
             m_o[at + q], m_e[at + q] = _model(tq, rho2, in_cone, inv_hf, reach2, inner2, r, echo, k_e, k_o, dr,
                                               inv_dr, profile)
@@ -456,7 +447,7 @@ def _beam(grid, beams, model, marks, lists, j, mode, scan_id, row_lo, row_hi):
     inv_dr = 1.0 / dr
     inv_hf = 1.0 / hf
     direct = not wide and rho_v <= 0.0     # evidence computed as the cells are listed (else over the list)
-    limit2 = sqrt_below(rj) if not ej else -1.0    # a no-echo beam's rho < r as rho2 <= limit2
+    limit2 = sqrt_below(rj) if not ej else math.inf    # the free form's rho < r (no echo), or no limit
     near = (1.0 - _FREE_MARGIN) * (rj - dr)
     free2 = near * near if ej and rj - dr > 1e-3 * rj else -1.0
     reach2 = reach * reach
@@ -500,23 +491,13 @@ def _beam(grid, beams, model, marks, lists, j, mode, scan_id, row_lo, row_hi):
                 at = np.uint64(n)
                 base = np.uint64(line * cols + c0 + k0 if by_rows else (r0 + k0) * cols + line)
                 if direct:
-                    # which model the LANES cells need: no echo (no square root), all surely free (rho2 at
-                    # the chunk's ends, a convex function's maximum, below free2: no square root), or the whole
-                    if not ej:
-                        which = _NO_ECHO
-                    else:
-                        u_a = g0 * res + offset
-                        u_b = (g0 + (LANES - 1)) * res + offset
-                        which = _FREE if max(u_a * u_a, u_b * u_b) + v * v <= free2 else _WHOLE
-                    if which == _NO_ECHO:
-                        _direct_lanes(_NO_ECHO, m_o, m_e, cell, at, base, step, g0, res, offset, v, by_rows, c, s,
-                                      tan_hf, inv_hf, reach2, inner2, rj, ej, k_e, k_o, dr, inv_dr, profile, limit2)
-                    elif which == _FREE:
-                        _direct_lanes(_FREE, m_o, m_e, cell, at, base, step, g0, res, offset, v, by_rows, c, s,
-                                      tan_hf, inv_hf, reach2, inner2, rj, ej, k_e, k_o, dr, inv_dr, profile, limit2)
-                    else:
-                        _direct_lanes(_WHOLE, m_o, m_e, cell, at, base, step, g0, res, offset, v, by_rows, c, s,
-                                      tan_hf, inv_hf, reach2, inner2, rj, ej, k_e, k_o, dr, inv_dr, profile, limit2)
+                    # no square root for a no-echo beam, nor for a chunk surely free (rho2 at its ends, a
+                    # convex function's maximum, below free2); the whole model elsewhere
+                    u_a = g0 * res + offset
+                    u_b = (g0 + (LANES - 1)) * res + offset
+                    free = not ej or max(u_a * u_a, u_b * u_b) + v * v <= free2
+                    _direct_lanes(free, m_o, m_e, cell, at, base, step, g0, res, offset, v, by_rows, c, s, tan_hf,
+                                  inv_hf, reach2, inner2, rj, ej, k_e, k_o, dr, inv_dr, profile, limit2)
                 else:
                     for q in range(np.uint64(LANES)):
                         u = (g0 + q) * res + offset
@@ -574,9 +555,7 @@ def _hull(sx, sy, c, s, hf, inner, outer, hulls, j, h):
     both radii and the meeting point of the outer arc's end tangents; the inner points coincide at
     the apex when inner = 0), then its edges' unit normals (5:10; zero for the apex's zero edge)."""
     ch = math.cos(hf)
-    sh = math.sin(hf)
-    c0, s0 = c * ch + s * sh, s * ch - c * sh       # edge directions yaw - hf, yaw + hf
-    c1, s1 = c * ch - s * sh, s * ch + c * sh
+    c0, s0, c1, s1 = _edge_directions(c, s, ch, math.sin(hf))
     tip = outer / ch
     poly = hulls[j, h]
     poly[0, 0], poly[0, 1] = sx + inner * c0, sy + inner * s0
@@ -736,13 +715,20 @@ def beam_geometry(sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0, rows
 
 
 @njit(cache=True)
+def _passes(sx, sy, geom, boxes, r, echo, half_fov, scan, dr, neighbour_safe):
+    """needs (n, 2): the neighbour-safe passes (mark, safe) each beam gets (none when off)."""
+    needs = np.zeros((sx.shape[0], 2), dtype=np.bool_)
+    if neighbour_safe:
+        _neighbour_needs(boxes, echo, scan, _hulls(sx, sy, geom, half_fov, r, echo, dr), half_fov, needs)
+    return needs
+
+
+@njit(cache=True)
 def passes_needed(sx, sy, syaw, r, echo, half_fov, scan, ox, oy, res, col0, row0, rows, cols, dr):
     """Which neighbour-safe passes each beam of a batch gets, (n, 2): (mark, safe), as fuse_kernel
     decides them (:func:`_neighbour_needs`; for tests and diagnostics)."""
     geom, boxes = beam_geometry(sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0, rows, cols, dr)
-    needs = np.zeros((sx.shape[0], 2), dtype=np.bool_)
-    _neighbour_needs(boxes, echo, scan, _hulls(sx, sy, geom, half_fov, r, echo, dr), half_fov, needs)
-    return needs
+    return _passes(sx, sy, geom, boxes, r, echo, half_fov, scan, dr, True)
 
 
 @njit(cache=True, parallel=True)
@@ -759,11 +745,8 @@ def fuse_kernel(state, offsets, count, rules, lams, sx, sy, syaw, r, echo, half_
     scratch = np.zeros(rows * cols if rules.shape[0] > 1 else 1, dtype=count.dtype)   # the later rules' counts
     scan_flat = mark_scan.reshape(rows * cols)
     owner_flat = mark_owner.reshape(rows * cols)
-    n = sx.shape[0]
     geom, boxes = beam_geometry(sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0, rows, cols, dr)
-    needs = np.zeros((n, 2), dtype=np.bool_)
-    if neighbour_safe:
-        _neighbour_needs(boxes, echo, scan, _hulls(sx, sy, geom, half_fov, r, echo, dr), half_fov, needs)
+    needs = _passes(sx, sy, geom, boxes, r, echo, half_fov, scan, dr, neighbour_safe)
     grid = Grid(state, offsets, count_flat, scratch, ox, oy, res, col0, row0, cols)
     beams = Beams(sx, sy, r, echo, half_fov, geom, boxes)
     model = Model(rules, lams, k_e, k_o, dr, profile, rho_v)
