@@ -285,40 +285,48 @@ def test_sqrt_below_is_the_exact_limit():
         assert sqrt_below(r) == -1.0
 
 
+def _model_at_centres(g: GridGeometry, model: SonarModel, x: float, y: float, yaw: float, r: float, echo: bool,
+                      hf: float, inner: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """(m_O, m_E) of one beam at every cell centre of ``g`` (flat), the model evaluated with its
+    square root (cell_list_evidence) from the offsets the kernel computes; ``yaw`` as the grid
+    wraps it, ``r`` the echo or the no-echo beam's range, ``inner`` the nearest distance counted."""
+    from fusion_mapper.kernel import SMALL_ATAN_LIMIT, cell_list_evidence
+    from sonar_fusion_common.extent import lattice
+    ox, oy, col0, row0 = lattice(g)
+    cols, rows = np.meshgrid(np.arange(g.width), np.arange(g.height))
+    dx = ((col0 + cols.ravel()) + 0.5) * g.resolution + (ox - x)
+    dy = ((row0 + rows.ravel()) + 0.5) * g.resolution + (oy - y)
+    n = dx.size
+    m_o, m_e, t = np.zeros(n), np.zeros(n), np.zeros(n)
+    reach = r + model.delta_r if echo else r
+    cell_list_evidence(m_o, m_e, t, n, dx, dy, math.cos(yaw), math.sin(yaw), hf, math.tan(min(hf, SMALL_ATAN_LIMIT)),
+                       hf > SMALL_ATAN_LIMIT, reach * reach, inner * inner, r, bool(echo), model.k_e, model.k_o,
+                       model.delta_r, model.profile_id, 0.0)
+    return m_o, m_e
+
+
 def test_every_listed_cell_gets_the_model_of_its_centre():
     """One reading into a fuzzy_max grid leaves each cell at max(0, the model at its centre), the
     model evaluated with its square root (cell_list_evidence), bit for bit: so the kernel's
     shortcuts (no-echo beams and surely free chunks without a square root, the spans) change no
     cell. Poses on cell centres and ranges at cell-centre distances put cells on the edges r,
     r - delta_r and r + delta_r; random readings do the rest."""
-    from fusion_mapper.kernel import SMALL_ATAN_LIMIT, cell_list_evidence
-    from sonar_fusion_common.extent import lattice
     g = GridGeometry(width=64, height=64, resolution=0.1, origin_x=-3.2, origin_y=-3.2)
-    ox, oy, col0, row0 = lattice(g)
     rng = np.random.default_rng(8)
     probes = [(0.05, 0.05, math.atan2(4, 3), r, 10.0) for r in (0.5, 0.75, 1.0, 1.25, 1.5, 2.5)]
     probes += [(0.05, 0.05, math.atan2(4, 3), 10.0, m) for m in (0.5, 1.0, 1.3, 2.5)]       # no echo at m
     probes += [(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-math.pi, math.pi),
                 rng.choice([rng.uniform(0.3, 2.8), 10.0]), rng.choice([10.0, rng.uniform(0.5, 2.8)]))
                for _ in range(150)]
-    cols, rows = np.meshgrid(np.arange(g.width), np.arange(g.height))
     for fov_scale in (1.0, 0.3):
         model = SonarModel(fov_scale=fov_scale)
         for x, y, yaw, r, max_range in probes:
             grid = make_grid('fuzzy_max', g, model, neighbour_safe=False)
             grid.fuse(Readings.build([x], [y], [yaw], [r], [math.radians(30.0)], [0.1], [max_range]))
             echo = r < max_range
-            rj = r if echo else max_range
-            reach = rj + model.delta_r if echo else rj
-            hf = math.radians(30.0) / 2 * fov_scale
-            dx = ((col0 + cols.ravel()) + 0.5) * g.resolution + (ox - x)
-            dy = ((row0 + rows.ravel()) + 0.5) * g.resolution + (oy - y)
-            n = dx.size
-            m_o, m_e, t = np.zeros(n), np.zeros(n), np.zeros(n)
             a = float((np.float64(yaw) + np.pi) % (2.0 * np.pi) - np.pi)     # the yaw as the grid wraps it
-            cell_list_evidence(m_o, m_e, t, n, dx, dy, math.cos(a), math.sin(a), hf,
-                               math.tan(min(hf, SMALL_ATAN_LIMIT)), hf > SMALL_ATAN_LIMIT, reach * reach, 0.0, rj,
-                               echo, model.k_e, model.k_o, model.delta_r, model.profile_id, 0.0)
+            m_o, m_e = _model_at_centres(g, model, x, y, a, r if echo else max_range, echo,
+                                         math.radians(30.0) / 2 * fov_scale)
             assert np.array_equal(grid.mu_e.ravel(), np.maximum(m_e, 0.0)), (x, y, yaw, r, max_range)
             assert np.array_equal(grid.mu_o.ravel(), np.maximum(m_o, 0.0)), (x, y, yaw, r, max_range)
 
@@ -351,7 +359,7 @@ def test_neighbour_passes_are_kept_wherever_a_cell_could_need_them(sensors, fov_
     apart, 30 degree cones) needs none although their boxes overlap; a ring of 24 needs most, and
     so do wide cones (100 degrees: the arctangent path and a wide hull; 170: boxes alone). The
     same far from the origin (UTM-sized coordinates)."""
-    from fusion_mapper.kernel import SMALL_ATAN_LIMIT, cell_list_evidence, passes_needed
+    from fusion_mapper.kernel import passes_needed
     from sonar_fusion_common.extent import lattice
     g = GridGeometry(width=96, height=96, resolution=0.1, origin_x=at[0] - 4.8, origin_y=at[1] - 4.8)
     ox, oy, col0, row0 = lattice(g)
@@ -363,19 +371,9 @@ def test_neighbour_passes_are_kept_wherever_a_cell_could_need_them(sensors, fov_
     hf = readings.fov / 2.0
     needs = passes_needed(readings.x, readings.y, yaw, r, echo, hf, readings.scan, ox, oy, g.resolution, col0, row0,
                           g.height, g.width, model.delta_r)
-    cols, rows = np.meshgrid(np.arange(g.width), np.arange(g.height))
 
     def evidence(j, inner):
-        dx = ((col0 + cols.ravel()) + 0.5) * g.resolution + (ox - readings.x[j])
-        dy = ((row0 + rows.ravel()) + 0.5) * g.resolution + (oy - readings.y[j])
-        n = dx.size
-        m_o, m_e, t = np.zeros(n), np.zeros(n), np.zeros(n)
-        reach = r[j] + model.delta_r if echo[j] else r[j]
-        cell_list_evidence(m_o, m_e, t, n, dx, dy, math.cos(yaw[j]), math.sin(yaw[j]), hf[j],
-                           math.tan(min(hf[j], SMALL_ATAN_LIMIT)), hf[j] > SMALL_ATAN_LIMIT, reach * reach,
-                           inner * inner, r[j], bool(echo[j]), model.k_e, model.k_o, model.delta_r, model.profile_id,
-                           0.0)
-        return m_o, m_e
+        return _model_at_centres(g, model, readings.x[j], readings.y[j], yaw[j], r[j], echo[j], hf[j], inner)
     marked = [evidence(j, max(r[j] - model.delta_r, 0.0))[0] > 0.0 if echo[j] else None for j in range(len(r))]
     emptied = [evidence(k, 0.0)[1] > 0.0 for k in range(len(r))]
     truth = np.zeros_like(needs)
