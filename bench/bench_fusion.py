@@ -158,9 +158,9 @@ def _evaluate(beam, dx, dy, geom, r, echo, half_fov, k_e, k_o, dr, profile, rho_
         i = end
 
 
-def update_list(readings: Readings, world, model: SonarModel, repeat: int = 0):
+def update_list(readings: Readings, world, model: SonarModel):
     """The workload's updates in reading order: flat cell, m_O, m_E (the kernel's own membership),
-    and, with ``repeat``, the best time of evaluating the model alone at those cells (_evaluate)."""
+    and the arguments of _evaluate, the model alone at those cells."""
     from sonar_fusion_common.readings import Kind
     kinds = readings.kinds()
     echo = kinds == Kind.ECHO
@@ -185,8 +185,7 @@ def update_list(readings: Readings, world, model: SonarModel, repeat: int = 0):
     model_args = (beam, dx, dy, geom, args[3], args[4], hf, *args[13:18], out_o, out_e, out_t)
     _evaluate(*model_args)
     assert np.array_equal(out_o, m_o) and np.array_equal(out_e, m_e)     # the same numbers as the list's
-    evaluation = best_of(lambda: _evaluate(*model_args), repeat) if repeat else math.nan
-    return cell, m_o, m_e, evaluation
+    return cell, m_o, m_e, model_args
 
 
 def floor(world, cell: np.ndarray, value: np.ndarray, repeat: int) -> tuple[float, float]:
@@ -236,7 +235,8 @@ def main() -> int:
         per_reading_py = t_py / len(sub)
         print(f'{rule:<16} {t:10.3f} {len(readings) / t:11.0f} {updates / t:11.3g} '
               f'{per_reading_py:11.4f} {per_reading_py / per_reading_fast:8.0f}x')
-    cell, m_o, m_e, evaluation = update_list(readings, world, model, args.repeat)
+    cell, m_o, m_e, model_args = update_list(readings, world, model)
+    evaluation = best_of(lambda: _evaluate(*model_args), args.repeat)
     threads = get_num_threads()
     f1, fall = floor(world, cell, m_o - m_e, args.repeat)
     print(f'\nfloor: {len(cell):,} scattered updates (float64): {f1:.3f} s on 1 thread, {fall:.3f} s on {threads}')
