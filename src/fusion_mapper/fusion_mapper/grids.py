@@ -21,6 +21,7 @@ between two certainties.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -31,11 +32,14 @@ from sonar_fusion_common.extent import lattice, offset_in
 from sonar_fusion_common.geometry import GridGeometry
 from sonar_fusion_common.readings import Kind, Readings
 
+from .footprint import FOOTPRINT_M_E
 from .kernel import BAYES, DEMPSTER_SHAFER, FUZZY_DOMBI, FUZZY_MAX, fuse_kernel
 from .rules import RULES, fuzzy_map, sigmoid
 from .sensor_model import SonarModel
 
 LAYERS = (2, 2, 2, 6)
+_VISIT_LOG_ODDS = math.log((1.0 - FOOTPRINT_M_E) / (1.0 + FOOTPRINT_M_E))
+_VISIT_LOG_FREE = math.log1p(-FOOTPRINT_M_E)
 MAX_GRID_LAMBDA = 64.0
 DEFAULT_DOMBI_LAMBDA = 4.0     # the best of a lambda sweep on the lab world (README)
 
@@ -87,6 +91,7 @@ class FusionGrid:
         for layer in self._ONES:
             self._state[layer] = 1.0
         self.count = np.zeros(self.geometry.shape, dtype=np.int32)
+        self.visits = np.zeros(self.geometry.shape, dtype=np.int32)     # footprint visits (see .footprint)
         self._mark_scan = np.full(self.geometry.shape, -1, dtype=np.int64)
         self._mark_owner = np.zeros(self.geometry.shape, dtype=np.int64)
         self._scan_base = 0
@@ -98,8 +103,8 @@ class FusionGrid:
         return 1.0
 
     def evidence_layers(self) -> np.ndarray:
-        """The rule's evidence per cell, as README "The state each rule keeps" describes it
-        (layer, row, col): what bag_to_map's .npz holds."""
+        """The readings' evidence per cell, as README "The state each rule keeps" describes it
+        (layer, row, col): what bag_to_map's .npz holds (footprint visits: :attr:`visits`)."""
         return self._state.copy()
 
     def fuse(self, readings: Readings, model: SonarModel | None = None,
@@ -128,7 +133,7 @@ class FusionGrid:
 
     def move(self, geometry: GridGeometry) -> None:
         """Put a grid that holds no evidence yet somewhere else (ValueError if it holds some)."""
-        if self.count.any():
+        if not self.empty():
             raise ValueError('only an empty grid can move')
         self.geometry = geometry
         self.reset()
@@ -143,12 +148,12 @@ class FusionGrid:
         if geometry.resolution != self.geometry.resolution or dr < 0 or dc < 0 or \
                 dr + h > geometry.height or dc + w > geometry.width or lattice(geometry)[:2] != (0.0, 0.0):
             raise ValueError(f'cannot grow grid {self.geometry} to {geometry}: not a lattice grid holding it')
-        old: tuple[np.ndarray, ...] = (self._state, self.count, self._mark_scan, self._mark_owner)
+        old: tuple[np.ndarray, ...] = (self._state, self.count, self.visits, self._mark_scan, self._mark_owner)
         scan_base, stats = self._scan_base, self.stats
         self.geometry = geometry
         self.reset()
         self._scan_base, self.stats = scan_base, stats
-        grown: tuple[np.ndarray, ...] = (self._state, self.count, self._mark_scan, self._mark_owner)
+        grown: tuple[np.ndarray, ...] = (self._state, self.count, self.visits, self._mark_scan, self._mark_owner)
         for new, prev in zip(grown, old, strict=True):
             new[..., dr:dr + h, dc:dc + w] = prev
 
@@ -157,8 +162,21 @@ class FusionGrid:
         return max(1, min(get_num_threads(), self.geometry.height)) if n_readings >= 256 else 1
 
     def seen(self) -> np.ndarray:
-        """True for cells that got evidence from at least one reading."""
-        return self.count > 0
+        """True for cells that got evidence from at least one reading or footprint visit."""
+        return (self.count > 0) | (self.visits > 0)
+
+    def empty(self) -> bool:
+        """True while no cell holds any evidence."""
+        return not (self.count.any() or self.visits.any())
+
+    def visit(self, cells: np.ndarray) -> None:
+        """One footprint visit for each flat cell index (repeats count again): evidence m_O = 0,
+        m_E = FOOTPRINT_M_E, folded into the map by :meth:`_free` (see :mod:`.footprint`)."""
+        np.add.at(self.visits.reshape(-1), cells, 1)
+
+    def _free(self, layer: np.ndarray, per_visit: float) -> np.ndarray:
+        """A state layer with the footprint visits folded in: ``per_visit`` added per visit."""
+        return layer + self.visits * per_visit if self.visits.any() else layer
 
     def map(self) -> np.ndarray:
         """The rule's map in [0, 1] (0 free, 1 occupied)."""
@@ -232,8 +250,9 @@ class FuzzyMaxGrid(FusionGrid):
 
     @property
     def mu_e(self) -> np.ndarray:
-        """Membership of every cell in the empty set E."""
-        return self._state[0]
+        """Membership of every cell in the empty set E (a footprint visit is a reading of
+        m_E = FOOTPRINT_M_E: E takes at least that)."""
+        return np.where(self.visits > 0, np.maximum(self._state[0], FOOTPRINT_M_E), self._state[0])
 
     @property
     def mu_o(self) -> np.ndarray:
@@ -263,7 +282,10 @@ class FuzzyDombiGrid(FuzzyMaxGrid):
         return float(self.dombi_lambda)
 
     def _membership(self, layer: int) -> np.ndarray:
-        root = self._state[layer] ** (1.0 / self.dombi_lambda)
+        total = self._state[layer]
+        if layer == 0:       # n footprint visits add n (m_E / (1 - m_E))^lambda to T_E (eq. 6 iterated)
+            total = self._free(total, (FOOTPRINT_M_E / (1.0 - FOOTPRINT_M_E)) ** self.dombi_lambda)
+        root = total ** (1.0 / self.dombi_lambda)
         with np.errstate(invalid='ignore'):
             return np.where(np.isinf(root), 1.0, root / (1.0 + root))
 
@@ -284,8 +306,9 @@ class BayesGrid(FusionGrid):
 
     @property
     def log_odds(self) -> np.ndarray:
-        """log(P / (1 - P)) of every cell."""
-        return self._state[0] + np.log(self._state[1])
+        """log(P / (1 - P)) of every cell (a footprint visit adds the log odds of eq. 11's
+        P = (1 - FOOTPRINT_M_E) / 2)."""
+        return self._free(self._state[0] + np.log(self._state[1]), _VISIT_LOG_ODDS)
 
     def map(self) -> np.ndarray:
         return sigmoid(self.log_odds)
@@ -300,11 +323,15 @@ class DempsterShaferGrid(FusionGrid):
     def log_commonalities(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(a, b, c): the sums of log(1 - m_E'), log(1 - m_O') and log m_I' of every cell."""
         with np.errstate(divide='ignore'):
-            return tuple(self._state[k] + np.log(self._state[k + 3]) for k in range(3))
+            a, b, c = (self._state[k] + np.log(self._state[k + 3]) for k in range(3))
+        # a footprint visit (m_O' = 0, m_E' = FOOTPRINT_M_E) multiplies 1 - m_E' and m_I' = 1 - m_E'
+        return self._free(a, _VISIT_LOG_FREE), b, self._free(c, _VISIT_LOG_FREE)
 
     def evidence_layers(self) -> np.ndarray:
-        """The three log commonalities (the pending products folded in), not the kernel's six layers."""
-        return np.stack(self.log_commonalities())
+        """The readings' three log commonalities (the pending products folded in, not the
+        kernel's six layers; footprint visits are a layer of their own)."""
+        with np.errstate(divide='ignore'):
+            return np.stack([self._state[k] + np.log(self._state[k + 3]) for k in range(3)])
 
     def masses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(m_O, m_E, m_I) of every cell; they are >= 0 and sum to 1."""
