@@ -1,19 +1,23 @@
-"""TF as recorded in bags (tf2_msgs/TFMessage on /tf and /tf_static), projected to the plane.
+"""TF without tf2: transforms (tf2_msgs/TFMessage on /tf and /tf_static, live or from a bag)
+projected to the plane (x, y, yaw; roll and pitch dropped, as everywhere in the mapper).
 
-Without tf2: static transforms form a tree (child -> parent); a sensor's mount is the chain from
-the base frame down to the sensor frame. Robot poses come from one dynamic transform
-``map_frame -> X`` per message (odometry's odom -> base_footprint, say), composed with the
-static chain ``X -> base frame`` when X is an ancestor of the base frame. Roll and pitch are
-dropped (x, y, yaw only), as everywhere in the mapper.
+Every frame has one parent. An edge is *static* (from /tf_static), *constant* (a /tf edge that
+never changes in a whole bag: ROS 1 tools re-send their static transforms on /tf) or *dynamic*
+(/tf, a short history per edge). A sensor's mount is the chain from the sensor frame up to the
+base frame: static and constant edges, else a dynamic edge's newest value. A robot pose is the
+chain from the base frame up to the map frame at a stamp: each dynamic edge interpolated there
+(held at its newest value beyond it, e.g. a localiser's slow map -> odom).
 """
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Iterable
 
 from sonar_fusion_common.geometry import quaternion_to_yaw
 
 Pose2 = tuple[float, float, float]
+HISTORY_NS = 10_000_000_000      # a dynamic edge keeps this much behind its newest transform
 
 
 def compose(a: Pose2, b: Pose2) -> Pose2:
@@ -23,60 +27,190 @@ def compose(a: Pose2, b: Pose2) -> Pose2:
 
 
 def transform_2d(t) -> Pose2:
-    """(x, y, yaw) of a geometry_msgs/Transform-like object."""
+    """(x, y, yaw) of a geometry_msgs/Transform-like object (rclpy's or rosbags')."""
     q = t.rotation
     return float(t.translation.x), float(t.translation.y), quaternion_to_yaw(q.x, q.y, q.z, q.w)
 
 
-class StaticTree:
-    """Static transforms: each child frame has one parent."""
+def stamp_ns(stamp) -> int:
+    """Nanoseconds of a builtin_interfaces/Time-like object."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def _frame(name: str) -> str:
+    return name.lstrip('/')
+
+
+class _Edge:
+    """A dynamic edge's recent transforms, in stamp order."""
+
+    def __init__(self, parent: str):
+        self.parent = parent
+        self.stamps: list[int] = []
+        self.poses: list[Pose2] = []
+
+    def add(self, stamp: int, pose: Pose2) -> None:
+        if self.stamps and stamp <= self.stamps[-1]:
+            i = bisect.bisect_left(self.stamps, stamp)
+            if i < len(self.stamps) and self.stamps[i] == stamp:
+                self.poses[i] = pose
+                return
+            if self.stamps[-1] - stamp > HISTORY_NS:      # time went back: a new timeline
+                self.stamps.clear()
+                self.poses.clear()
+            else:
+                self.stamps.insert(i, stamp)
+                self.poses.insert(i, pose)
+                return
+        self.stamps.append(stamp)
+        self.poses.append(pose)
+        cut = bisect.bisect_left(self.stamps, self.stamps[-1] - HISTORY_NS) - 1
+        if cut > 0:
+            del self.stamps[:cut]
+            del self.poses[:cut]
+
+    def at(self, stamp: int) -> Pose2:
+        """Interpolated at ``stamp`` (yaw the short way); the first or newest value outside."""
+        i = bisect.bisect_left(self.stamps, stamp)
+        if i < len(self.stamps) and self.stamps[i] == stamp:
+            return self.poses[i]
+        if i == 0:
+            return self.poses[0]
+        if i == len(self.stamps):
+            return self.poses[-1]
+        t0, t1 = self.stamps[i - 1], self.stamps[i]
+        p0, p1 = self.poses[i - 1], self.poses[i]
+        w = (stamp - t0) / (t1 - t0)
+        return (p0[0] + w * (p1[0] - p0[0]), p0[1] + w * (p1[1] - p0[1]),
+                math.remainder(p0[2] + w * math.remainder(p1[2] - p0[2], 2 * math.pi), 2 * math.pi))
+
+
+class TfBuffer:
+    """Static, constant and dynamic edges (see the module docstring)."""
 
     def __init__(self) -> None:
-        self.parent: dict[str, tuple[str, Pose2]] = {}
+        self.static: dict[str, tuple[str, Pose2]] = {}
+        self.constant: dict[str, tuple[str, Pose2]] = {}
+        self.dynamic: dict[str, _Edge] = {}
 
-    def add(self, transforms: Iterable) -> None:
-        """Add geometry_msgs/TransformStamped-like objects (a later one for a child replaces it)."""
+    def add(self, transforms: Iterable, static: bool = False) -> list[tuple[str, int]]:
+        """Add geometry_msgs/TransformStamped-like objects; returns (child frame, stamp) of each
+        dynamic one (a later static transform of a child replaces the earlier one)."""
+        added = []
         for t in transforms:
-            self.parent[t.child_frame_id.lstrip('/')] = (t.header.frame_id.lstrip('/'), transform_2d(t.transform))
+            child, parent = _frame(t.child_frame_id), _frame(t.header.frame_id)
+            pose = transform_2d(t.transform)
+            if not all(math.isfinite(v) for v in pose) or not child or child == parent:
+                continue
+            if static:
+                self.static[child] = (parent, pose)
+                continue
+            edge = self.dynamic.get(child)
+            if edge is None or edge.parent != parent:
+                edge = self.dynamic[child] = _Edge(parent)
+            stamp = stamp_ns(t.header.stamp)
+            edge.add(stamp, pose)
+            added.append((child, stamp))
+        return added
 
-    def chain(self, ancestor: str, frame: str) -> Pose2 | None:
-        """Pose of ``frame`` in ``ancestor`` (None if ``ancestor`` is not above it)."""
+    def set_constant(self, edges: dict[str, tuple[str, Pose2]]) -> None:
+        """Edges that are constant through a whole bag (child -> (parent, pose)): mounts, like static ones."""
+        self.constant.update(edges)
+
+    def _parent(self, frame: str, stamp: int | None) -> tuple[str, Pose2] | None:
+        """The edge above ``frame``: static; then for a mount (``stamp`` None) constant, else a
+        dynamic edge's newest value; for a pose, dynamic at ``stamp``, else constant."""
+        edge = self.static.get(frame)
+        if edge is not None:
+            return edge
+        if stamp is None and frame in self.constant:
+            return self.constant[frame]
+        dyn = self.dynamic.get(frame)
+        if dyn is None or not dyn.stamps:
+            return self.constant.get(frame)
+        return dyn.parent, (dyn.poses[-1] if stamp is None else dyn.at(stamp))
+
+    def chain(self, ancestor: str, frame: str, stamp: int | None = None) -> Pose2 | None:
+        """Pose of ``frame`` in ``ancestor`` (None if ``ancestor`` is not above it); dynamic edges
+        at ``stamp``, or at their newest value when ``stamp`` is None."""
+        ancestor, frame = _frame(ancestor), _frame(frame)
         pose: Pose2 = (0.0, 0.0, 0.0)
         seen = set()
         while frame != ancestor:
-            if frame not in self.parent or frame in seen:
+            edge = self._parent(frame, stamp)
+            if edge is None or frame in seen:
                 return None
             seen.add(frame)
-            parent, edge = self.parent[frame]
-            pose = compose(edge, pose)
+            parent, step = edge
+            pose = compose(step, pose)
             frame = parent
         return pose
 
+    def mount(self, base_frame: str, frame: str) -> Pose2 | None:
+        """A sensor frame's mount in the base frame (dynamic edges at their newest value)."""
+        return self.chain(base_frame, frame)
+
     def frames(self) -> set[str]:
         """Every frame named."""
-        return set(self.parent) | {p for p, _ in self.parent.values()}
+        out = set(self.static) | set(self.constant) | set(self.dynamic)
+        out |= {p for p, _ in self.static.values()} | {p for p, _ in self.constant.values()}
+        return out | {e.parent for e in self.dynamic.values()}
 
 
-class DynamicPoses:
-    """Robot poses ``map_frame -> base_frame`` from /tf messages (see the module docstring)."""
+class TfPoses:
+    """Robot poses ``map_frame -> base_frame`` from a TfBuffer: one pose at each stamp of the
+    dynamic edge nearest the base frame on the chain (odometry's odom -> base_footprint, say),
+    the chain's other dynamic edges interpolated there."""
 
-    def __init__(self, static: StaticTree, map_frame: str, base_frame: str):
-        self.static = static
-        self.map_frame = map_frame.lstrip('/')
-        self.base_frame = base_frame.lstrip('/')
-        self._tail: dict[str, Pose2] = {}
+    def __init__(self, buffer: TfBuffer, map_frame: str, base_frame: str):
+        self.buffer = buffer
+        self.map_frame = _frame(map_frame)
+        self.base_frame = _frame(base_frame)
 
-    def poses(self, transforms: Iterable) -> list[tuple[int, Pose2]]:
-        """(stamp ns, base pose in map_frame) of every transform in the message that gives one."""
+    def lowest_dynamic(self) -> str | None:
+        """The child frame of the dynamic edge nearest the base frame on its chain to the map
+        frame (None while the chain is incomplete or has no dynamic edge)."""
+        b = self.buffer
+        frame, seen, lowest = self.base_frame, set(), None
+        while frame != self.map_frame:
+            if frame in seen:
+                return None
+            seen.add(frame)
+            edge = b.static.get(frame)
+            dyn = b.dynamic.get(frame)
+            if edge is None and dyn is not None:
+                lowest = lowest or frame
+                frame = dyn.parent
+                continue
+            edge = edge or b.constant.get(frame)
+            if edge is None:
+                return None
+            frame = edge[0]
+        return lowest
+
+    def poses(self, added: list[tuple[str, int]]) -> list[tuple[int, Pose2]]:
+        """(stamp, base pose in the map frame) for each transform just added (see :meth:`TfBuffer.add`)
+        that is on the lowest dynamic edge."""
+        lowest = self.lowest_dynamic() if added else None
         out = []
-        for t in transforms:
-            if t.header.frame_id.lstrip('/') != self.map_frame:
-                continue
-            child = t.child_frame_id.lstrip('/')
-            tail = self._tail.get(child) or self.static.chain(child, self.base_frame)
-            if tail is None:
-                continue
-            self._tail[child] = tail
-            stamp = int(t.header.stamp.sec) * 1_000_000_000 + int(t.header.stamp.nanosec)
-            out.append((stamp, compose(transform_2d(t.transform), tail)))
+        for child, stamp in added:
+            if child == lowest:
+                pose = self.buffer.chain(self.map_frame, self.base_frame, stamp)
+                if pose is not None:
+                    out.append((stamp, pose))
         return out
+
+
+def constant_edges(messages: Iterable) -> dict[str, tuple[str, Pose2]]:
+    """Of /tf messages (TFMessage-like, in order), the edges whose every transform is the same
+    (child -> (parent, pose)): a ROS 1 bag's static transforms re-sent on /tf."""
+    first: dict[str, tuple[str, Pose2]] = {}
+    changing: set[str] = set()
+    for msg in messages:
+        for t in msg.transforms:
+            child, parent = _frame(t.child_frame_id), _frame(t.header.frame_id)
+            pose = transform_2d(t.transform)
+            old = first.setdefault(child, (parent, pose))
+            if old[0] != parent or any(abs(a - b) > 1e-9 for a, b in zip(old[1], pose, strict=True)):
+                changing.add(child)
+    return {c: e for c, e in first.items() if c not in changing}
