@@ -105,8 +105,10 @@ def test_a_pose_from_the_future_does_not_poison_the_buffer():
     assert live.process(0) == 1
     c = live.counters.summary()
     assert c['dropped_future_pose'] == 2 and c['dropped_out_of_order_pose'] == 0 and c['poses'] == 20
-    # real reordering and real pauses are not jumps: an old pose is refused, a paused stream goes on
-    assert not live.add_pose(15 * tick, (0.0, 0.0, 0.0)) and live.counters.dropped['out_of_order_pose'] == 1
+    # real reordering and real pauses are not jumps: a pose more than 1 s old is refused (one up to
+    # 1 s old is put in order), a paused stream goes on
+    assert not live.add_pose(19 * tick - 1_500_000_000, (0.0, 0.0, 0.0))
+    assert live.counters.dropped['out_of_order_pose'] == 1 and live.counters.time_jumps_back == 0
     assert live.add_pose(60 * 10**9, (6.0, 5.0, 0.0)) and live.add_pose(60 * 10**9 + tick, (6.0, 5.0, 0.0))
     assert live.counters.summary()['dropped_future_pose'] == 2
 

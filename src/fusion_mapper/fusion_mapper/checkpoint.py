@@ -1,7 +1,7 @@
 """Checkpoints of a live mapper's evidence: written atomically, reloaded after a crash.
 
-A checkpoint holds the rule, the grid's geometry, its evidence state and per-cell counts, and
-the counters; it is written to a temporary file, fsynced and renamed onto the target, so a
+A checkpoint holds the rule, the grid's geometry, its evidence state, per-cell counts and
+footprint visits, and the counters; it is written to a temporary file, fsynced and renamed onto the target, so a
 crash at any moment leaves either the previous checkpoint or the new one, never half of one, and
 a symlink at the target is replaced, never followed. The readings kept for re-fusion are not in
 it: after a resume, a rule change re-fuses only what came since.
@@ -34,7 +34,7 @@ def save_checkpoint(live: LiveMapper, path: Path) -> Path:
     with replacing(path) as tmp:
         with tmp.open('wb') as fh:
             np.savez(fh, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8), state=live.grid._state,
-                     count=live.grid.count)
+                     count=live.grid.count, visits=live.grid.visits)
     return path
 
 
@@ -45,6 +45,7 @@ def load_checkpoint(live: LiveMapper, path: Path) -> int:
         with np.load(Path(path)) as data:
             meta = json.loads(bytes(data['meta']).decode())
             state, count = data['state'], data['count']
+            visits = data['visits'] if 'visits' in data else np.zeros_like(count)   # footprint visits (newer)
     except (OSError, KeyError, ValueError) as exc:
         raise ValueError(f'{path}: not a readable checkpoint ({" ".join(str(exc).split())})') from None
     if meta.get('version') != VERSION:
@@ -60,7 +61,8 @@ def load_checkpoint(live: LiveMapper, path: Path) -> int:
         # a checkpoint from before the rule kept pending products (dempster_shafer's layers 3-5):
         # its sums are whole, so the products it lacks are 1
         state = np.concatenate([state, np.ones((layers - state.shape[0], *state.shape[1:]))])
-    if state.shape != live.grid._state.shape[:1] + geometry.shape or count.shape != geometry.shape:
+    if state.shape != live.grid._state.shape[:1] + geometry.shape or count.shape != geometry.shape or \
+            visits.shape != geometry.shape:
         raise ValueError(f'{path}: the checkpoint\'s arrays do not match its grid')
     if geometry != live.geometry:
         if live.extent == 'fixed':
@@ -68,6 +70,7 @@ def load_checkpoint(live: LiveMapper, path: Path) -> int:
         live.grid.move(geometry)          # a fresh mapper: its grid is empty
     live.grid._state[...] = state
     live.grid.count[...] = count
+    live.grid.visits[...] = visits
     c = meta['counters']
     live.counters.received.update(c['received'])
     live.counters.fused.update(c['fused'])

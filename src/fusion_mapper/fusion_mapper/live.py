@@ -17,15 +17,24 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sonar_fusion_common.extent import CHUNK_CELLS, DEFAULT_MAX_CELLS, cells, cone_bounds, grown, snap_to_lattice
+from sonar_fusion_common.extent import (
+    CHUNK_CELLS,
+    DEFAULT_MAX_CELLS,
+    can_grow,
+    cells,
+    cone_bounds,
+    grown,
+    snap_to_lattice,
+)
 from sonar_fusion_common.geometry import GridGeometry, compose_pairs
 from sonar_fusion_common.mapio import UNKNOWN, probability_to_occupancy
 from sonar_fusion_common.readings import Kind, Readings
 from sonar_fusion_common.ring import POLAROID_FOV, POLAROID_MAX_RANGE, POLAROID_MIN_RANGE, Mount, SensorRing
 
+from .footprint import FootprintTrail, capsule_cells
 from .grids import FusionGrid, make_grid
 from .laser import fuse_beams, laser_model, scan_readings
-from .pending import PendingReadings
+from .pending import COLUMNS, PendingReadings
 from .pose_buffer import OK, TOO_OLD, WAIT, FixedPose, PoseBuffer
 from .sensor_model import SonarModel
 
@@ -33,6 +42,7 @@ READING_DROPS = ('unknown_frame', 'no_pose', 'stale_pose', 'invalid')
 DROP_REASONS = (*READING_DROPS, 'out_of_order_pose', 'invalid_pose', 'future_pose')   # the rest count poses
 
 EXTENTS = ('auto', 'fixed')
+CLOUD_NO_ECHO_TOLERANCE = 0.005   # m: a cloud point this close to a sonar's max_range is its no-echo point
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,7 +84,8 @@ class Counters:
     Every reading received ends in exactly one of: ``fused`` (it changed the evidence of at least
     one cell), ``too_close`` (-inf or below min_range: nothing to fuse, REP-117),
     ``no_echo_ignored`` (a no-echo reading with clear_on_max_reading off), ``off_map`` (its cone
-    misses a map that may not grow) or a reading's ``dropped_*`` reason; ``handled`` is their sum,
+    misses a map that may not grow), ``dead_points`` (a cloud point at exactly (0, 0, 0), RosAria's
+    sonar that is not fitted or not fired) or a reading's ``dropped_*`` reason; ``handled`` is their sum,
     ``pending`` what still waits for a pose, so received == handled + pending.
     """
 
@@ -86,6 +97,8 @@ class Counters:
     too_close: int = 0
     no_echo_ignored: int = 0
     off_map: int = 0
+    dead_points: int = 0        # cloud points at exactly (0, 0, 0): a sonar not fitted or not fired
+    time_jumps_back: int = 0    # times the stamps went back beyond the pose horizon (a looped bag, a restart)
     poses: int = 0
     clipped: int = 0            # fused, but the cone reaches off the map (fixed extent or max_cells)
     grown: int = 0              # times the map grew
@@ -95,9 +108,10 @@ class Counters:
         fused = sum(self.fused.values())
         dropped = sum(self.dropped[r] for r in READING_DROPS)
         out = {'received': sum(self.received.values()), 'fused': fused,
-               'handled': fused + self.too_close + self.no_echo_ignored + self.off_map + dropped,
+               'handled': fused + self.too_close + self.no_echo_ignored + self.off_map + self.dead_points + dropped,
                'no_echo': self.no_echo, 'too_close': self.too_close, 'no_echo_ignored': self.no_echo_ignored,
-               'off_map': self.off_map, 'poses': self.poses, 'clipped': self.clipped, 'grown': self.grown}
+               'off_map': self.off_map, 'dead_points': self.dead_points, 'poses': self.poses,
+               'clipped': self.clipped, 'grown': self.grown, 'time_jumps_back': self.time_jumps_back}
         out['pending'] = out['received'] - out['handled']
         out.update({f'dropped_{r}': self.dropped[r] for r in DROP_REASONS})
         return out
@@ -120,7 +134,8 @@ class LiveMapper:
                  pose_horizon_ns: int = 10_000_000_000, keep_evidence: bool = True, extent: str = 'auto',
                  max_cells: int = DEFAULT_MAX_CELLS, fixed_pose: tuple[float, float, float] | None = None,
                  max_kept_readings: int | None = None, laser: SonarModel | None = None,
-                 beam_stride: int = 1, laser_beam_width: float | None = None):
+                 beam_stride: int = 1, laser_beam_width: float | None = None,
+                 footprint_radius: float | None = None):
         if extent not in EXTENTS:
             raise ValueError(f'map_extent must be one of {", ".join(EXTENTS)}, got "{extent}"')
         if extent == 'auto':
@@ -139,7 +154,14 @@ class LiveMapper:
         self.neighbour_safe = neighbour_safe
         self.pose_timeout_ns = pose_timeout_ns
         self.scan_hold_ns = scan_hold_ns
+        self.pose_horizon_ns = int(pose_horizon_ns)
+        # footprint clearing (None: off): capsules swept by the poses, fused by process()
+        self.footprint = None if footprint_radius is None else FootprintTrail(footprint_radius, geometry.resolution / 2)
+        self._sweeps: list[np.ndarray] = []
+        self.notes: list[str] = []              # lines for the owner's log (time jumps), taken by take_notes()
         self._newest: dict[int, int] = {}       # topic id -> its newest Range stamp
+        self._scan_newest: dict[int, int] = {}  # topic id -> its newest LaserScan stamp
+        self.surplus_beams = 0                  # scan ranges beyond what angle_max implies (dropped as invalid)
         self._heard: dict[int, int] = {}        # topic id -> when (now_ns) it last delivered
         self.keep_evidence = keep_evidence
         self.extent = extent
@@ -232,15 +254,70 @@ class LiveMapper:
         if not all(math.isfinite(v) for v in pose):
             self.counters.dropped['invalid_pose'] += 1
             return False
+        newest = self.poses.newest_ns
+        if newest is not None and stamp_ns < newest - self.pose_horizon_ns and not self.poses.inside_jump(stamp_ns):
+            self._time_jump(int(stamp_ns), newest, 'the poses')
         ok, withdrawn = self.poses.add(stamp_ns, pose)
         if withdrawn:
             self.counters.dropped['future_pose'] += withdrawn
             self.counters.poses -= withdrawn
         if ok:
             self.counters.poses += 1
+            self._sweep(np.array([pose[0]]), np.array([pose[1]]))
             return True
         self.counters.dropped['out_of_order_pose'] += 1
         return False
+
+    def _sweep(self, x: np.ndarray, y: np.ndarray) -> None:
+        """Footprint clearing: the capsules these poses (in order) sweep, fused by process()."""
+        if self.footprint is not None:
+            segments = self.footprint.segments(x, y)
+            if len(segments):
+                self._sweeps.append(segments)
+
+    def _time_jump(self, stamp: int, newest: int, stream: str) -> None:
+        """Time went back beyond the pose horizon (a looped bag, a restarted driver, a reset
+        simulator): everything stamped after ``stamp`` plus the horizon belongs to the old timeline.
+        Its waiting readings are fused where their pose came, else given up (dropped_no_pose); its
+        poses are forgotten; the map is kept, and fusing goes on with the new pass."""
+        future = stamp + self.pose_horizon_ns
+        before = self.counters.dropped['no_pose']
+        self._settle_after(future)
+        dropped = self.counters.dropped['no_pose'] - before
+        cleared = self.poses.drop_after(future)
+        for tid in [t for t, v in self._newest.items() if v > future]:
+            del self._newest[tid]
+            self._heard.pop(tid, None)
+        for tid in [t for t, v in self._scan_newest.items() if v > future]:
+            del self._scan_newest[tid]
+        if self.footprint is not None:
+            self.footprint.reset()
+        self._hold()
+        if cleared or dropped:
+            self.counters.time_jumps_back += 1
+            self.notes.append(f'time went back {(newest - stamp) / 1e9:.1f} s on {stream} (a looped bag or a '
+                              f'restarted driver?): {cleared} poses of the old timeline forgotten, {dropped} '
+                              'readings still waiting for one given up (dropped_no_pose); the map is kept')
+
+    def _settle_after(self, future: int) -> None:
+        """Fuse the waiting readings and scans stamped after ``future`` that have their pose, give
+        up the others (dropped_no_pose); those stamped earlier go on waiting."""
+        rest = PendingReadings()
+        if len(self._queue):
+            q = self._queue.arrays()
+            old = q['stamp'] > future
+            rest.extend(*(q[c][~old] for c in COLUMNS))
+            self._queue.retain(q, old)
+        waiting = [sc for sc in self._scans if sc.stamp <= future]
+        self._scans = [sc for sc in self._scans if sc.stamp > future]
+        self._process_ranges(0, flush=True)
+        self._process_scans(0, flush=True)
+        self._queue, self._scans = rest, waiting
+
+    def take_notes(self) -> list[str]:
+        """The lines noted for the owner's log since the last call."""
+        notes, self.notes = self.notes, []
+        return notes
 
     def add_range(self, topic: str, frame_id: str, stamp_ns: int, value: float, fov: float, min_range: float,
                   max_range: float, now_ns: int) -> str | None:
@@ -255,7 +332,7 @@ class LiveMapper:
         min_range = o_lo if o_lo is not None else min_range
         max_range = o_hi if o_hi is not None else max_range
         if math.isnan(value) or not (math.isfinite(fov) and 0 < fov <= math.pi and math.isfinite(max_range)
-                                     and max_range > 0 and math.isfinite(min_range)):
+                                     and max_range > 0 and math.isfinite(min_range) and min_range >= 0):
             return self._drop(topic, 'invalid')
         if min_range == max_range and value == -math.inf:
             # REP-117 fixed-distance ranger: -inf = an object within the fixed distance. Policy: an
@@ -297,7 +374,7 @@ class LiveMapper:
         hi = np.where(np.isnan(over[:, 2]), max_range, over[:, 2])
         value = np.asarray(value, dtype=np.float64)
         valid = ~np.isnan(value) & np.isfinite(fov) & (fov > 0) & (fov <= math.pi) & np.isfinite(hi) & (hi > 0) & \
-            np.isfinite(lo)
+            np.isfinite(lo) & (lo >= 0)
         if not (valid | ~known).all():
             self._drop_each(topics, topic[known & ~valid], 'invalid')
         fixed = valid & (lo == hi) & (value == -math.inf)        # REP-117 fixed-distance ranger (add_range)
@@ -307,15 +384,49 @@ class LiveMapper:
         if not use.any():
             return
         ids = np.array([self._topic(name) for name in topics], dtype=np.int64)
-        tid = ids[topic[use]]
-        self._queue.extend(tid, sensor[use], stamp[use], arrival[use], value[use], fov[use], lo[use], hi[use])
+        self._queue_many(ids[topic[use]], sensor[use], stamp[use], arrival[use], value[use], fov[use], lo[use],
+                         hi[use])
+
+    def _queue_many(self, tid: np.ndarray, sensor: np.ndarray, stamp: np.ndarray, arrival: np.ndarray,
+                    value: np.ndarray, fov: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+        """Queue readings of known sensors (topic ids ``tid``), in arrival order; where a topic's
+        stamps step back beyond the pose horizon, time went back (:meth:`_time_jump`) there."""
+        cols = (tid, sensor, stamp, arrival, value, fov, lo, hi)
+        jump = self._first_step_back(tid, stamp)
+        if jump is None:
+            self._enqueue(*cols)
+            return
+        i, newest = jump
+        if i > 0:
+            self._enqueue(*(c[:i] for c in cols))
+        self._time_jump(int(stamp[i]), newest, f'topic {self._topics[int(tid[i])]}')
+        self._queue_many(*(c[i:] for c in cols))
+
+    def _first_step_back(self, tid: np.ndarray, stamp: np.ndarray) -> tuple[int, int] | None:
+        """(index, that topic's newest stamp before it) of the first reading whose stamp is more
+        than the pose horizon older than an earlier one of its topic; None if there is none."""
+        first: tuple[int, int] | None = None
+        for k in np.unique(tid).tolist():
+            mine = np.flatnonzero(tid == k)
+            own = stamp[mine]
+            prev = np.empty_like(own)
+            prev[0] = self._newest.get(k, own[0])
+            prev[1:] = np.maximum(np.maximum.accumulate(own)[:-1], prev[0])
+            back = np.flatnonzero(own < prev - self.pose_horizon_ns)
+            if len(back) and (first is None or mine[back[0]] < first[0]):
+                first = (int(mine[back[0]]), int(prev[back[0]]))
+        return first
+
+    def _enqueue(self, tid: np.ndarray, sensor: np.ndarray, stamp: np.ndarray, arrival: np.ndarray,
+                 value: np.ndarray, fov: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+        self._queue.extend(tid, sensor, stamp, arrival, value, fov, lo, hi)
         for k in np.unique(tid).tolist():
             mine = tid == k
-            newest = int(stamp[use][mine].max())
+            newest = int(stamp[mine].max())
             if newest > self._newest.get(k, -1):
                 self._newest[k] = newest
-            self._heard[k] = int(arrival[use][mine][-1])
-        self._hold_for(int(stamp[use].min()))
+            self._heard[k] = int(arrival[mine][-1])
+        self._hold_for(int(stamp.min()))
 
     def _drop_each(self, topics: list[str], topic: np.ndarray, reason: str) -> None:
         """Count drops of readings by their index into ``topics``."""
@@ -327,38 +438,69 @@ class LiveMapper:
         """Store many poses (n, 3) in order, each exactly as :meth:`add_pose` would."""
         if isinstance(self.poses, PoseBuffer) and self.poses.extend(stamps, poses):
             self.counters.poses += len(stamps)
+            self._sweep(poses[:, 0], poses[:, 1])
             return
         for stamp, pose in zip(stamps.tolist(), poses.tolist(), strict=True):
             self.add_pose(stamp, tuple(pose))
 
     def add_scan(self, topic: str, frame_id: str, stamp_ns: int, angle_min: float, angle_increment: float,
-                 ranges: np.ndarray, range_min: float, range_max: float, now_ns: int) -> str | None:
+                 ranges: np.ndarray, range_min: float, range_max: float, now_ns: int,
+                 angle_max: float | None = None) -> str | None:
         """Queue a laser scan (sensor_msgs/LaserScan's fields); every ``beam_stride``-th beam is a
-        reading, counted per topic like a Range. Returns a drop reason if the whole scan is
-        rejected at once (unknown frame, impossible geometry), else None."""
+        reading, counted per topic like a Range. Ranges beyond the count ``angle_max`` implies are
+        dropped as invalid (``surplus_beams`` says how many, for a warning). Returns a drop reason
+        if the whole scan is rejected at once (unknown frame, impossible geometry), else None."""
         every = np.asarray(ranges, dtype=np.float64).ravel()
         beams = every[::self.beam_stride]
         self.counters.received[topic] += len(beams)
-        laser = self._sensor(topic, frame_id, self._laser_index)
+        laser = self._laser_row(topic, frame_id)
         if laser is None:
             self.unknown_frames.add(frame_id)
             return self._drop(topic, 'unknown_frame', len(beams))
         width = abs(angle_increment) * self.beam_stride if self.laser_beam_width is None else self.laser_beam_width
         if not (math.isfinite(angle_min) and math.isfinite(angle_increment) and angle_increment != 0.0
                 and 0.0 < width <= math.pi and math.isfinite(range_min) and math.isfinite(range_max)
-                and range_max > 0.0):
+                and range_max > 0.0 and range_min >= 0.0 and (angle_max is None or math.isfinite(angle_max))):
             return self._drop(topic, 'invalid', len(beams))
+        if angle_max is not None:
+            implied = round(abs((angle_max - angle_min) / angle_increment)) + 1
+            if len(every) > implied:
+                extra = len(beams) - len(every[:implied][::self.beam_stride])
+                every = every[:implied]
+                self.surplus_beams += extra
+                self._drop(topic, 'invalid', extra)
+                beams = every[::self.beam_stride]
         if len(beams) == 0:
             return None
-        self._scans.append(PendingScan(self._topic(topic), laser, int(stamp_ns), int(now_ns), float(angle_min),
+        tid = self._topic(topic)
+        newest = self._scan_newest.get(tid)
+        if newest is not None and stamp_ns < newest - self.pose_horizon_ns:
+            self._time_jump(int(stamp_ns), newest, f'topic {topic}')
+        self._scan_newest[tid] = max(int(stamp_ns), self._scan_newest.get(tid, int(stamp_ns)))
+        self._scans.append(PendingScan(tid, laser, int(stamp_ns), int(now_ns), float(angle_min),
                                        float(angle_increment), every, float(range_min), float(range_max),
                                        float(width), self.beam_stride))
         self._hold_for(int(stamp_ns))
         return None
 
+    def _laser_row(self, topic: str, frame_id: str) -> int | None:
+        """The ring's laser row for a scan; a frame the ring lists as a sensor is taken as a laser
+        (the message type decides)."""
+        laser = self._sensor(topic, frame_id, self._laser_index)
+        if laser is None:
+            sonar = self._sensor(topic, frame_id)
+            if sonar is not None:
+                frame, mount = list(self.ring.mounts.items())[sonar]
+                self.set_laser_mount(frame, Mount(mount.x, mount.y, mount.yaw))
+                laser = self._sensor(topic, frame_id, self._laser_index)
+        return laser
+
     def _wait(self, topic: int, sensor: int, stamp: int, arrival: int, value: float, fov: float, lo: float,
               hi: float) -> None:
         """Queue a reading; the pose buffer keeps every pose it may need until it is fused."""
+        newest = self._newest.get(topic)
+        if newest is not None and stamp < newest - self.pose_horizon_ns:
+            self._time_jump(stamp, newest, f'topic {self._topics[topic]}')
         self._queue.append(topic, sensor, stamp, arrival, value, fov, lo, hi)
         if stamp > self._newest.get(topic, -1):
             self._newest[topic] = stamp
@@ -377,35 +519,49 @@ class LiveMapper:
         self._drop(topic, reason)
 
     def add_cloud(self, topic: str, stamp_ns: int, points: np.ndarray, now_ns: int) -> int:
-        """Queue the echoes of a RosAria-style sonar cloud: end points (n, 2+) in the base frame.
+        """Queue the echoes of a RosAria-style sonar cloud: end points (n, 2 or 3) in the base frame.
 
-        Each point goes to the sensor whose axis points closest to it (bearing from the sensor's
-        mount); its range is the distance from that sensor. Points at or beyond a sensor's
-        max_range are that sensor's no-echo readings. Beam geometry comes from the ring YAML
-        (Polaroid defaults where it says nothing). Returns the number of readings queued.
+        A cloud with one point per sonar of the ring is in sonar order (RosAria publishes sonar i
+        as point i); any other cloud's points go each to the sonar whose axis points closest to it
+        (bearing from the sonar's mount). A point at exactly (0, 0, 0) is no reading (a sonar that
+        is not fitted or not fired): counted as ``dead_points``, never fused. A reading's range is
+        the point's distance from its sonar; a point at the sonar's max_range (within 5 mm: the
+        float32 of a driver's "no echo" point) or beyond is that sonar's no-echo reading. Beam
+        geometry comes from the ring YAML (Polaroid defaults where it says nothing). Returns the
+        number of readings queued.
         """
-        pts = np.asarray(points, dtype=np.float64).reshape(-1, points.shape[-1] if np.ndim(points) > 1 else 2)
+        pts = np.asarray(points, dtype=np.float64)
+        pts = pts.reshape(-1, pts.shape[-1] if pts.ndim > 1 else 2)
         if len(pts) == 0:
             return 0
         self.counters.received[topic] += len(pts)
-        finite = np.isfinite(pts[:, 0]) & np.isfinite(pts[:, 1])
+        dead = (pts == 0.0).all(axis=1)
+        finite = np.isfinite(pts[:, :2]).all(axis=1)
+        self.counters.dead_points += int(dead.sum())
         if (~finite).any():
             self._drop(topic, 'invalid', int((~finite).sum()))
-        pts = pts[finite, :2]
         m = self._mounts
-        dx = pts[:, None, 0] - m[None, :, 0]
-        dy = pts[:, None, 1] - m[None, :, 1]
-        off = np.abs(np.remainder(np.arctan2(dy, dx) - m[None, :, 2] + np.pi, 2 * np.pi) - np.pi)
-        sensor = np.argmin(off, axis=1)
-        dist = np.hypot(dx[np.arange(len(pts)), sensor], dy[np.arange(len(pts)), sensor])
-        tid = self._topic(topic)
-        for s_idx, r in zip(sensor.tolist(), dist.tolist(), strict=True):
-            o_fov, o_lo, o_hi = self._overrides[s_idx]
-            fov = o_fov if o_fov is not None else POLAROID_FOV
-            lo = o_lo if o_lo is not None else POLAROID_MIN_RANGE
-            hi = o_hi if o_hi is not None else POLAROID_MAX_RANGE
-            self._wait(tid, s_idx, int(stamp_ns), int(now_ns), math.inf if r >= hi else r, fov, lo, hi)
-        return len(pts)
+        use = np.flatnonzero(finite & ~dead)
+        if len(pts) == len(m):
+            sensor = use                                   # sonar order
+        else:
+            dx = pts[use, None, 0] - m[None, :, 0]
+            dy = pts[use, None, 1] - m[None, :, 1]
+            sensor = np.argmin(np.abs(np.remainder(np.arctan2(dy, dx) - m[None, :, 2] + np.pi, 2 * np.pi) - np.pi),
+                               axis=1)
+        if not len(use):
+            return 0
+        dist = np.hypot(pts[use, 0] - m[sensor, 0], pts[use, 1] - m[sensor, 1])
+        over = self._override_array[sensor]
+        fov = np.where(np.isnan(over[:, 0]), POLAROID_FOV, over[:, 0])
+        lo = np.where(np.isnan(over[:, 1]), POLAROID_MIN_RANGE, over[:, 1])
+        hi = np.where(np.isnan(over[:, 2]), POLAROID_MAX_RANGE, over[:, 2])
+        value = np.where(dist >= hi - CLOUD_NO_ECHO_TOLERANCE, np.inf, dist)
+        n = len(use)
+        self._queue_many(np.full(n, self._topic(topic), dtype=np.int64), sensor.astype(np.int64),
+                         np.full(n, int(stamp_ns), dtype=np.int64), np.full(n, int(now_ns), dtype=np.int64), value,
+                         fov, lo, hi)
+        return n
 
     def _drop(self, topic: str, reason: str, n: int = 1) -> str:
         self.counters.dropped[reason] += n
@@ -431,8 +587,23 @@ class LiveMapper:
         (end of a stream). Returns the number of readings (laser beams included) fused.
         """
         done = self._process_ranges(now_ns, flush) + self._process_scans(now_ns, flush)
+        self._process_sweeps()
         self._hold()
         return done
+
+    def _process_sweeps(self, chunk: int = 4096) -> None:
+        """Footprint clearing: one visit for every cell of every capsule the poses swept."""
+        if not self._sweeps:
+            return
+        assert self.footprint is not None  # sweeps come only with a footprint
+        segments = np.concatenate(self._sweeps)
+        self._sweeps = []
+        xmin, xmax, ymin, ymax = self.footprint.boxes(segments)
+        self._make_room(xmin, xmax, ymin, ymax)
+        on = np.flatnonzero(~self._misses(self.geometry, xmin, xmax, ymin, ymax))
+        for k in range(0, len(on), chunk):
+            self.grid.visit(capsule_cells(self.geometry, segments[on[k:k + chunk]], self.footprint.radius))
+        self.version += 1
 
     def _process_ranges(self, now_ns: int, flush: bool) -> int:
         if not len(self._queue):
@@ -570,11 +741,22 @@ class LiveMapper:
                                              readings.fov[use] / 2.0 * model.fov_scale, reach[use])
         # one cell of margin: the kernel's own bounds may differ from these in the last bit
         xmin, xmax, ymin, ymax = xmin - res, xmax + res, ymin - res, ymax + res
+        inside = self._make_room(xmin, xmax, ymin, ymax)
+        misses = self._misses(self.geometry, xmin, xmax, ymin, ymax)
+        changes[np.flatnonzero(use)[misses]] = False
+        self.counters.clipped += int((~inside & ~misses).sum())
+        return changes
+
+    def _make_room(self, xmin: np.ndarray, xmax: np.ndarray, ymin: np.ndarray, ymax: np.ndarray) -> np.ndarray:
+        """Grow an ``auto`` grid (in whole chunks, up to max_cells) to hold the boxes; which boxes
+        lie wholly on it then. A box that alone would need more than max_cells (or is not finite)
+        is never grown for. While the grid is empty and every box misses it, the grid moves to
+        where the boxes are (poses may be in any frame, UTM coordinates say)."""
         g = self.geometry
-        if self.extent == 'auto' and not self.grid.count.any() and self._misses(g, xmin, xmax, ymin, ymax).all():
-            # nothing fused yet and every cone misses the start: the map starts where the robot is
-            # (poses may be in any frame, UTM coordinates say) instead of growing from the origin
-            finite = np.isfinite(xmin) & np.isfinite(ymin)
+        res = g.resolution
+        if self.extent == 'auto' and self.grid.empty() and self._misses(g, xmin, xmax, ymin, ymax).all():
+            finite = np.isfinite(xmin) & np.isfinite(ymin) & (np.abs(xmin) / res < 2**40) & \
+                (np.abs(ymin) / res < 2**40)
             if finite.any():
                 c0 = CHUNK_CELLS * math.floor(float(np.min(xmin[finite])) / res / CHUNK_CELLS)
                 r0 = CHUNK_CELLS * math.floor(float(np.min(ymin[finite])) / res / CHUNK_CELLS)
@@ -583,26 +765,21 @@ class LiveMapper:
                 g = self.geometry
         inside = (xmin >= g.origin_x) & (ymin >= g.origin_y) & (xmax <= g.origin_x + g.width * res) & \
             (ymax <= g.origin_y + g.height * res)
-        if inside.all():
-            return changes
-        if self.extent == 'auto':
-            out = np.flatnonzero(~inside)
-            # a cone that alone would need more than max_cells is clipped, never grown for
-            alone = np.array([all(map(math.isfinite, box)) and cells(grown(g, *box)) <= self.max_cells
-                              for box in zip(xmin[out], xmax[out], ymin[out], ymax[out], strict=True)], dtype=bool)
-            fits = out[alone]
-            if len(fits):
-                target = grown(g, xmin[fits].min(), xmax[fits].max(), ymin[fits].min(), ymax[fits].max())
-                if cells(target) <= self.max_cells:
-                    self.grid.grow(target)
-                    self.counters.grown += 1
-                    inside[fits] = True
-            if not inside.all():
-                self.limit_reached = True
-        misses = self._misses(self.geometry, xmin, xmax, ymin, ymax)
-        changes[np.flatnonzero(use)[misses]] = False
-        self.counters.clipped += int((~inside & ~misses).sum())
-        return changes
+        if inside.all() or self.extent != 'auto':
+            return inside
+        out = np.flatnonzero(~inside)
+        alone = np.array([can_grow(g, *box, self.max_cells)
+                          for box in zip(xmin[out], xmax[out], ymin[out], ymax[out], strict=True)], dtype=bool)
+        fits = out[alone]
+        if len(fits):
+            box = (float(xmin[fits].min()), float(xmax[fits].max()), float(ymin[fits].min()), float(ymax[fits].max()))
+            if can_grow(g, *box, self.max_cells):
+                self.grid.grow(grown(g, *box))
+                self.counters.grown += 1
+                inside[fits] = True
+        if not inside.all():
+            self.limit_reached = True
+        return inside
 
     @staticmethod
     def _misses(g: GridGeometry, xmin, xmax, ymin, ymax) -> np.ndarray:
@@ -663,6 +840,7 @@ class LiveMapper:
                 return False
         if change.grid.geometry != self.geometry:
             change.grid.grow(self.geometry)
+        change.grid.visits[...] = self.grid.visits      # footprint visits are the same for every rule
         self.grid = change.grid
         self._change = None
         self.switch_missing = change.missing

@@ -9,6 +9,7 @@ import numpy as np
 TWO_PI = 2.0 * math.pi
 OK, WAIT, TOO_OLD = 0, 1, 2  # lookup codes: a pose; not yet (newer than every pose); never (older than all)
 JUMP_NS = 5_000_000_000     # a gap in the pose stream this long is suspect when an older pose follows
+REORDER_NS = 1_000_000_000  # a pose this much older than the newest is put in order (a logger's clock stepping back)
 
 
 class PoseBuffer:
@@ -29,21 +30,46 @@ class PoseBuffer:
     def __len__(self) -> int:
         return len(self._stamps)
 
+    @property
+    def newest_ns(self) -> int | None:
+        """The stamp of the newest pose, None while there is none."""
+        return self._stamps[-1] if self._stamps else None
+
+    def drop_after(self, stamp_ns: int) -> int:
+        """Forget the poses stamped after ``stamp_ns`` (time went back: they belong to another
+        timeline); returns how many."""
+        keep = bisect.bisect_right(self._stamps, stamp_ns)
+        gone = len(self._stamps) - keep
+        del self._stamps[keep:]
+        del self._poses[keep:]
+        return gone
+
     def add(self, stamp_ns: int, pose: tuple[float, float, float]) -> tuple[bool, int]:
-        """Append a pose: (stored, poses withdrawn). Not stored if it is not finite or older than
-        the newest pose, with one exception: the stream jumped more than ``JUMP_NS`` ahead (one
-        stamp an hour off, say) and this pose falls inside that jump. Then the poses after the jump
-        are withdrawn and this one is stored, so one bad stamp cannot refuse every later pose."""
+        """Store a pose: (stored, poses withdrawn). A pose up to ``REORDER_NS`` older than the
+        newest is put in order (real loggers' clocks step back a little; a reading at exactly its
+        stamp then gets exactly this pose). An older one is not stored, with one exception: the
+        stream jumped more than ``JUMP_NS`` ahead (one stamp an hour off, say) and this pose falls
+        inside that jump. Then the poses after the jump are withdrawn and this one is stored, so
+        one bad stamp cannot refuse every later pose. A non-finite pose is not stored."""
         if not all(math.isfinite(v) for v in pose):
             return False, 0
         withdrawn = 0
         if self._stamps and stamp_ns < self._stamps[-1]:
             jump = self._last_jump()
-            if jump is None or not self._stamps[jump - 1] < stamp_ns < self._stamps[jump]:
+            if jump is not None and self.inside_jump(stamp_ns, jump):
+                withdrawn = len(self._stamps) - jump
+                del self._stamps[jump:]
+                del self._poses[jump:]
+            elif self._stamps[-1] - stamp_ns <= REORDER_NS:
+                i = bisect.bisect_left(self._stamps, stamp_ns)
+                if self._stamps[i] == stamp_ns:
+                    self._poses[i] = pose
+                else:
+                    self._stamps.insert(i, int(stamp_ns))
+                    self._poses.insert(i, pose)
+                return True, 0
+            else:
                 return False, 0
-            withdrawn = len(self._stamps) - jump
-            del self._stamps[jump:]
-            del self._poses[jump:]
         if self._stamps and stamp_ns == self._stamps[-1]:
             self._poses[-1] = pose
             return True, withdrawn
@@ -75,6 +101,12 @@ class PoseBuffer:
             del self._stamps[:cut]
             del self._poses[:cut]
         return True
+
+    def inside_jump(self, stamp_ns: int, jump: int | None = None) -> bool:
+        """True if ``stamp_ns`` falls inside a recent jump of the stream ahead (see :meth:`add`):
+        the poses after the jump, not this one, are the strays."""
+        jump = self._last_jump() if jump is None else jump
+        return jump is not None and self._stamps[jump - 1] < stamp_ns < self._stamps[jump]
 
     def _last_jump(self) -> int | None:
         """Index of the newest pose that came more than JUMP_NS after the one before it."""
@@ -133,9 +165,19 @@ class FixedPose:
     def __len__(self) -> int:
         return 1
 
+    newest_ns: int | None = None           # no pose stream
+
+    def inside_jump(self, stamp_ns: int, jump: int | None = None) -> bool:
+        """No pose stream, no jumps."""
+        return False
+
     def add(self, stamp_ns: int, pose: tuple[float, float, float]) -> tuple[bool, int]:
         """Pose messages are ignored: the rig does not move."""
         return False, 0
+
+    def drop_after(self, stamp_ns: int) -> int:
+        """Nothing to forget: the rig's pose holds at every stamp."""
+        return 0
 
     def lookup_many(self, stamps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The fixed pose for every stamp (codes all OK)."""

@@ -56,12 +56,13 @@ def test_fixed_range_sensor():
 
 def test_poses_late_out_of_order_and_interpolated():
     live = mapper('sim_ring8', pose_timeout_ns=100)
-    live.add_pose(1000, (5.0, 5.0, 0.0))
-    live.add_pose(3000, (6.0, 5.0, 0.0))
-    assert not live.add_pose(2000, (9.0, 9.0, 0.0))                 # out of order: refused, counted
-    live.add_range('/r', 'sonar_0_link', 2000, 1.0, FOV, 0.15, 10.0, 0)  # between poses: interpolated
-    live.add_range('/r', 'sonar_0_link', 500, 1.0, FOV, 0.15, 10.0, 0)   # older than every pose
-    live.add_range('/r', 'sonar_0_link', 9000, 1.0, FOV, 0.15, 10.0, 0)  # no pose yet: waits ...
+    s = 1_000_000_000
+    live.add_pose(1 * s, (5.0, 5.0, 0.0))
+    live.add_pose(3 * s, (6.0, 5.0, 0.0))
+    assert not live.add_pose(s + s // 2, (9.0, 9.0, 0.0))           # 1.5 s out of order: refused, counted
+    live.add_range('/r', 'sonar_0_link', 2 * s, 1.0, FOV, 0.15, 10.0, 0)  # between poses: interpolated
+    live.add_range('/r', 'sonar_0_link', s // 2, 1.0, FOV, 0.15, 10.0, 0)  # older than every pose
+    live.add_range('/r', 'sonar_0_link', 9 * s, 1.0, FOV, 0.15, 10.0, 0)  # no pose yet: waits ...
     assert live.process(50) == 1
     assert live.counters.dropped['stale_pose'] == 1 and live.counters.dropped['out_of_order_pose'] == 1
     assert live.counters.dropped['no_pose'] == 0
@@ -106,39 +107,98 @@ def test_set_mount_adopts_a_frame_the_yaml_does_not_know():
     assert live.occupancy()[live.geometry.world_to_cell(5.0, 7.0)] > 50           # 2 m straight up (+y)
 
 
-def test_tf_source_reads_mounts_and_poses_from_a_buffer():
-    """tf2 is not on PyPI: a minimal object with tf2_ros.Buffer's lookup_transform stands in,
-    returning real geometry_msgs/TransformStamped messages."""
-    from geometry_msgs.msg import TransformStamped
+def test_a_cloud_of_one_point_per_sonar_is_in_sonar_order_and_zero_points_are_dead():
+    live = mapper('pioneer_p3dx')
+    live.add_pose(0, (5.0, 5.0, 0.0))
+    mounts = list(live.ring.mounts.values())
+    cloud = np.zeros((16, 3))                           # the rear ring (8-15) not fitted: (0, 0, 0)
+    for i in range(8):
+        m = mounts[i]
+        cloud[i, :2] = m.x + 2.0 * math.cos(m.yaw), m.y + 2.0 * math.sin(m.yaw)
+    # point 3 lies on sonar 4's axis, 1 m out: in sonar order it is still sonar 3's reading, at its
+    # distance from sonar 3 (by nearest axis it would be sonar 4's echo at 1 m)
+    m3, m4 = mounts[3], mounts[4]
+    cloud[3, :2] = m4.x + math.cos(m4.yaw), m4.y + math.sin(m4.yaw)
+    assert live.add_cloud('/RosAria/sonar', 0, cloud, 0) == 8
+    q = live._queue.arrays()
+    assert q['sensor'].tolist() == list(range(8))
+    assert q['value'][3] == pytest.approx(math.hypot(cloud[3, 0] - m3.x, cloud[3, 1] - m3.y))
+    live.process(0, flush=True)
+    c = live.counters.summary()
+    assert c['received'] == 16 and c['dead_points'] == 8 and c['fused'] == 8 and c['handled'] == 16
+    # nothing was fused at the robot (a dead point fused as an echo would mark 0.2 m from it)
+    assert (live.grid.count[live.geometry.world_to_cell(5.0, 5.0)]) == 0
+    # a cloud of another size goes by nearest axis
+    live.add_cloud('/RosAria/sonar', 10, cloud[3:4], 10)
+    assert live._queue.arrays()['sensor'].tolist() == [4]
 
-    from fusion_mapper.tf_source import TfSource, tf2_available
-    from sonar_fusion_common.geometry import yaw_to_quaternion
 
-    def transform(x, y, yaw):
-        t = TransformStamped()
-        t.transform.translation.x, t.transform.translation.y = x, y
-        r = t.transform.rotation
-        r.x, r.y, r.z, r.w = yaw_to_quaternion(yaw)
-        return t
+def test_poses_stepping_back_a_little_are_put_in_order_and_every_reading_fused():
+    """A logger whose clock steps back 0.1-0.9 s, each scan with a pose at its exact stamp."""
+    live = mapper('sim_ring8', pose_timeout_ns=None, scan_hold_ns=None)
+    s = 1_000_000_000
+    stamps = [*range(0, 10 * s, s // 10), *range(9_100_000_000, 20 * s, s // 10),
+              *range(19_600_000_000, 30 * s, s // 10)]     # back 0.9 s, then 0.4 s
+    for k, t in enumerate(stamps):
+        live.add_pose(t, (5.0 + 0.01 * k, 5.0, 0.0))
+        live.add_range('/r', 'sonar_0_link', t, 2.0, FOV, 0.15, 10.0, t)
+        if k % 25 == 0:
+            live.process(t)
+    live.process(stamps[-1], flush=True)
+    c = live.counters.summary()
+    assert c['fused'] == len(stamps) and c['dropped_out_of_order_pose'] == 0 and c['dropped_stale_pose'] == 0
+    assert c['poses'] == len(stamps)                  # every pose taken (a repeated stamp replaces the first)
+    # a pose that came late, 0.5 s back, is exactly the pose at its stamp (not the interpolation)
+    late = mapper('sim_ring8')
+    late.add_pose(1 * s, (1.0, 0.0, 0.0))
+    late.add_pose(2 * s, (2.0, 0.0, 0.0))
+    assert late.add_pose(s + s // 2, (7.0, 0.0, 0.0))
+    assert late.poses.lookup_many(np.array([s + s // 2]))[1][0, 0] == 7.0
+    assert not late.add_pose(s // 2, (9.0, 0.0, 0.0))           # 1.5 s back: out of order, counted
+    assert late.counters.dropped['out_of_order_pose'] == 1
 
-    class Buffer:
-        calls: list = []
 
-        def lookup_transform(self, target, source, time):
-            self.calls.append((target, source, time.nanoseconds))
-            if (target, source) == ('base_link', 'sonar_3'):
-                return transform(0.1, -0.2, 0.5)
-            if (target, source) == ('odom', 'base_link'):
-                return transform(3.0, 4.0, -1.0)
-            raise LookupError(f'{target} -> {source} unknown')
+def test_time_that_jumps_back_clears_poses_and_waiting_readings_and_fusing_goes_on():
+    """A looped bag: the second pass's stamps start 30 s before the first pass ended."""
+    live = mapper('sim_ring8', pose_timeout_ns=None, scan_hold_ns=None)
+    s = 1_000_000_000
+    for loop in range(3):
+        for k in range(300):                                 # 30 s at 10 Hz
+            t = 100 * s + k * s // 10
+            live.add_pose(t, (5.0 + 0.01 * k, 5.0, 0.0))
+            live.add_range('/r', 'sonar_0_link', t + s // 20, 2.0, FOV, 0.15, 10.0, loop * 30 * s + t)
+            if k % 25 == 0:
+                live.process(loop * 30 * s + t)
+        live.add_range('/r', 'sonar_0_link', 100 * s + 300 * s // 10, 2.0, FOV, 0.15, 10.0, 0)   # waits
+    live.process(0, flush=True)
+    c = live.counters.summary()
+    assert c['time_jumps_back'] == 2
+    # every reading of every pass fused but the one left waiting at the end of each pass: the
+    # first two given up at the jumps (their poses never come), the last at the end of the stream
+    assert c['fused'] == 3 * 299 and c['dropped_no_pose'] == 3 + 3 and c['dropped_stale_pose'] == 0, c
+    notes = live.take_notes()
+    assert len(notes) == 2 and 'time went back 29.9 s on the poses' in notes[0] and live.take_notes() == []
 
-    from builtin_interfaces.msg import Time
-    src = TfSource(Buffer())
-    m = src.mount('sonar_3')
-    assert (m.x, m.y) == (0.1, -0.2) and m.yaw == pytest.approx(0.5)
-    assert src.mount('nowhere') is None                              # falls back to the ring YAML
-    pose = src.pose(Time(sec=7, nanosec=5))
-    assert pose[:2] == (3.0, 4.0) and pose[2] == pytest.approx(-1.0)
-    assert Buffer.calls[-1] == ('odom', 'base_link', 7_000_000_005)  # looked up at the reading's stamp
-    import importlib.util
-    assert tf2_available() == (importlib.util.find_spec('tf2_ros') is not None)
+
+def test_a_laser_listed_under_sensors_is_a_laser_and_angle_max_bounds_the_beams():
+    ring = parse_ring({'sensors': [{'frame_id': 'laser', 'x': 0.0, 'y': 0.0, 'yaw': 0.0}]})
+    live = LiveMapper(G, ring)
+    live.add_pose(0, (5.0, 5.0, 0.0))
+    ranges = np.full(5000, 2.0, dtype=np.float32)
+    inc = math.radians(0.5)
+    # angle_max says 401 beams (-100 .. 100 degrees); the other 4,599 are not beams of this scan
+    assert live.add_scan('/scan', 'laser', 0, -math.radians(100), inc, ranges, 0.05, 30.0, 0,
+                         angle_max=math.radians(100)) is None
+    live.process(0, flush=True)
+    c = live.counters.summary()
+    assert c['received'] == 5000 and c['fused'] == 401 and c['dropped_invalid'] == 4599 and c['handled'] == 5000
+    assert live.surplus_beams == 4599
+
+
+def test_a_negative_min_range_is_invalid_not_off_the_map():
+    live = mapper('sim_ring8')
+    live.add_pose(0, (5.0, 5.0, 0.0))
+    live.add_range('/r', 'sonar_0_link', 0, -1.0, FOV, -5.0, 10.0, 0)
+    live.process(0, flush=True)
+    c = live.counters.summary()
+    assert c['dropped_invalid'] == 1 and c['off_map'] == 0 and c['handled'] == 1

@@ -79,6 +79,25 @@ def grown(geometry: GridGeometry, xmin: float, xmax: float, ymin: float, ymax: f
                         origin_x=new_c0 * res, origin_y=new_r0 * res)
 
 
+def can_grow(geometry: GridGeometry, xmin: float, xmax: float, ymin: float, ymax: float, max_cells: int) -> bool:
+    """True if the grid :func:`grown` to hold the box has at most ``max_cells`` cells; a box of
+    any size (1e308 m, inf, NaN) is answered without overflow (False where it cannot fit)."""
+    res = geometry.resolution
+    box = (xmin, xmax, ymin, ymax)
+    if not all(math.isfinite(v) for v in box):
+        return False
+    x0, y0 = min(xmin, geometry.origin_x), min(ymin, geometry.origin_y)
+    x1 = max(xmax, geometry.origin_x + geometry.width * res)
+    y1 = max(ymax, geometry.origin_y + geometry.height * res)
+    # a float estimate first (chunk rounding adds at most a chunk a side): no integer from a huge box
+    with np.errstate(over='ignore'):
+        estimate = (float(x1 - x0) / res + 2 * CHUNK_CELLS + 2) * (float(y1 - y0) / res + 2 * CHUNK_CELLS + 2)
+    if not math.isfinite(estimate) or estimate > 4.0 * max_cells + 1e6 or max(abs(x0), abs(x1), abs(y0), abs(y1)) \
+            / res >= 2**40:
+        return False
+    return cells(grown(geometry, *box)) <= max_cells
+
+
 def offset_in(inner: GridGeometry, outer: GridGeometry) -> tuple[int, int]:
     """(rows, cols) offset of lattice grid ``inner``'s cell (0, 0) inside lattice grid ``outer``."""
     _, _, ci, ri = lattice(inner)
