@@ -1,16 +1,17 @@
 """Node parameters as one declarative spec per node: name, type (the default's), default, range
 or choices, read-only, description. The spec makes the descriptors (``ros2 param describe``),
 checks every value at start and at run time, and turns a bad value into one line naming the
-parameter."""
+parameter. The spec imports no ROS: command-line tools make their flags from it too."""
 from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.node import Node
+if TYPE_CHECKING:          # the spec itself needs no ROS (bag_to_map makes its flags from it)
+    from rcl_interfaces.msg import ParameterDescriptor
+    from rclpy.node import Node
 
 _INT_LIMIT = 2**62
 _FLOAT_LIMIT = 1e300
@@ -41,6 +42,7 @@ class Param:
 
     def descriptor(self) -> ParameterDescriptor:
         """The ParameterDescriptor ``ros2 param describe`` shows."""
+        from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
         desc = ParameterDescriptor(description=self.description, read_only=self.read_only)
         if self.choices:
             desc.additional_constraints = 'one of: ' + ', '.join(self.choices)
