@@ -13,6 +13,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 import fusion_mapper.bag_to_map as b2m
+import fusion_mapper.intake as intake
 from fusion_mapper.bag_replay import TYPESTORE
 from fusion_mapper.cdr import parse_grid_info, parse_pose, parse_range
 from fusion_mapper.mcap_bulk import blocks, parse_poses, parse_ranges, read_summary
@@ -26,7 +27,7 @@ def same_result(bag, monkeypatch, **options):
     """Replay both ways; the bulk one must not parse a Range message on its own."""
     slow = b2m.replay(bag, bulk=False, **options)
     calls = []
-    monkeypatch.setattr(b2m, 'parse_range', lambda raw: calls.append(1) or parse_range(raw))
+    monkeypatch.setattr(intake, 'parse_range', lambda raw: calls.append(1) or parse_range(raw))
     fast = b2m.replay(bag, **options)
     monkeypatch.undo()
     assert fast.counters.summary() == slow.counters.summary()
@@ -34,6 +35,7 @@ def same_result(bag, monkeypatch, **options):
     assert fast.counters.dropped_by_topic == slow.counters.dropped_by_topic
     assert fast.geometry == slow.geometry
     assert np.array_equal(fast.grid._state, slow.grid._state) and np.array_equal(fast.grid.count, slow.grid.count)
+    assert np.array_equal(fast.grid.visits, slow.grid.visits)
     assert fast.unknown_frames == slow.unknown_frames
     return fast, len(calls)
 

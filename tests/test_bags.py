@@ -77,15 +77,15 @@ def test_bundled_bags_equal_a_fresh_recording(tmp_path):
 def test_bag_to_map_equals_the_in_memory_pipeline(recorded, rule):
     world, scans, path = recorded
     model = SonarModel(clear_on_max_reading=False)
-    live = replay(path, rule=rule, model=model, map_extent='fixed')
+    live = replay(path, rule=rule, model=model, map_extent='fixed', clear_footprint=False)   # the paper's model
     c = live.counters.summary()
     assert c['handled'] == c['received'] == POINTS * 8 and c['pending'] == 0
     assert c['fused'] == POINTS * 8 - c['too_close'] - c['no_echo_ignored'] and c['no_echo_ignored'] > 0
     assert live.geometry == world.geometry                       # taken from /ground_truth_map
-    assert np.array_equal(live.occupancy(), wire_occupancy(world, scans, rule, model))
+    assert np.array_equal(live.occupancy(), wire_occupancy(world, scans, rule, model, footprint=False))
     # the default auto extent grows past the walls (cones reach beyond them): the true map's
     # window of the grown map is bitwise the fixed map
-    grown = replay(path, rule=rule, model=model)
+    grown = replay(path, rule=rule, model=model, clear_footprint=False)
     assert grown.counters.grown >= 1 and grown.geometry.width > world.geometry.width
     assert np.array_equal(window(grown.occupancy(), grown.geometry, world.geometry), live.occupancy())
     assert live.counters.clipped > 0 and grown.counters.clipped == 0

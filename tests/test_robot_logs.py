@@ -209,3 +209,61 @@ def test_readings_without_stamps_use_their_log_time(tmp_path, capsys):
     log = write_log(tmp_path / 'unstamped', times, times, DRIVE, posts=POSTS, stamp_ranges=False)
     live = fused_all(log)
     assert live.counters.summary()['fused'] > 0 and 'had no stamp' in capsys.readouterr().err
+
+
+def write_ros1_laser_bag(path, tf_mount: bool = True):
+    """A ROS 1 bag of a laser 0.2 m ahead of base_link facing a wall at x = 3 m, its mount only on
+    /tf (re-sent, constant, as ROS 1's static_transform_publisher does) beside odom -> base_link."""
+    from rosbags.rosbag1 import Writer as Writer1
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    ts.register(get_types_from_msg('geometry_msgs/TransformStamped[] transforms\n', 'tf2_msgs/msg/TFMessage'))
+    t = ts.types
+    start = 1_650_000_000_000_000_000
+
+    def header(ns, frame):
+        return t['std_msgs/msg/Header'](seq=0, stamp=t['builtin_interfaces/msg/Time'](
+            sec=ns // 10**9, nanosec=ns % 10**9), frame_id=frame)
+
+    def tf(ns, parent, child, x):
+        return t['geometry_msgs/msg/TransformStamped'](header=header(ns, parent), child_frame_id=child, transform=t[
+            'geometry_msgs/msg/Transform'](translation=t['geometry_msgs/msg/Vector3'](x=x, y=0.0, z=0.0),
+                                           rotation=t['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0)))
+    angles = np.radians(np.arange(-45, 46, 1.0))
+    with Writer1(path) as writer:
+        scan = writer.add_connection('/scan', 'sensor_msgs/msg/LaserScan', typestore=ts)
+        tfc = writer.add_connection('/tf', 'tf2_msgs/msg/TFMessage', typestore=ts)
+        for k in range(21):
+            ns = start + k * 100_000_000
+            x = 0.01 * k                                      # the robot creeps forward
+            transforms = [tf(ns, 'odom', 'base_link', x)] + ([tf(ns, 'base_link', 'laser', 0.2)] if tf_mount else [])
+            writer.write(tfc, ns, ts.serialize_ros1(t['tf2_msgs/msg/TFMessage'](transforms=transforms),
+                                                    'tf2_msgs/msg/TFMessage'))
+            if k == 20:
+                break                                         # a pose after the last scan
+            ranges = ((3.0 - x - 0.2) / np.cos(angles)).astype(np.float32)
+            msg = t['sensor_msgs/msg/LaserScan'](header=header(ns + 1000, 'laser'), angle_min=float(angles[0]),
+                                                 angle_max=float(angles[-1]), angle_increment=float(np.radians(1.0)),
+                                                 time_increment=0.0, scan_time=0.1, range_min=0.05, range_max=30.0,
+                                                 ranges=ranges, intensities=np.zeros(0, dtype=np.float32))
+            writer.write(scan, ns + 1000, ts.serialize_ros1(msg, 'sensor_msgs/msg/LaserScan'))
+    return path
+
+
+def test_a_ros1_laser_bag_with_its_mount_only_on_tf(tmp_path):
+    bag = write_ros1_laser_bag(tmp_path / 'laser.bag')
+    live = replay(bag, scan_topics=['/scan'], range_topics=[], pose_source='tf', clear_footprint=False)
+    c = live.counters.summary()
+    assert c['received'] == 20 * 91 and c['fused'] == 20 * 91 and c['dropped_unknown_frame'] == 0, c
+    g = live.geometry
+    occ = live.occupancy()
+    # the wall at x = 3 m is where the 0.2 m mount puts it (without the mount it would be 0.2 m nearer)
+    assert occ[g.world_to_cell(3.05, 0.05)] > 65 and occ[g.world_to_cell(2.85, 0.05)] < 50
+    # a ring that lists the laser under sensors: the message type decides, it is a laser
+    ring = tmp_path / 'ring.yaml'
+    ring.write_text(yaml.safe_dump({'sensors': [{'frame_id': 'laser', 'x': 0.2, 'y': 0.0, 'yaw': 0.0}]}))
+    bare = write_ros1_laser_bag(tmp_path / 'bare.bag', tf_mount=False)
+    listed = replay(bare, ring=str(ring), scan_topics=['/scan'], range_topics=[], pose_source='tf',
+                    clear_footprint=False)
+    assert listed.counters.summary()['fused'] == 20 * 91
+    assert np.array_equal(listed.occupancy(), occ)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fusion_mapper.footprint import FootprintTrail, capsule_cells
 from fusion_mapper.grids import make_grid
 from fusion_mapper.sensor_model import SonarModel
 from sonar_fusion_common.geometry import quaternion_to_yaw, yaw_to_quaternion
@@ -11,8 +12,9 @@ from sonar_fusion_common.readings import Readings, Scans
 from sonar_fusion_common.world import World
 
 
-def wire_occupancy(world: World, scans: Scans, rule: str, model: SonarModel) -> np.ndarray:
-    """The core's OccupancyGrid values for scans as messages carry them.
+def wire_occupancy(world: World, scans: Scans, rule: str, model: SonarModel, footprint: bool = True) -> np.ndarray:
+    """The core's OccupancyGrid values for scans as messages carry them, with the mapper's default
+    footprint clearing (the ring's robot_radius, every pose in order) unless ``footprint`` is False.
 
     Range messages carry float32 (range, fov, min/max range) and Odometry a quaternion, so the
     reference applies the same rounding; everything else is the same arithmetic.
@@ -29,4 +31,7 @@ def wire_occupancy(world: World, scans: Scans, rule: str, model: SonarModel) -> 
         frame_ids=ring.frame_ids))
     grid = make_grid(rule, world.geometry, model)
     grid.fuse(Readings.from_scans(wire))
+    if footprint:
+        trail = FootprintTrail(ring.robot_radius, world.geometry.resolution / 2)
+        grid.visit(capsule_cells(world.geometry, trail.segments(poses[:, 0], poses[:, 1]), ring.robot_radius))
     return probability_to_occupancy(grid.map(), ~grid.seen())

@@ -40,6 +40,7 @@ def generate_launch_description() -> LaunchDescription:
                  # a reading of the axis echo model says nothing about the cone's sides
                  # (SonarModel.for_echo_model): no clearing on silence, the model's cone cut to 0.3
                  'clear_on_max_reading': PythonExpression(["'", echo, "' != 'axis'"]),
+                 'clear_footprint': PythonExpression(["'", echo, "' != 'axis'"]),
                  'fov_scale': PythonExpression([f"{AXIS_FOV_SCALE} if '", echo, "' == 'axis' else 1.0"])}]),
         Node(package='astar_planner', executable='astar_planner_node', name='astar_planner_node',
              output='screen', on_exit=stop('astar_planner_node'),

@@ -120,7 +120,8 @@ def main(argv: list[str] | None = None) -> int:
             suite.start(f'mapper_{rule}', [_exe(install, 'fusion_mapper', 'fusion_mapper_node'), '--ros-args',
                                            '-r', f'__ns:=/{rule}', *_params(
                 {'fusion_rule': rule, 'range_topics': topics, 'odom_topic': '/odom', 'sensor_qos': 'reliable',
-                 'clear_on_max_reading': False, 'fov_scale': AXIS_FOV_SCALE, 'publish_rate': 2.0})])
+                 'clear_on_max_reading': False, 'fov_scale': AXIS_FOV_SCALE, 'clear_footprint': False,
+                 'publish_rate': 2.0})])
             suite.start(f'planner_{rule}', [_exe(install, 'astar_planner', 'astar_planner_node'), '--ros-args',
                                             '-r', f'__ns:=/{rule}', '-r', 'ground_truth_map:=/ground_truth_map',
                                             *_params({'world': args.world, 'unknown_fitness_value':
