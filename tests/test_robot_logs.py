@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 import yaml
-from robot_logs import CENTRE_RING, Sensor, line, posts_along, write_log, write_ring
+from robot_logs import CENTRE_RING, Sensor, line, posts_along, trajectory_cells, write_log, write_ring
 
 from fusion_mapper.bag_to_map import replay
 from sonar_fusion_common.extent import window
@@ -34,6 +34,11 @@ def test_slow_scans_for_100_s_all_fuse_and_the_map_follows_the_drive(tmp_path):
     # the drive goes to y = -9 m: the map grew below its 20 x 15 m start
     assert g.origin_y <= -9.0 - 5.0 and g.origin_x <= 0.0 and g.origin_x + g.width * g.resolution >= 16.9
     assert live.counters.grown >= 1 and live.counters.clipped == 0
+    # footprint clearing (the default): every cell within 0.12 m of the drive is free
+    rows, cols = trajectory_cells(g, DRIVE, 93.0)
+    assert len(rows) > 400 and live.grid.visits[rows, cols].min() > 0
+    for mapped in (live, fused_all(log, rule='dempster_shafer')):
+        assert (mapped.occupancy()[rows, cols] <= 25).all() and (mapped.occupancy()[rows, cols] >= 0).all()
 
 
 def test_a_30_s_gap_and_late_poses(tmp_path):
