@@ -206,7 +206,8 @@ def _check_result(stream: BagStream, live: LiveMapper, s: Mapping[str, Any], fee
     c = live.counters.summary()
     if live.unknown_frames:
         empty = '"" (empty: name the topic in the ring YAML, topic: ...)'
-        frames = ', '.join(f or empty for f in sorted(live.unknown_frames))
+        names = sorted(live.unknown_frames)
+        frames = ', '.join(f or empty for f in names[:10]) + (' and more' if len(names) > 10 else '')
         text = (f'{stream.path}: the sensor ring "{s["sensor_ring"]}" has no mount for frame_id {frames}, nor has '
                 f'TF ({c["dropped_unknown_frame"]} readings dropped; '
                 f'ring frames: {", ".join([*live.ring.mounts, *live.ring.lasers])})')

@@ -42,6 +42,7 @@ READING_DROPS = ('unknown_frame', 'no_pose', 'stale_pose', 'invalid')
 DROP_REASONS = (*READING_DROPS, 'out_of_order_pose', 'invalid_pose', 'future_pose')   # the rest count poses
 
 EXTENTS = ('auto', 'fixed')
+UNKNOWN_NAMED = 100               # unknown frame ids kept to name (the counters count them all)
 CLOUD_NO_ECHO_TOLERANCE = 0.005   # m: a cloud point this close to a sonar's max_range is its no-echo point
 
 
@@ -181,7 +182,7 @@ class LiveMapper:
         self.max_kept_readings = max_kept_readings     # None: keep every reading for re-fusion
         self.kept_readings = 0
         self.forgotten_readings = 0                    # fused, but no longer kept for re-fusion
-        self.unknown_frames: set[str] = set()
+        self.unknown_frames: set[str] = set()    # the first UNKNOWN_NAMED frame ids no mount was found for
         self.limit_reached = False          # max_cells stopped the growth at least once
         self.grid: FusionGrid = make_grid(rule, geometry, self.model, dombi_lambda=dombi_lambda,
                                           neighbour_safe=neighbour_safe)
@@ -325,7 +326,7 @@ class LiveMapper:
         self.counters.received[topic] += 1
         sensor = self._sensor(topic, frame_id)
         if sensor is None:
-            self.unknown_frames.add(frame_id)
+            self._unknown(frame_id)
             return self._drop(topic, 'unknown_frame')
         o_fov, o_lo, o_hi = self._overrides[sensor]
         fov = o_fov if o_fov is not None else fov
@@ -361,7 +362,7 @@ class LiveMapper:
         for p in pairs.tolist():
             row = self._sensor(topics[p // len(frames)], frames[p % len(frames)])
             if row is None:
-                self.unknown_frames.add(frames[p % len(frames)])
+                self._unknown(frames[p % len(frames)])
             else:
                 rows[p] = row
         sensor = rows[pair]
@@ -455,7 +456,7 @@ class LiveMapper:
         self.counters.received[topic] += len(beams)
         laser = self._laser_row(topic, frame_id)
         if laser is None:
-            self.unknown_frames.add(frame_id)
+            self._unknown(frame_id)
             return self._drop(topic, 'unknown_frame', len(beams))
         width = abs(angle_increment) * self.beam_stride if self.laser_beam_width is None else self.laser_beam_width
         if not (math.isfinite(angle_min) and math.isfinite(angle_increment) and angle_increment != 0.0
@@ -562,6 +563,11 @@ class LiveMapper:
                          np.full(n, int(stamp_ns), dtype=np.int64), np.full(n, int(now_ns), dtype=np.int64), value,
                          fov, lo, hi)
         return n
+
+    def _unknown(self, frame_id: str) -> None:
+        """Note a frame id no mount is known for (the first UNKNOWN_NAMED: a flood of ids stays small)."""
+        if len(self.unknown_frames) < UNKNOWN_NAMED:
+            self.unknown_frames.add(frame_id)
 
     def _drop(self, topic: str, reason: str, n: int = 1) -> str:
         self.counters.dropped[reason] += n
