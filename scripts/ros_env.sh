@@ -24,4 +24,20 @@ if [ "${1:-}" != "--no-workspace" ] && [ -f "$_sf_root/ros2_ws/install/setup.bas
   [ -n "$_sf_nounset" ] && set -u
   unset _sf_nounset
 fi
-unset _sf_root
+# The interface packages built from source (scripts/build_interfaces.sh: tf2_msgs, ...) link to
+# the wheels' libraries in .venv/lib. The wheels' start-up re-exec puts those on LD_LIBRARY_PATH
+# only inside Python processes, in no fixed order; put them here, after the workspace's own lib
+# folders, so that the built libraries load in any process (also one started with the re-exec's
+# guard already set). colcon's setup scripts leave an empty entry (the current directory, to the
+# loader) when LD_LIBRARY_PATH was unset: drop empty entries.
+_sf_ld=""
+IFS=: read -r -a _sf_dirs <<< "${LD_LIBRARY_PATH:-}"
+for _sf_dir in "$VIRTUAL_ENV/lib" "$VIRTUAL_ENV"/lib/python3.*/site-packages/ros_*.libs; do
+  if [ -d "$_sf_dir" ]; then _sf_dirs+=("$_sf_dir"); fi
+done
+for _sf_dir in "${_sf_dirs[@]}"; do
+  [ -z "$_sf_dir" ] && continue
+  case ":$_sf_ld:" in *":$_sf_dir:"*) ;; *) _sf_ld="${_sf_ld:+$_sf_ld:}$_sf_dir" ;; esac
+done
+export LD_LIBRARY_PATH="$_sf_ld"
+unset _sf_ld _sf_dir _sf_dirs _sf_root
