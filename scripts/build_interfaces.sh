@@ -62,6 +62,12 @@ done
 mkdir -p ros2_ws/install
 printf 'toolchain %s\npackages %s\n' "$toolchain" "${packages[*]}" > "$stamp"
 
+for tool in cmake cc c++; do
+  command -v "$tool" >/dev/null 2>&1 || {
+    echo "[interfaces] building ${packages[*]} needs $tool (Debian: apt-get install cmake g++ ninja-build)" >&2; exit 1; }
+done
+generator=(); if command -v ninja >/dev/null 2>&1; then generator=(-G Ninja); fi
+
 echo "[interfaces] building ${packages[*]} from their definitions (the first build takes a minute or two)"
 start=$SECONDS
 # shellcheck source=/dev/null
@@ -74,7 +80,7 @@ log="$root/ros2_ws/build/interfaces.log"
 paths=(); for pkg in "${packages[@]}"; do paths+=("interfaces/$pkg"); done
 if ! (cd ros2_ws && CMAKE_BUILD_PARALLEL_LEVEL="$jobs" colcon --log-base log build --paths "${paths[@]}" \
       --event-handlers console_direct+ parallel_status- \
-      --cmake-args -G Ninja -DCMAKE_BUILD_TYPE=Release -DBUILD_TESTING=OFF \
+      --cmake-args "${generator[@]}" -DCMAKE_BUILD_TYPE=Release -DBUILD_TESTING=OFF \
         "-DCMAKE_PREFIX_PATH=$overlay;$VIRTUAL_ENV" "-DPython3_EXECUTABLE=$VIRTUAL_ENV/bin/python" \
       >"$log" 2>&1); then
   cat "$log" >&2
