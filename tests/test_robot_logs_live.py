@@ -80,3 +80,33 @@ def test_a_stationary_rig_maps_with_pose_source_fixed(ros, tmp_path):
     client.spin_until(lambda: maps and np.array_equal(grid_values(maps[-1])[0], expected), 30, 'the rig map')
     values, g = grid_values(maps[-1])
     assert values[g.world_to_cell(3.55, 2.05)] > 50 and 0 <= values[g.world_to_cell(3.05, 2.35)] < 50
+
+
+def test_mounts_and_poses_from_tf_live_equal_bag_to_map(ros, tmp_path):
+    """A bag with no ring file and no pose topic: mounts on /tf_static (a chain base_footprint ->
+    base_link -> sonar_ring -> each sonar), poses on /tf (odom -> base_footprint), played live."""
+    procs, client = ros
+    traj = line((1.0, 1.0), (12.0, 4.0), 30.0)
+    sonars = tuple(Sensor(f'us_{i}', 0.1 * math.cos(a), 0.1 * math.sin(a), a)
+                   for i, a in enumerate(math.radians(d) for d in range(0, 360, 45)))
+    times = np.arange(0, 30, 0.2)
+    log = write_log(tmp_path / 'tf', times, times, traj, sensors=sonars, posts=posts_along(traj, 30.0), odom=False,
+                    tf=True)
+    nobody = tmp_path / 'nobody.yaml'
+    nobody.write_text('sensors:\n- {frame_id: elsewhere, x: 0, y: 0, yaw: 0}\n')
+    topics = [f'/sonar/range_{i}' for i in range(8)]
+    procs.start('fusion_mapper', 'fusion_mapper_node', params={
+        'sensor_ring': str(nobody), 'sensor_qos': 'reliable', 'range_topics': topics, 'pose_source': 'tf',
+        'tf_map_frame': 'odom', 'base_frame': 'base_link', 'publish_rate': 5.0})
+    counters = counters_of(client)
+    play(procs, client, log, ['/tf', '/tf_static', *topics])
+    client.spin_until(lambda: counters.get('handled') == str(log.readings), 120,
+                      lambda: f'{log.readings} readings handled (counters {counters})\n' + procs.logs())
+    expected = replay(log.path, ring=str(nobody), pose_source='tf', tf_map_frame='odom', base_frame='base_link')
+    assert counters['fused'] == str(expected.counters.summary()['fused']), \
+        str({k: v for k, v in counters.items() if v != '0' and '/' not in k}) + procs.logs()
+    assert counters['dropped_unknown_frame'] == '0'
+    maps: list[OccupancyGrid] = []
+    client.node.create_subscription(OccupancyGrid, 'map', maps.append, MAP_QOS)
+    client.spin_until(lambda: maps and np.array_equal(grid_values(maps[-1])[0], expected.occupancy()), 30,
+                      lambda: f'the live map to equal bag_to_map\'s ({counters})')

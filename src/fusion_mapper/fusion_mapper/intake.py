@@ -64,7 +64,7 @@ class _Held:
 
     since: int
     laser: bool
-    calls: list[Callable[[], None]] = field(default_factory=list)
+    calls: list[Callable[[int], None]] = field(default_factory=list)   # each takes the arrival time
 
 
 def cloud_points(msg) -> np.ndarray:
@@ -139,13 +139,14 @@ class Intake:
             live.set_mount(frame, Mount(*pose) if old is None else replace(old, x=pose[0], y=pose[1], yaw=pose[2]))
         return True
 
-    def _hand_on(self, frame: str, laser: bool, now_ns: int, add: Callable[[], None]) -> None:
+    def _hand_on(self, frame: str, laser: bool, now_ns: int, add: Callable[[int], None]) -> None:
         """``add`` the reading now if its frame has a mount (TF or ring) or no wait applies, else
-        hold it until TF gives the mount or ``mount_wait_ns`` has passed."""
+        hold it until TF gives the mount or ``mount_wait_ns`` has passed (its wait for a pose
+        starts when it is handed on)."""
         if frame in self._held:
             self._held[frame].calls.append(add)
         elif self.mount_frame(frame, laser) or self.mount_wait_ns is None or not self.use_tf or not frame:
-            add()
+            add(now_ns)
             return
         else:
             self._held[frame] = _Held(now_ns, laser, [add])
@@ -160,7 +161,7 @@ class Intake:
             if everything or self.mount_frame(frame, held.laser) or now_ns - held.since >= (self.mount_wait_ns or 0):
                 del self._held[frame]
                 for add in held.calls:
-                    add()
+                    add(now_ns)
 
     @property
     def held(self) -> int:
@@ -190,8 +191,8 @@ class Intake:
             stamp = log_ns
             self.unstamped += 1
 
-        def add() -> None:
-            if self.live.add_range(topic, frame, stamp, value, fov, lo, hi, now_ns) == 'unknown_frame':
+        def add(arrival: int) -> None:
+            if self.live.add_range(topic, frame, stamp, value, fov, lo, hi, arrival) == 'unknown_frame':
                 self._unknown(topic, frame, 'sensor ring')
         self._hand_on(frame, False, now_ns, add)
         return stamp
@@ -203,8 +204,8 @@ class Intake:
             stamp = log_ns
         ranges = np.asarray(msg.ranges, dtype=np.float32) if not isinstance(msg.ranges, np.ndarray) else msg.ranges
         args = (topic, frame, stamp, float(msg.angle_min), float(msg.angle_increment), ranges, float(msg.range_min),
-                float(msg.range_max), now_ns, float(msg.angle_max))
-        self._hand_on(frame, True, now_ns, lambda: self._scan(*args))
+                float(msg.range_max))
+        self._hand_on(frame, True, now_ns, lambda arrival: self._scan(*args, arrival, float(msg.angle_max)))
 
     def _scan(self, topic: str, frame: str, stamp: int, angle_min: float, increment: float, ranges: np.ndarray,
               range_min: float, range_max: float, now_ns: int, angle_max: float) -> None:
@@ -275,7 +276,7 @@ class Intake:
         tf, the robot poses it gives go to the mapper. Returns their stamps."""
         added = self.tf.add(msg.transforms, static=static)
         stamps = []
-        if self.tf_poses is not None:
+        if self.tf_poses is not None:      # a static transform may complete the chain: poses kept come then
             for stamp, pose in self.tf_poses.poses(added):
                 self.live.add_pose(stamp, pose)
                 stamps.append(stamp)

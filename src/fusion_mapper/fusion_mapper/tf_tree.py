@@ -160,12 +160,14 @@ class TfBuffer:
 class TfPoses:
     """Robot poses ``map_frame -> base_frame`` from a TfBuffer: one pose at each stamp of the
     dynamic edge nearest the base frame on the chain (odometry's odom -> base_footprint, say),
-    the chain's other dynamic edges interpolated there."""
+    the chain's other dynamic edges interpolated there. Transforms that came while the chain was
+    still incomplete (a static transform not yet received) give their poses once it is complete."""
 
     def __init__(self, buffer: TfBuffer, map_frame: str, base_frame: str):
         self.buffer = buffer
         self.map_frame = _frame(map_frame)
         self.base_frame = _frame(base_frame)
+        self._done: int | None = None      # the newest stamp a pose was given for
 
     def lowest_dynamic(self) -> str | None:
         """The child frame of the dynamic edge nearest the base frame on its chain to the map
@@ -189,15 +191,24 @@ class TfPoses:
         return lowest
 
     def poses(self, added: list[tuple[str, int]]) -> list[tuple[int, Pose2]]:
-        """(stamp, base pose in the map frame) for each transform just added (see :meth:`TfBuffer.add`)
-        that is on the lowest dynamic edge."""
-        lowest = self.lowest_dynamic() if added else None
+        """(stamp, base pose in the map frame) for each transform of the lowest dynamic edge not
+        given yet: those just added (see :meth:`TfBuffer.add`) and, once the chain is complete,
+        those kept from before."""
+        lowest = self.lowest_dynamic()
+        if lowest is None:
+            return []
+        edge = self.buffer.dynamic[lowest]
+        fresh = {stamp for child, stamp in added if child == lowest}
+        if self._done is not None and fresh and min(fresh) < self._done - HISTORY_NS:
+            self._done = None                # time went back: a new timeline
+        stamps = sorted(fresh | {t for t in edge.stamps if self._done is None or t > self._done})
         out = []
-        for child, stamp in added:
-            if child == lowest:
-                pose = self.buffer.chain(self.map_frame, self.base_frame, stamp)
-                if pose is not None:
-                    out.append((stamp, pose))
+        for stamp in stamps:
+            pose = self.buffer.chain(self.map_frame, self.base_frame, stamp)
+            if pose is not None:
+                out.append((stamp, pose))
+        if stamps:
+            self._done = max(stamps[-1], self._done if self._done is not None else stamps[-1])
         return out
 
 

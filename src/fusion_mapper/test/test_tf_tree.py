@@ -65,3 +65,18 @@ def test_constant_edges_of_a_ros1_bag_are_mounts_but_not_poses():
     poses = TfPoses(b, 'odom', 'base_link')
     (stamp, pose), = poses.poses(b.add([tf('odom', 'base_link', 1.0, 2.0, 0.0, sec=3.0)]))
     assert pose[:2] == pytest.approx((1.0, 2.0))
+
+
+def test_transforms_before_the_static_chain_give_their_poses_once_it_is_complete():
+    """Live, /tf can come before the latched /tf_static: no pose is lost."""
+    b = TfBuffer()
+    poses = TfPoses(b, 'odom', 'base_link')
+    early = []
+    for k in range(3):
+        early += poses.poses(b.add([tf('odom', 'base_footprint', 0.1 * k, 0.0, 0.0, sec=0.1 * k)]))
+    assert early == []                                   # base_footprint -> base_link not known yet
+    late = poses.poses(b.add([tf('base_footprint', 'base_link', 0.0, 0.0, 0.0)], static=True))
+    assert [s for s, _ in late] == [0, 100_000_000, 200_000_000]
+    assert [p[0] for _, p in late] == pytest.approx([0.0, 0.1, 0.2])
+    nxt = poses.poses(b.add([tf('odom', 'base_footprint', 0.3, 0.0, 0.0, sec=0.3)]))
+    assert [s for s, _ in nxt] == [300_000_000]          # each pose given once

@@ -50,6 +50,8 @@ class Inputs:
         self._ranges: dict[str, Subscription] = {}
         self._pose_sub: Subscription | None = None
         self._pose_kind: type = Odometry
+        self._tf_sub: Subscription | None = None      # /tf, drained like the poses (it may carry them)
+        self._tf_kind: type | None = None
 
     # -- what to subscribe ------------------------------------------------------------------------
     def ranges(self, topics: list[str]) -> None:
@@ -80,7 +82,8 @@ class Inputs:
         """/tf (QoS as for sensors) and /tf_static (reliable, transient_local, as tf2 listens)."""
         def on_tf(msg, static: bool = False) -> None:
             self.intake.tf_message(msg, static, self.now_ns())
-        self._subscribe(kind, TF, on_tf)
+        self._tf_kind = kind
+        self._subscribe(kind, TF, on_tf, keep=lambda sub: setattr(self, '_tf_sub', sub))
         self.node.create_subscription(kind, TF_STATIC, lambda msg: on_tf(msg, True), TF_STATIC_QOS)
 
     # -- QoS ------------------------------------------------------------------------------------
@@ -140,7 +143,7 @@ class Inputs:
         self._drain()
 
     def _drain(self) -> None:
-        """Up to DRAIN rounds of one message from the pose subscription and from every Range
+        """Up to DRAIN rounds of one message from the pose subscription, /tf and every Range
         subscription, in turn, as the executor takes them: a scan's readings stay together and
         no reading is taken far ahead of its pose."""
         odometry = self._pose_kind is Odometry
@@ -151,6 +154,12 @@ class Inputs:
                     taken = self._pose_sub.handle.take_message(self._pose_kind, True)
                 if taken is not None:
                     self.intake.pose_bytes(taken[0], odometry)
+                    took = True
+            if self._tf_sub is not None:
+                with self._tf_sub.handle:
+                    taken = self._tf_sub.handle.take_message(self._tf_kind, False)
+                if taken is not None:
+                    self.intake.tf_message(taken[0], False, self.now_ns())
                     took = True
             for topic, sub in self._ranges.items():
                 with sub.handle:

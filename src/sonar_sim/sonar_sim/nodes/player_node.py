@@ -101,10 +101,11 @@ def channels(reader: AnyReader, topics: list[str] | None, say: Callable[[str], N
 
 
 def _qos(reader: AnyReader, conn):
-    """The QoS to replay a connection with (a ROS 1 latched topic is transient_local)."""
-    if reader.is2:
+    """The QoS to replay a connection with: as recorded; a ROS 1 latched topic, and /tf_static
+    whatever the bag says (tf2's static broadcasters latch it), transient_local."""
+    latched = conn.topic == '/tf_static' or bool(getattr(conn.ext, 'latching', 0))
+    if reader.is2 and not latched:
         return from_bag_qos(getattr(conn.ext, 'offered_qos_profiles', ()))
-    latched = bool(getattr(conn.ext, 'latching', 0))
     return from_bag_qos([offered_qos(reliable=True, transient_local=latched, depth=1)] if latched else ())
 
 
