@@ -3,6 +3,7 @@ logged rejection; never a traceback, never a dead node."""
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import time
 
@@ -99,31 +100,66 @@ pose = pose_stamped
 
 
 def test_the_planner_ignores_malformed_maps_and_plans_beyond_its_true_map(ros):
+    """Malformed maps (data length, zero resolution) and maps no grid can be (NaN or inf origin,
+    resolution 1e-30, an origin whose cells cannot be told apart) are refused when they arrive:
+    one line per kind of problem, counted; plan_path answers UNKNOWN while there is no usable map
+    and plans on the previous map after one; the node lives on."""
+    from diagnostic_msgs.msg import DiagnosticArray
     procs, client = ros
     world = load_world('lab')
     pub = client.node.create_publisher(OccupancyGrid, 'map', MAP_QOS)
+    metrics: list[DiagnosticArray] = []
+    client.node.create_subscription(DiagnosticArray, 'plan_metrics', metrics.append, 10)
     procs.start('astar_planner', 'astar_planner_node', params={'world': 'lab'})
     evaluate = client.node.create_client(Trigger, 'evaluate')
     srv = client.node.create_client(GetPlan, 'plan_path')
     assert client.call(evaluate, Trigger.Request()).success is False          # no map yet
-    # malformed: data shorter than width x height, zero resolution
-    short = occupancy_grid(world.occupancy_values(), world.geometry, 'odom', Time())
-    short.data = short.data[:100]
-    # the map QoS keeps one message: wait for each rejection before sending the next
+
+    def lab_map(**info) -> OccupancyGrid:
+        msg = occupancy_grid(world.occupancy_values(), world.geometry, 'odom', Time())
+        for key, value in info.items():
+            if key == 'resolution':
+                msg.info.resolution = value
+            else:
+                setattr(msg.info.origin.position, key, value)
+        return msg
+
+    def refused(n: int) -> None:          # the map QoS keeps one message: await each refusal
+        client.spin_until(lambda: json.loads(client.call(evaluate, Trigger.Request()).message)['rejected_maps'] == n,
+                          30, lambda: f'{n} maps refused\n' + procs.logs())
+
+    def plan(start, goal) -> tuple[list, dict]:
+        """plan_path's poses and plan_metrics values (asked again until the metrics come: the
+        planner's writer may not have matched our reader yet)."""
+        for _ in range(10):
+            metrics.clear()
+            res = client.call(srv, GetPlan.Request(start=start, goal=goal))
+            try:
+                client.spin_until(lambda: metrics, 3, 'plan_metrics')
+            except AssertionError:
+                continue
+            return res.plan.poses, {kv.key: kv.value for kv in metrics[-1].status[0].values}
+        raise AssertionError('no plan_metrics\n' + procs.logs())
+
     client.spin_until(lambda: pub.get_subscription_count() > 0, 30, 'the planner to subscribe')
-    pub.publish(short)
-    client.spin_until(lambda: procs.logs().count('malformed') >= 1, 30,
-                      lambda: 'the short map refused\n' + procs.logs())
-    zero = occupancy_grid(world.occupancy_values(), world.geometry, 'odom', Time())
-    zero.info.resolution = 0.0
-    pub.publish(zero)
-    client.spin_until(lambda: procs.logs().count('malformed') >= 2, 30, lambda: 'the zero map refused\n' + procs.logs())
+    short = lab_map()
+    short.data = short.data[:100]                                             # data shorter than width x height
+    bad = [short, lab_map(resolution=0.0), lab_map(x=math.nan), lab_map(resolution=1e-30), lab_map(x=1e308),
+           lab_map(y=math.inf), lab_map(x=math.nan)]
+    for n, msg in enumerate(bad, 1):
+        pub.publish(msg)
+        refused(n)
+    poses, values = plan(pose(1.05, 1.05), pose(5.05, 5.05))                 # no usable map: UNKNOWN
+    assert poses == [] and values['error_code'] == '200' and values['rejected_maps'] == str(len(bad))
     # then a map larger than the true map (as a grown map is), free beyond the lab
     big = GridGeometry(width=400, height=300, resolution=0.1, origin_x=-10.0, origin_y=-10.0)
     values = np.zeros(big.shape, dtype=np.int8)
     values[100:250, 100:300] = world.occupancy_values()
     pub.publish(occupancy_grid(values, big, 'odom', Time()))
     client.spin_until(lambda: client.call(evaluate, Trigger.Request()).success, 60, 'the planner to take the map')
+    for n, msg in enumerate((lab_map(resolution=1e-30), lab_map(y=math.inf)), len(bad) + 1):
+        pub.publish(msg)                                                      # refused: the big map stays
+        refused(n)
     doc = json.loads(client.call(evaluate, Trigger.Request()).message)
     assert doc['found'] == 30 and doc['fitness'] == 1.0                        # judged on the lab's window
     res = client.call(srv, GetPlan.Request(start=pose(-5.05, -5.05), goal=pose(25.05, -5.05)))  # off the lab
@@ -132,7 +168,9 @@ def test_the_planner_ignores_malformed_maps_and_plans_beyond_its_true_map(ros):
     assert res.plan.poses == []                                                # another frame: refused (TF_ERROR)
     assert procs.procs[0][0].poll() is None                                    # still running
     log = procs.logs()
-    assert 'malformed' in log and 'Traceback' not in log
+    lines = [line for line in log.splitlines() if 'malformed' in line]
+    assert len(lines) == 4 and 'Traceback' not in log, log                     # data, resolution, origin, extent
+    assert all(word in log for word in ('100 values for 200 x 150', 'resolution 0 m', 'origin (nan, 0)', '2**40'))
 
 
 def test_a_simulator_with_nothing_to_publish_says_done_at_once(ros):

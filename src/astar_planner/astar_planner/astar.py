@@ -61,6 +61,7 @@ _NI, _STAMP, _POS, _PARENT, _MOVES = 8, 4, 5, 6, 7
 _MAX_QUERY = 2**30 - 2
 # Shrink the heuristic by a hair so floating-point rounding can never make it inadmissible.
 _H_SAFETY = 1.0 - 1e-12
+MAX_PLANNER_CELLS = 2**31 - 2     # cells are indexed with int32
 
 
 @dataclass(frozen=True)
@@ -375,8 +376,8 @@ class GridPlanner:
         prob = np.asarray(prob_map, dtype=np.float64)
         if prob.ndim != 2 or prob.size == 0:
             raise ValueError(f'prob_map must be a non-empty 2-D array, got shape {prob.shape}')
-        if prob.size >= 2**31 - 1:
-            raise ValueError(f'prob_map has {prob.size} cells; at most 2**31 - 2 are supported')
+        if prob.size > MAX_PLANNER_CELLS:
+            raise ValueError(f'prob_map has {prob.size} cells; at most {MAX_PLANNER_CELLS} are supported')
         _check_number('resolution', resolution)
         if resolution <= 0.0:
             raise ValueError(f'resolution must be > 0, got {resolution!r}')

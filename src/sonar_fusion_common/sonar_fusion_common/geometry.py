@@ -1,9 +1,13 @@
 """Grid geometry (REP-103 metres, OccupancyGrid cell convention) and 2-D pose helpers."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+
+MIN_RESOLUTION = 1e-4      # m: no grid is finer (a tenth of a millimetre)
+MAX_CELL_REACH = 2**40     # cells from the frame's origin a grid may reach: float64 keeps 12 bits within a cell
 
 
 @dataclass(frozen=True)
@@ -54,6 +58,27 @@ class GridGeometry:
         row = np.asarray(row)
         col = np.asarray(col)
         return (row >= 0) & (row < self.height) & (col >= 0) & (col < self.width)
+
+
+def grid_problem(width: int, height: int, resolution: float, origin_x: float, origin_y: float
+                 ) -> tuple[str, str] | None:
+    """Why a grid of this geometry cannot be mapped or planned on, as (kind, one-line reason), or
+    None. Kinds: ``size`` (no cells), ``resolution`` (not finite, or finer than MIN_RESOLUTION),
+    ``origin`` (not finite), ``extent`` (a corner more than MAX_CELL_REACH cells from the frame's
+    origin: its coordinates overflow, or are too coarse to tell its cells apart)."""
+    if not (width >= 1 and height >= 1):
+        return 'size', f'a grid needs at least one cell, got {width} x {height}'
+    if not (math.isfinite(resolution) and resolution >= MIN_RESOLUTION):
+        return 'resolution', f'resolution {resolution:g} m is not a finite number >= {MIN_RESOLUTION:g} m'
+    if not (math.isfinite(origin_x) and math.isfinite(origin_y)):
+        return 'origin', f'origin ({origin_x:g}, {origin_y:g}) is not finite'
+    corners = (origin_x, origin_y, origin_x + width * resolution, origin_y + height * resolution)
+    reach = max(abs(c) for c in corners) / resolution
+    if not reach < MAX_CELL_REACH:
+        return 'extent', (f'{width} x {height} cells of {resolution:g} m at origin ({origin_x:g}, {origin_y:g}) reach '
+                          f'{reach:.3g} cells from the frame\'s origin, more than 2**40: coordinates that far '
+                          'cannot tell its cells apart')
+    return None
 
 
 def from_float32(value: float) -> float:

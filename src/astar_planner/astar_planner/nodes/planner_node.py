@@ -6,7 +6,10 @@ blocked or unreachable goal is replaced by the nearest reachable free cell withi
 the path on ``plan`` (nav_msgs/Path) and its metrics on ``plan_metrics``
 (diagnostic_msgs/DiagnosticArray: length_m, safety_alpha, min_clearance_m (the true clearance),
 unsafe (clearance below robot_radius: WARN), planning_time_ms, expansions; ERROR on failure;
-error_code is always the number of Nav2's ComputePathToPose, error_name its name). Service
+error_code is always the number of Nav2's ComputePathToPose, error_name its name; rejected_maps:
+maps refused so far). A map no grid can be (data not width x height, a resolution, origin or
+extent that is not finite or not representable) is refused when it arrives, logged once per
+kind of problem; the previous map stays in use. Service
 ``evaluate`` (std_srvs/Trigger) plans the world's 30 start/goal pairs on the current map and
 answers JSON: fitness, sum_length_m, sum_alpha, found, collisions, unsafe_paths,
 min_clearance_m, paths (per pair) and more.
@@ -25,15 +28,31 @@ from std_srvs.srv import Trigger
 
 from sonar_fusion_common.errors import SonarFusionError
 from sonar_fusion_common.extent import window
-from sonar_fusion_common.geometry import yaw_to_quaternion
+from sonar_fusion_common.geometry import from_float32, grid_problem, yaw_to_quaternion
 from sonar_fusion_common.params import Param, declare_all
 from sonar_fusion_common.ros_messages import MAP_QOS, grid_values
 from sonar_fusion_common.runner import run_node
 from sonar_fusion_common.world import World, load_world
 
-from ..astar import GridPlanner, PlannerConfig
+from ..astar import MAX_PLANNER_CELLS, GridPlanner, PlannerConfig
 from ..errors import PlanError, PlanningError
 from ..metrics import TrueMapDistances, evaluate_map, path_metrics
+
+
+def map_problem(msg: OccupancyGrid) -> tuple[str, str] | None:
+    """Why an OccupancyGrid cannot be planned on, as (kind, one-line reason), or None: no cells,
+    data not width x height values, a resolution, origin or extent no grid can have (see
+    :func:`grid_problem`), or more cells than the planner can index."""
+    info = msg.info
+    problem = grid_problem(info.width, info.height, from_float32(info.resolution), info.origin.position.x,
+                           info.origin.position.y)
+    if problem is not None:
+        return problem
+    if len(msg.data) != info.width * info.height:
+        return 'data', f'data holds {len(msg.data)} values for {info.width} x {info.height} cells'
+    if info.width * info.height > MAX_PLANNER_CELLS:
+        return 'size', f'{info.width} x {info.height} cells are more than the planner can index ({MAX_PLANNER_CELLS})'
+    return None
 
 
 def map_to_probability(values: np.ndarray) -> np.ndarray:
@@ -71,7 +90,7 @@ class AstarPlannerNode(Node):
         self.planner: GridPlanner | None = None
         self._stale: GridPlanner | None = None     # the planner of an older map, until a new one is built
         self.rejected_maps = 0
-        self._warned: set[str] = set()
+        self._warned: set[tuple[str, str]] = set()
         self.create_subscription(OccupancyGrid, 'map', self._on_map, MAP_QOS)
         self.create_subscription(OccupancyGrid, 'ground_truth_map', self._on_truth, MAP_QOS)
         self.plan_pub = self.create_publisher(Path, 'plan', 10)
@@ -82,17 +101,22 @@ class AstarPlannerNode(Node):
                                f'{self.config.lethal_threshold}, robot radius {self.config.robot_radius} m')
 
     def _checked(self, topic: str, msg: OccupancyGrid):
-        """(values, geometry) of a well-formed OccupancyGrid; None (logged once per problem) if
-        its size, resolution or data length is not what a grid needs."""
-        try:
-            return grid_values(msg)
-        except ValueError as exc:
-            problem = f'{topic}: {" ".join(str(exc).split())}'
-            self.rejected_maps += 1
-            if problem not in self._warned:
-                self._warned.add(problem)
-                self.get_logger().error(f'ignoring a malformed OccupancyGrid on {problem}')
-            return None
+        """(values, geometry) of an OccupancyGrid a planner can use; None if it is refused (its
+        size, data length, resolution, origin or extent: logged once per topic and kind of
+        problem, counted in rejected_maps)."""
+        problem = map_problem(msg)
+        if problem is None:
+            try:
+                return grid_values(msg)
+            except ValueError as exc:        # what map_problem does not foresee
+                problem = ('other', ' '.join(str(exc).split()))
+        kind, text = problem
+        self.rejected_maps += 1
+        if (topic, kind) not in self._warned:
+            self._warned.add((topic, kind))
+            self.get_logger().error(f'ignoring a malformed OccupancyGrid on {topic}: {text} (such maps are '
+                                    'ignored from now on without a word, counted as rejected_maps in plan_metrics)')
+        return None
 
     def _on_map(self, msg: OccupancyGrid) -> None:
         if self._checked('map', msg) is None:
@@ -112,10 +136,19 @@ class AstarPlannerNode(Node):
     def _planner(self) -> GridPlanner | None:
         if self.planner is None and self.map_msg is not None:
             values, g = grid_values(self.map_msg)
-            self.planner = GridPlanner(map_to_probability(values), g.resolution, (g.origin_x, g.origin_y),
-                                       self.config, reuse=self._stale)    # the older map's buffers, if they fit
+            try:
+                self.planner = GridPlanner(map_to_probability(values), g.resolution, (g.origin_x, g.origin_y),
+                                           self.config, reuse=self._stale)    # the older map's buffers, if they fit
+            except (ValueError, MemoryError) as exc:     # a map _checked let through: refused now, never fatal
+                self.map_msg, self.rejected_maps = None, self.rejected_maps + 1
+                self.get_logger().error(f'cannot plan on the map: {" ".join(str(exc).split()) or type(exc).__name__}')
             self._stale = None
         return self.planner
+
+    def _no_map(self) -> str:
+        """Why there is no map to plan on."""
+        return f'no usable map received yet ({self.rejected_maps} refused)' if self.rejected_maps else \
+            'no map received yet'
 
     def _on_plan(self, request: GetPlan.Request, response: GetPlan.Response) -> GetPlan.Response:
         frame = self.map_msg.header.frame_id if self.map_msg else 'map'
@@ -128,7 +161,7 @@ class AstarPlannerNode(Node):
         frames = {request.start.header.frame_id, request.goal.header.frame_id} - {''}
         try:
             if planner is None:
-                raise PlanningError(PlanError.UNKNOWN, 'no map received yet')
+                raise PlanningError(PlanError.UNKNOWN, self._no_map())
             if frames - {frame}:
                 raise PlanningError(PlanError.TF_ERROR, f'start/goal are in frame {", ".join(sorted(frames))}, the '
                                                         f'map is in {frame} (no TF here to transform them)')
@@ -158,6 +191,7 @@ class AstarPlannerNode(Node):
                 status.level = DiagnosticStatus.WARN
                 status.message += (f', unsafe: {metrics.min_clearance_m:.2f} m from a true obstacle (robot radius '
                                    f'{self.config.robot_radius} m)')
+        status.values = [*status.values, KeyValue(key='rejected_maps', value=str(self.rejected_maps))]
         self.plan_pub.publish(response.plan)
         diag = DiagnosticArray(status=[status])
         diag.header.stamp = response.plan.header.stamp
@@ -183,7 +217,8 @@ class AstarPlannerNode(Node):
 
     def _on_evaluate(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if self.map_msg is None:
-            response.success, response.message = False, json.dumps({'error': 'no map received yet'})
+            response.success, response.message = False, json.dumps({'error': self._no_map(),
+                                                                     'rejected_maps': self.rejected_maps})
             return response
         values, g = grid_values(self.map_msg)
         if g != self.world.geometry:
@@ -198,7 +233,8 @@ class AstarPlannerNode(Node):
         unknown = np.isnan(prob)
         ev = evaluate_map(np.where(unknown, self.unknown_value, prob), self.world, config=self.config, truth=self.truth,
                           unknown=unknown)
-        doc = ev.as_dict() | {'errors': ev.errors, 'world': self.world.name, 'paths': ev.paths()}
+        doc = ev.as_dict() | {'errors': ev.errors, 'world': self.world.name, 'paths': ev.paths(),
+                              'rejected_maps': self.rejected_maps}
         response.success, response.message = True, json.dumps(doc)
         return response
 
