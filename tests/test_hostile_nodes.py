@@ -21,21 +21,36 @@ from sonar_fusion_common.world import load_world
 
 pytestmark = pytest.mark.nodes
 
+
+def _p(*params: str) -> tuple[str, ...]:
+    return tuple(a for p in params for a in ('-p', p))
+
+
+M, P, S = ('fusion_mapper', 'fusion_mapper_node'), ('astar_planner', 'astar_planner_node'), \
+    ('sonar_sim', 'sonar_sim_node')
+# (package, executable, ROS arguments, a word the one line must hold); every other topic parameter, grid
+# and ring YAML refusal: tests/test_params.py and the packages' unit tests
 BAD_STARTS = [
-    ('fusion_mapper', 'fusion_mapper_node', 'width:=0', 'width'),
-    ('fusion_mapper', 'fusion_mapper_node', 'width:=abc', 'width'),
-    ('fusion_mapper', 'fusion_mapper_node', 'dombi_lambda:=100.0', 'dombi_lambda'),
-    ('fusion_mapper', 'fusion_mapper_node', 'pose_source:=odom', 'pose_source'),
-    ('fusion_mapper', 'fusion_mapper_node', 'sensor_qos:=Reliable', 'sensor_qos'),
-    ('fusion_mapper', 'fusion_mapper_node', 'map_extent:=huge', 'map_extent'),
-    ('fusion_mapper', 'fusion_mapper_node', 'fixed_pose:=[1.0]', 'fixed_pose'),
-    ('fusion_mapper', 'fusion_mapper_node', 'sensor_ring:=/nonexistent/ring.yaml', 'ring'),
-    ('fusion_mapper', 'fusion_mapper_node', 'map_name:=-', 'map_name'),
-    ('fusion_mapper', 'fusion_mapper_node', 'width:=100000 height:=100000', 'max_cells'),
-    ('astar_planner', 'astar_planner_node', 'lethal_threshold:=0.0', 'lethal_threshold'),
-    ('astar_planner', 'astar_planner_node', 'world:=nowhere', 'nowhere'),
-    ('astar_planner', 'astar_planner_node', 'world:=huge.yaml', 'huge.pgm'),       # a 100000 x 100000 PGM header
-    ('astar_planner', 'astar_planner_node', 'world:=broken.yaml', 'broken.yaml'),  # not YAML
+    (*M, _p('width:=0'), 'width'),
+    (*M, _p('width:=abc'), 'width'),
+    (*M, _p('dombi_lambda:=100.0'), 'dombi_lambda'),
+    (*M, _p('pose_source:=odom'), 'pose_source'),
+    (*M, _p('sensor_qos:=Reliable'), 'sensor_qos'),
+    (*M, _p('map_extent:=huge'), 'map_extent'),
+    (*M, _p('fixed_pose:=[1.0]', 'pose_source:=fixed'), 'fixed_pose'),
+    (*M, _p('sensor_ring:=/nonexistent/ring.yaml'), 'ring'),
+    (*M, _p('sensor_ring:=bad_ring.yaml'), 'fov'),                    # fov -1 (parse_ring's other refusals: unit tests)
+    (*M, _p('map_name:=-'), 'map_name'),
+    (*M, _p('width:=100000', 'height:=100000'), 'max_cells'),
+    (*M, _p('origin_x:=1e308'), 'origin_x'),                           # origin + size overflows
+    (*M, _p("range_topics:=['bad topic!']"), 'range_topics'),
+    (*M, _p("scan_topics:=['/scan', 'a//b']"), 'scan_topics'),
+    (*M, ('-p', 'odom_topic:=bad', 'topic!'), 'topic!'),                # an unquoted space: not a ROS argument
+    (*P, _p('lethal_threshold:=0.0'), 'lethal_threshold'),
+    (*P, _p('world:=nowhere'), 'nowhere'),
+    (*P, _p('world:=huge.yaml'), 'huge.pgm'),                         # a 100000 x 100000 PGM header
+    (*P, _p('world:=broken.yaml'), 'broken.yaml'),                    # not YAML
+    (*S, _p('laser_mount:=[.nan, 0.0, 0.0]'), 'laser_mount'),          # also without laser:=true
 ]
 
 
@@ -45,21 +60,19 @@ def test_bad_start_up_values_give_one_line_naming_the_parameter(ros):
     (procs.home / 'huge.yaml').write_text('image: huge.pgm\nresolution: 0.1\norigin: [0, 0, 0]\nnegate: 0\n'
                                           'occupied_thresh: 0.65\nfree_thresh: 0.25\n')
     (procs.home / 'broken.yaml').write_text('image: [')
+    (procs.home / 'bad_ring.yaml').write_text('sensors:\n  - {frame_id: front, x: 0.2, y: 0.0, yaw: 0.0, fov: -1}\n')
     running = []
-    for package, name, params, word in BAD_STARTS:
-        args = [a for p in params.split() for a in ('-p', p)]
-        extra = ['-p', 'pose_source:=fixed'] if params.startswith('fixed_pose') else []
-        param = params
-        running.append((subprocess.Popen([str(executable(package, name)), '--ros-args', *args, *extra],
+    for package, name, args, word in BAD_STARTS:
+        running.append((subprocess.Popen([str(executable(package, name)), '--ros-args', *args],
                                          env=procs.env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                         cwd=procs.home, start_new_session=True), param, word))
-    for proc, param, word in running:
+                                         cwd=procs.home, start_new_session=True), args, word))
+    for proc, args, word in running:
         out, err = proc.communicate(timeout=120)
         text = (out + err).strip()
-        assert proc.returncode == 2, (param, proc.returncode, text)
-        assert 'Traceback' not in text, (param, text)
+        assert proc.returncode == 2, (args, proc.returncode, text)
+        assert 'Traceback' not in text, (args, text)
         last = text.splitlines()[-1]
-        assert word in last and ('\n' not in err.strip() or err.strip().endswith(last)), (param, text)
+        assert word in last and ('\n' not in err.strip() or err.strip().endswith(last)), (args, text)
 
 
 def spec_bad_values() -> list[tuple[str, str, str]]:

@@ -1,7 +1,7 @@
 """Node parameters as one declarative spec per node: name, type (the default's), default, range
-or choices, read-only, description. The spec makes the descriptors (``ros2 param describe``),
-checks every value at start and at run time, and turns a bad value into one line naming the
-parameter."""
+or choices, read-only, description, and for arrays their length, for topic names their
+validity. The spec makes the descriptors (``ros2 param describe``), checks every value at start
+and at run time, and turns a bad value into one line naming the parameter."""
 from __future__ import annotations
 
 import math
@@ -31,6 +31,8 @@ class Param:
     hi: float | None = None
     choices: tuple[str, ...] | None = None
     read_only: bool = True
+    size: int | None = None          # an array of exactly this many values
+    topic: bool = False              # a topic name, or an array of them ('' for none)
 
     def __post_init__(self) -> None:
         numeric = isinstance(self.default, (int, float)) and not isinstance(self.default, bool)
@@ -44,6 +46,11 @@ class Param:
         desc = ParameterDescriptor(description=self.description, read_only=self.read_only)
         if self.choices:
             desc.additional_constraints = 'one of: ' + ', '.join(self.choices)
+        if self.size is not None:
+            desc.additional_constraints = f'exactly {self.size} values'
+        if self.topic:
+            many = isinstance(self.default, list)
+            desc.additional_constraints = 'valid topic names' if many else 'a valid topic name'
         if self.lo is not None or self.hi is not None:
             if isinstance(self.default, int):
                 desc.integer_range = [IntegerRange(
@@ -61,10 +68,31 @@ class Param:
             return f'parameter {self.name} must be one of {", ".join(self.choices)}, got "{value}"'
         if isinstance(value, float) and not math.isfinite(value) and isinstance(self.default, float):
             return f'parameter {self.name} must be a finite number, got {value}'
+        if isinstance(value, (list, tuple)):
+            return self._array_refusal(list(value))
         if self.lo is not None and value < self.lo or self.hi is not None and value > self.hi:
             low = '-inf' if self.lo is None else f'{self.lo:g}'
             high = 'inf' if self.hi is None else f'{self.hi:g}'
             return f'parameter {self.name} must be in [{low}, {high}], got {value}'
+        return None
+
+    def _array_refusal(self, value: list) -> str | None:
+        if self.size is not None and len(value) != self.size:
+            return f'parameter {self.name} must hold {self.size} values, got {len(value)}: {value}'
+        if any(isinstance(v, float) and not math.isfinite(v) for v in value):
+            return f'parameter {self.name} must hold finite numbers, got {value}'
+        return None
+
+    def topic_refusal(self, node: Node, value: Any) -> str | None:
+        """Why a topic parameter's value is no valid topic name (the first bad one), or None."""
+        for name in ([value] if isinstance(value, str) else value) if self.topic else ():
+            if not name:
+                continue
+            try:
+                node.resolve_topic_name(name)
+            except Exception as exc:  # noqa: BLE001 -- rclpy raises RCLError or a NameValidationException
+                why = str(exc).split(', at ')[0].removeprefix('failed to resolve name: ')
+                return f'parameter {self.name}: "{name}" is not a valid topic name ({" ".join(why.split())})'
         return None
 
 
@@ -76,7 +104,7 @@ def declare_all(node: Node, spec: Sequence[Param]) -> dict[str, Any]:
     values = {}
     for param in spec:
         value = node.declare_parameter(param.name, param.default, param.descriptor()).value
-        reason = param.refusal(value)
+        reason = param.refusal(value) or param.topic_refusal(node, value)
         if reason:
             raise ParameterValueError(reason)
         values[param.name] = value

@@ -174,8 +174,14 @@ def parse_ring(spec: dict, source: str = '') -> SensorRing:
     both = set(mounts) & set(lasers)
     if both:
         raise ValueError(f'{source}: frame_id "{sorted(both)[0]}" is both a sensor and a laser')
-    return SensorRing(mounts=mounts, robot_radius=float(spec.get('robot_radius', ROBOT_RADIUS)), source=source,
-                      topics=topics, lasers=lasers)
+    try:
+        radius = float(spec.get('robot_radius', ROBOT_RADIUS))
+    except (TypeError, ValueError):
+        radius = math.nan
+    if not (math.isfinite(radius) and radius >= 0.0):
+        raise ValueError(f'{source}: robot_radius must be a finite number >= 0 (metres), got '
+                         f'{spec.get("robot_radius")!r}')
+    return SensorRing(mounts=mounts, robot_radius=radius, source=source, topics=topics, lasers=lasers)
 
 
 def _parse_mounts(entries: list, kind: str, source: str, topics: dict[str, str]) -> dict[str, Mount]:
@@ -188,19 +194,42 @@ def _parse_mounts(entries: list, kind: str, source: str, topics: dict[str, str])
             if not (s.get('frame_id') or s.get('topic')):
                 raise KeyError('frame_id')
             frame = str(s.get('frame_id') or s['topic'])
-            mount = Mount(float(s['x']), float(s['y']), float(s['yaw']),
-                          *(None if s.get(k) is None else float(s[k]) for k in ('fov', 'min_range', 'max_range')))
-        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            values = {k: s[k] for k in ('x', 'y', 'yaw')}
+        except (KeyError, TypeError, AttributeError) as exc:
             raise ValueError(f'{source}: {kind} {i} needs frame_id (or topic), x, y, yaw (metres, radians): '
                              f'{exc}') from None
+        values.update({k: s[k] for k in ('fov', 'min_range', 'max_range') if s.get(k) is not None})
+        for key, value in values.items():
+            try:
+                values[key] = float(value)
+            except (TypeError, ValueError):
+                raise ValueError(f'{source}: {kind} "{frame}": {key} must be a number, got {value!r}') from None
+        mount = Mount(**values)
         if s.get('topic'):
             topics[str(s['topic'])] = frame
         if frame in mounts:
             raise ValueError(f'{source}: frame_id "{frame}" appears twice')
         if not all(np.isfinite([mount.x, mount.y, mount.yaw])):
             raise ValueError(f'{source}: {kind} "{frame}" has a non-finite pose')
+        problem = beam_problem(mount)
+        if problem:
+            raise ValueError(f'{source}: {kind} "{frame}": {problem}')
         mounts[frame] = mount
     return mounts
+
+
+def beam_problem(mount: Mount) -> str | None:
+    """Why a mount's beam overrides (fov, min_range, max_range) are impossible, or None."""
+    fov, lo, hi = mount.fov, mount.min_range, mount.max_range
+    if fov is not None and not (math.isfinite(fov) and 0.0 < fov <= math.pi):
+        return f'fov must be in (0, pi] radians, got {fov:g}'
+    if lo is not None and not (math.isfinite(lo) and lo >= 0.0):
+        return f'min_range must be a finite number >= 0 (metres), got {lo:g}'
+    if hi is not None and not (math.isfinite(hi) and hi > 0.0):
+        return f'max_range must be a finite number > 0 (metres), got {hi:g}'
+    if lo is not None and hi is not None and lo > hi:
+        return f'min_range {lo:g} m is above max_range {hi:g} m'
+    return None
 
 
 def load_ring(spec: str) -> SensorRing:

@@ -55,7 +55,7 @@ def run_node(factory, name: str, args: list[str] | None = None, fatal: tuple[typ
     import sys
 
     import rclpy
-    from rclpy._rclpy_pybind11 import RCLError
+    from rclpy._rclpy_pybind11 import RCLError, UnknownROSArgsError
     from rclpy.exceptions import NameValidationException, ParameterException
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
@@ -64,6 +64,10 @@ def run_node(factory, name: str, args: list[str] | None = None, fatal: tuple[typ
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except RCLError as exc:      # e.g. an unparsable -p name:=value
         print(f'{name}: invalid arguments: {" ".join(str(exc).split(", at ")[0].split())}', file=sys.stderr, flush=True)
+        raise SystemExit(2) from None
+    except UnknownROSArgsError as exc:   # e.g. -p name:=two words (the second is no ROS argument)
+        print(f'{name}: invalid arguments: unknown ROS arguments {exc} (quote a value with spaces)', file=sys.stderr,
+              flush=True)
         raise SystemExit(2) from None
     fatal_errors: tuple[type[BaseException], ...] = (*fatal, ParameterException, NameValidationException, MemoryError)
     node = None

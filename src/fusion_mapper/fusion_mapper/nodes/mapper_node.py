@@ -32,9 +32,9 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from sonar_fusion_common.extent import DEFAULT_MAX_CELLS
-from sonar_fusion_common.geometry import GridGeometry, pose_2d, quaternion_to_yaw
+from sonar_fusion_common.geometry import MIN_RESOLUTION, GridGeometry, grid_problem, pose_2d, quaternion_to_yaw
 from sonar_fusion_common.mapio import save_map
-from sonar_fusion_common.params import Param, declare_all, refusal
+from sonar_fusion_common.params import Param, ParameterValueError, declare_all, refusal
 from sonar_fusion_common.readings import Kind
 from sonar_fusion_common.ring import load_ring
 from sonar_fusion_common.ros_messages import MAP_QOS, ns_to_stamp, occupancy_grid, sensor_qos, stamp_to_ns
@@ -72,17 +72,30 @@ def cloud2_xy(msg: PointCloud2) -> np.ndarray:
     return np.stack([pts['x'], pts['y']], axis=1).astype(np.float64)
 
 
+def start_grid(p: dict) -> GridGeometry:
+    """The grid parameters' grid; ParameterValueError (naming them) if no grid can be so (an
+    origin + size that overflows, or whose coordinates cannot tell its cells apart)."""
+    problem = grid_problem(p['width'], p['height'], p['resolution'], p['origin_x'], p['origin_y'])
+    if problem is not None:
+        raise ParameterValueError(f'parameters origin_x, origin_y, width, height, resolution: {problem[1]}')
+    return GridGeometry(width=p['width'], height=p['height'], resolution=p['resolution'], origin_x=p['origin_x'],
+                        origin_y=p['origin_y'])
+
+
 _MODEL = SonarModel()
 PARAMETERS = (
-    Param('range_topics', DEFAULT_TOPICS, 'sensor_msgs/Range topics to fuse'),
-    Param('scan_topics', [''], "sensor_msgs/LaserScan topics to fuse (mounts: the ring YAML's lasers, or TF)"),
-    Param('odom_topic', 'odom', 'robot pose topic'),
-    Param('pointcloud_topics', [''], 'sensor_msgs/PointCloud sonar topics (RosAria /RosAria/sonar)'),
-    Param('pointcloud2_topics', [''], 'sensor_msgs/PointCloud2 sonar topics (RosAria /RosAria/sonar_pointcloud2)'),
+    Param('range_topics', DEFAULT_TOPICS, 'sensor_msgs/Range topics to fuse', topic=True),
+    Param('scan_topics', [''], "sensor_msgs/LaserScan topics to fuse (mounts: the ring YAML's lasers, or TF)",
+          topic=True),
+    Param('odom_topic', 'odom', 'robot pose topic', topic=True),
+    Param('pointcloud_topics', [''], 'sensor_msgs/PointCloud sonar topics (RosAria /RosAria/sonar)', topic=True),
+    Param('pointcloud2_topics', [''], 'sensor_msgs/PointCloud2 sonar topics (RosAria /RosAria/sonar_pointcloud2)',
+          topic=True),
     Param('pose_source', 'odometry',
           'odometry (nav_msgs/Odometry) | pose (PoseWithCovarianceStamped) | tf | fixed (a stationary rig at '
           'fixed_pose)', choices=POSE_SOURCES),
-    Param('fixed_pose', [0.0, 0.0, 0.0], 'pose_source fixed: [x, y, yaw] of the base frame in the map frame (m, rad)'),
+    Param('fixed_pose', [0.0, 0.0, 0.0], 'pose_source fixed: [x, y, yaw] of the base frame in the map frame (m, rad)',
+          size=3),
     Param('use_tf', True, 'ask TF for sensor mounts (where tf2_ros exists), the ring YAML as fallback'),
     Param('base_frame', 'base_link', 'robot frame of the mounts (TF)'),
     Param('tf_map_frame', 'odom', 'frame of robot poses from TF'),
@@ -94,7 +107,7 @@ PARAMETERS = (
     Param('publish_rate', 2.0, 'map publications per second', lo=0.01, hi=100.0),
     Param('width', 200, 'grid width (cells)', lo=1, hi=100000),
     Param('height', 150, 'grid height (cells)', lo=1, hi=100000),
-    Param('resolution', 0.1, 'cell size (m)', lo=1e-4, hi=100.0),
+    Param('resolution', 0.1, 'cell size (m)', lo=MIN_RESOLUTION, hi=100.0),
     Param('origin_x', 0.0, 'x of the grid corner in the map frame (m)'),
     Param('origin_y', 0.0, 'y of the grid corner in the map frame (m)'),
     Param('map_extent', 'auto',
@@ -163,8 +176,7 @@ class FusionMapperNode(Node):
             if p['use_tf'] or self.pose_source == 'tf' else None
         if self.pose_source == 'tf' and self.tf is None:
             raise ValueError('pose_source "tf" needs tf2_ros, which this installation does not have')
-        geometry = GridGeometry(width=p['width'], height=p['height'], resolution=p['resolution'],
-                                origin_x=p['origin_x'], origin_y=p['origin_y'])
+        geometry = start_grid(p)
         model = SonarModel(k_e=p['k_e'], k_o=p['k_o'], delta_r=p['delta_r'], occupancy_profile=p['occupancy_profile'],
                            visibility_range=p['visibility_range'] or None,
                            clear_on_max_reading=p['clear_on_max_reading'], fov_scale=p['fov_scale'])

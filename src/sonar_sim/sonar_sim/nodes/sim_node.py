@@ -63,7 +63,8 @@ PARAMETERS = (
           'start sensing once every Range topic and odom have this many subscribers (1: a mapper started later '
           'misses nothing; 0: at once)', lo=0, hi=1000),
     Param('laser', False, 'also publish a laser scanner on scan (sensor_msgs/LaserScan)'),
-    Param('laser_mount', [_LASER.x, _LASER.y, _LASER.yaw], 'x, y (m), yaw (rad) of laser_link in the base frame'),
+    Param('laser_mount', [_LASER.x, _LASER.y, _LASER.yaw], 'x, y (m), yaw (rad) of laser_link in the base frame',
+          size=3),
     Param('laser_range_noise_std', _LASER.range_std, 'std dev of laser range noise (m)', lo=0.0, hi=10.0),
     Param('odom_frame', 'odom', 'frame of odom and of the world'),
     Param('base_frame', 'base_link', 'robot body frame'),
