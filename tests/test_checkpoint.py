@@ -1,4 +1,5 @@
-"""Checkpoint and resume: a mapper killed with SIGKILL comes back with its evidence."""
+"""Checkpoint and resume: a mapper killed with SIGKILL comes back with its evidence; one started on a
+corrupt checkpoint moves it aside and maps."""
 from __future__ import annotations
 
 import os
@@ -121,3 +122,51 @@ def test_a_mapper_killed_with_sigkill_resumes_from_its_checkpoint(ros, tmp_path)
                       lambda: f'the resumed counters (counters {counters})\n' + procs.logs())
     client.spin_until(lambda: maps and np.array_equal(grid_values(maps[-1])[0], before), 30, 'the resumed map')
     assert 'resumed 2400 fused readings' in procs.logs()
+
+
+@pytest.mark.nodes
+def test_a_mapper_resumed_on_a_corrupt_checkpoint_moves_it_aside_and_maps(ros, tmp_path):
+    procs, client = ros
+    maps_dir = tmp_path / 'maps'
+    good = save_checkpoint(ten_scans(GridGeometry(200, 150, 0.1)), maps_dir / 'map.checkpoint.npz').read_bytes()
+    (maps_dir / 'map.checkpoint.npz').write_bytes(good[:len(good) // 2])      # cut short
+    for suffix in ('k1l2m3', 'n4o5p6'):                                         # a killed write's leftovers
+        (maps_dir / f'.map.checkpoint.npz.{suffix}.tmp').write_bytes(good[:1000])
+    params = {'sensor_qos': 'reliable', 'publish_rate': 5.0, 'checkpoint_period': 0.5, 'resume': True,
+              'save_dir': str(maps_dir), 'range_topics': [f'/sonar/range_{i}' for i in range(8)],
+              'odom_topic': '/odom'}
+    mapper = procs.start('fusion_mapper', 'fusion_mapper_node', params=params)
+    client.spin_until(lambda: 'ready' in procs.logs() or mapper.poll() is not None, 60,
+                      lambda: 'the mapper to start\n' + procs.logs())
+    log = procs.logs()
+    assert mapper.poll() is None, log
+    errors = [line for line in log.splitlines() if '[ERROR]' in line]
+    assert len(errors) == 1 and 'not a readable checkpoint' in errors[0] and 'Traceback' not in log, log
+    moved = [p.name for p in maps_dir.glob('map.checkpoint.npz.corrupt-*')]
+    assert len(moved) == 1 and moved[0] in errors[0] and (maps_dir / moved[0]).read_bytes() == good[:len(good) // 2]
+    assert '2 temporary file(s)' in log and not list(maps_dir.glob('.*.tmp')) and 'fused readings from' not in log
+    qos = sensor_qos(True)
+    pubs = [client.node.create_publisher(Range, f'/sonar/range_{i}', qos) for i in range(8)]
+    odom = client.node.create_publisher(Odometry, '/odom', qos)
+    counters: dict = {}
+    client.node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: counters.update(
+        {kv.key: kv.value for s in m.status if s.hardware_id == 'fusion_mapper' for kv in s.values}), 10)
+    client.spin_until(lambda: all(p.get_subscription_count() for p in [*pubs, odom]), 60, 'the mapper')
+    ring = make_ring()
+    for k in range(20):
+        stamp = ns_to_stamp(1_000_000_000 + k * 20_000_000)
+        publish_lossless(odom, odometry(np.array([10.0, 7.0, 0.3 * k]), stamp))
+        for i, pub in enumerate(pubs):
+            publish_lossless(pub, range_message(2.0, stamp, ring.frame_ids[i], ring.fov[i], ring.min_range[i],
+                                                ring.max_range[i]))
+    client.spin_until(lambda: counters.get('fused') == '160', 60,
+                      lambda: f'the new readings fused (counters {counters})\n' + procs.logs())
+
+    def checkpointed() -> bool:       # the new map's checkpoint, beside the one moved aside
+        try:
+            return load_checkpoint(LiveMapper(GridGeometry(200, 150, 0.1), load_ring('sim_ring8')),
+                                   maps_dir / 'map.checkpoint.npz') == 160
+        except ValueError:
+            return False
+    client.spin_until(checkpointed, 30, lambda: 'a checkpoint of the new map\n' + procs.logs())
+    assert mapper.poll() is None

@@ -41,7 +41,7 @@ from sonar_fusion_common.ros_messages import MAP_QOS, ns_to_stamp, occupancy_gri
 from sonar_fusion_common.runner import run_node
 
 from ..cdr import parse_pose, parse_range
-from ..checkpoint import load_checkpoint, save_checkpoint
+from ..checkpoint import resume_at_start, save_checkpoint
 from ..cone_view import beam_segments, cone_outlines, newest_scan
 from ..gaps import GapCounter
 from ..grids import MAX_GRID_LAMBDA, warm_up
@@ -190,9 +190,9 @@ class FusionMapperNode(Node):
         checkpoint_period, resume = p['checkpoint_period'], p['resume']
         self.checkpoint_path = self._file_in_save_dir('.checkpoint.npz') if checkpoint_period or resume else None
         resumed = ''
-        if resume and self.checkpoint_path is not None and self.checkpoint_path.exists():
-            n = load_checkpoint(self.live, self.checkpoint_path)
-            resumed = f'; resumed {n} fused readings from {self.checkpoint_path}'
+        if self.checkpoint_path is not None:       # temporaries of a killed write go; a bad checkpoint moves aside
+            n = resume_at_start(self.live, self.checkpoint_path, self.get_logger(), load=resume)
+            resumed = f'; resumed {n} fused readings from {self.checkpoint_path}' if n is not None else ''
         self._rule_target = (self.live.rule, self.get_parameter('dombi_lambda').value)
         self._change_started = 0.0
         self.add_on_set_parameters_callback(self._check_parameters)
