@@ -105,14 +105,16 @@ def write_log(out: Path, scan_times: Sequence[float], pose_times: Sequence[float
               traj: Callable[[float], tuple], *, sensors: Sequence[Sensor] = CENTRE_RING,
               posts: np.ndarray | None = None, pose_delay: float = 0.0, odom: bool = True, tf: bool = False,
               ros1: bool = False, values: Callable[[int, int], float] | None = None,
-              topic: Callable[[int], str] = lambda i: f'/sonar/range_{i}', stamp_ranges: bool = True) -> Log:
+              topic: Callable[[int], str] = lambda i: f'/sonar/range_{i}', stamp_ranges: bool = True,
+              ros1_chunk_bytes: int | None = None, ros1_compression: str | None = None) -> Log:
     """Write a bag (rosbag2 MCAP, or ROS 1 with ``ros1``) with one Range topic per sensor.
 
     Readings of scan k are stamped and logged at ``scan_times[k]``; poses are stamped at
     ``pose_times`` and logged ``pose_delay`` seconds later. ``tf`` writes /tf_static mounts and
     /tf odom -> base_link poses (no Odometry unless ``odom``). ``values(k, i)`` overrides the
     traced range of sensor i in scan k. ``stamp_ranges`` False leaves the Range stamps 0 (a
-    driver without a clock).
+    driver without a clock). ``ros1_chunk_bytes`` and ``ros1_compression`` (bz2, lz4) set a ROS 1
+    bag's chunks.
     """
     out = Path(out)
     if out.exists():
@@ -179,7 +181,12 @@ def write_log(out: Path, scan_times: Sequence[float], pose_times: Sequence[float
     types = {'/odom': ODOM, '/tf': TF, '/tf_static': TF}
     if ros1:
         path = out.with_suffix('.bag')
-        with Writer1(path) as writer:
+        writer1 = Writer1(path)
+        if ros1_chunk_bytes is not None:
+            writer1.chunk_threshold = ros1_chunk_bytes
+        if ros1_compression is not None:
+            writer1.set_compression(Writer1.CompressionFormat[ros1_compression.upper()])
+        with writer1 as writer:
             conns = {}
             for ns, name, msg in records:
                 msgtype = types.get(name, RANGE)

@@ -1,8 +1,10 @@
 """Streaming sensor data out of bags: rosbag2 MCAP / sqlite3 and ROS 1 .bag (rosbags' AnyReader).
 
-Messages come one at a time in log-time order (constant memory). A bag that is cut short or has a
-corrupt chunk is read with the ``mcap`` library's non-seeking reader up to the last complete
-record, with a warning that says how many messages were read. Every other problem is a
+Messages come one at a time in log-time order (constant memory). An MCAP bag that is cut short or
+has a corrupt chunk is read with the ``mcap`` library's non-seeking reader up to the last
+complete record, a ROS 1 bag record by record (:mod:`fusion_mapper.ros1_salvage`), with a warning
+that says how many messages were read. A FIFO, a device or a directory where a bag file belongs
+is refused before anything reads it. Every other problem is a
 :class:`BagError` whose message names the file and the problem in one line.
 """
 from __future__ import annotations
@@ -14,6 +16,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from sonar_fusion_common.bagfiles import bag_path_problem
+
+from . import ros1_salvage
 from .mcap_bulk import McapSummary, read_summary
 
 if TYPE_CHECKING:
@@ -92,6 +97,9 @@ def inspect_bag(path: str | Path) -> BagStream:
     path = Path(path)
     if not path.exists():
         raise BagError(f'{path}: no such file or directory')
+    problem = bag_path_problem(path)       # a FIFO would block every reader, a device never end
+    if problem is not None:
+        raise BagError(problem)
     if path.is_dir() and not (path / 'metadata.yaml').exists():
         mcap = _mcap_file(path)
         if mcap is None:
@@ -106,11 +114,22 @@ def inspect_bag(path: str | Path) -> BagStream:
         reader = _any_reader(path)
         return BagStream(path, {c.topic: c.msgtype for c in reader.connections}, reader=reader, cdr=reader.is2)
     except Exception as exc:  # rosbags raises several types; all mean "cannot open"
+        if ros1_salvage.is_ros1_bag(path):
+            return _ros1_stream(path, exc)
         mcap = _mcap_file(path)
         if mcap is None:
             raise BagError(f'{path}: not a readable bag ({_one_line(exc)})') from None
         topics = _mcap_topics(mcap)
         return BagStream(path, topics, warnings=[f'{mcap}: {_one_line(exc)}; reading what is readable'])
+
+
+def _ros1_stream(path: Path, exc: Exception) -> BagStream:
+    """A ROS 1 bag rosbags cannot open (no index: cut short), read record by record."""
+    found, _ = ros1_salvage.topics(path)
+    if not found:
+        raise BagError(f'{path}: not a readable bag ({_one_line(exc)}; no complete connection record in it)')
+    return BagStream(path, found, cdr=False, warnings=[
+        f'{path}: rosbags cannot open it ({_one_line(exc)}); reading its records in order'])
 
 
 def _summary(path: Path) -> McapSummary | None:
@@ -176,9 +195,12 @@ def messages(stream: BagStream, topics: set[str], raw_topics: frozenset[str] = f
     """(topic, log time ns, deserialised message) of the chosen topics, in order.
 
     Messages of ``raw_topics`` come as their serialised bytes (for a faster parser)."""
-    if not stream.warnings:
-        if stream.reader is None:
+    if not stream.warnings and stream.reader is None:
+        try:
             stream.reader = _any_reader(stream.path)
+        except Exception as exc:  # noqa: BLE001 -- a damaged schema or index: read what is readable
+            stream.warnings.append(f'{stream.path}: {_one_line(exc)}; reading what is readable')
+    if not stream.warnings:
         reader = stream.reader              # opened once (its metadata parse is slow), read in passes
         conns = [c for c in reader.connections if c.topic in topics]
         it = reader.messages(connections=conns)
@@ -198,6 +220,9 @@ def messages(stream: BagStream, topics: set[str], raw_topics: frozenset[str] = f
 
 
 def _salvage(stream: BagStream, topics: set[str], raw_topics: frozenset[str]) -> Iterator[tuple[str, int, Any]]:
+    if not stream.cdr and ros1_salvage.is_ros1_bag(stream.path):
+        yield from _ros1_messages(stream, topics)
+        return
     path = _mcap_file(stream.path)
     if path is None:    # a damaged sqlite3 or ROS 1 bag: no MCAP file to read up to its last complete record
         raise BagError(f'{stream.path}: cannot be read again past its damage (only an MCAP file can be): '
@@ -207,6 +232,23 @@ def _salvage(stream: BagStream, topics: set[str], raw_topics: frozenset[str]) ->
             stream.messages_read += 1
             data = rec.data if topic in raw_topics else typestore().deserialize_cdr(rec.data, schema)
             yield topic, rec.log_time, data
+
+
+def _ros1_messages(stream: BagStream, topics: set[str]) -> Iterator[tuple[str, int, Any]]:
+    """The readable messages of a ROS 1 bag, record by record up to its first damage; where it
+    stopped is one warning (the same in every pass over the bag)."""
+    salvage = ros1_salvage.Ros1Salvage(stream.path)
+    for message in salvage.messages(topics):
+        stream.messages_read += 1
+        yield message
+    notes = []
+    if salvage.stopped:
+        notes.append(f'{stream.path}: stopped at {salvage.stopped}; used the {salvage.messages_read} messages '
+                     'before it')
+    if salvage.undecodable:
+        notes.append(f'{stream.path}: {salvage.undecodable} messages of {", ".join(sorted(topics))} do not decode '
+                     'with the bag\'s message definitions; skipped')
+    stream.warnings.extend(n for n in notes if n not in stream.warnings)
 
 
 def warn(text: str) -> None:

@@ -508,6 +508,10 @@ def _check_result(stream: BagStream, live: LiveMapper, opts: ReplayOptions, read
                   pose_stamps: list[int], undecodable: Counter) -> None:
     """Refuse what would be an empty or silently wrong map; warn about partial ones."""
     c = live.counters.summary()
+    if c['received'] == 0:
+        damaged = ' (it is damaged before the first one: see the warnings)' if stream.warnings else ''
+        raise BagError(f'{stream.path}: not one message of its Range or LaserScan topics could be read{damaged}; '
+                       'nothing to map')
     if live.unknown_frames:
         empty = '"" (empty: name the topic in the ring YAML, topic: ...)'
         frames = ', '.join(f or empty for f in sorted(live.unknown_frames))

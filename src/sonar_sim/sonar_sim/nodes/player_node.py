@@ -21,6 +21,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
 
+from sonar_fusion_common.bagfiles import bag_path_problem
 from sonar_fusion_common.ros_messages import ns_to_stamp, publish_lossless
 from sonar_fusion_common.runner import ignore_signals, python_signals
 from sonar_sim.bag_qos import from_bag_qos, message_class
@@ -99,6 +100,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.exit(2, 'bag_player: --rate must be > 0\n')
     if not args.bag.exists():
         parser.exit(2, f'bag_player: {args.bag}: no such bag\n')
+    problem = bag_path_problem(args.bag)         # a FIFO would block the reader for good
+    if problem is not None:
+        parser.exit(2, f'bag_player: {problem}\n')
     python_signals()        # SIGINT/SIGTERM: KeyboardInterrupt here, between publishes (see runner)
     rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
