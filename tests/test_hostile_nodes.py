@@ -3,6 +3,7 @@ logged rejection; never a traceback, never a dead node."""
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import time
 
@@ -20,21 +21,36 @@ from sonar_fusion_common.world import load_world
 
 pytestmark = pytest.mark.nodes
 
+
+def _p(*params: str) -> tuple[str, ...]:
+    return tuple(a for p in params for a in ('-p', p))
+
+
+M, P, S = ('fusion_mapper', 'fusion_mapper_node'), ('astar_planner', 'astar_planner_node'), \
+    ('sonar_sim', 'sonar_sim_node')
+# (package, executable, ROS arguments, a word the one line must hold); every other topic parameter, grid
+# and ring YAML refusal: tests/test_params.py and the packages' unit tests
 BAD_STARTS = [
-    ('fusion_mapper', 'fusion_mapper_node', 'width:=0', 'width'),
-    ('fusion_mapper', 'fusion_mapper_node', 'width:=abc', 'width'),
-    ('fusion_mapper', 'fusion_mapper_node', 'dombi_lambda:=100.0', 'dombi_lambda'),
-    ('fusion_mapper', 'fusion_mapper_node', 'pose_source:=odom', 'pose_source'),
-    ('fusion_mapper', 'fusion_mapper_node', 'sensor_qos:=Reliable', 'sensor_qos'),
-    ('fusion_mapper', 'fusion_mapper_node', 'map_extent:=huge', 'map_extent'),
-    ('fusion_mapper', 'fusion_mapper_node', 'fixed_pose:=[1.0]', 'fixed_pose'),
-    ('fusion_mapper', 'fusion_mapper_node', 'sensor_ring:=/nonexistent/ring.yaml', 'ring'),
-    ('fusion_mapper', 'fusion_mapper_node', 'map_name:=-', 'map_name'),
-    ('fusion_mapper', 'fusion_mapper_node', 'width:=100000 height:=100000', 'max_cells'),
-    ('astar_planner', 'astar_planner_node', 'lethal_threshold:=0.0', 'lethal_threshold'),
-    ('astar_planner', 'astar_planner_node', 'world:=nowhere', 'nowhere'),
-    ('astar_planner', 'astar_planner_node', 'world:=huge.yaml', 'huge.pgm'),       # a 100000 x 100000 PGM header
-    ('astar_planner', 'astar_planner_node', 'world:=broken.yaml', 'broken.yaml'),  # not YAML
+    (*M, _p('width:=0'), 'width'),
+    (*M, _p('width:=abc'), 'width'),
+    (*M, _p('dombi_lambda:=100.0'), 'dombi_lambda'),
+    (*M, _p('pose_source:=odom'), 'pose_source'),
+    (*M, _p('sensor_qos:=Reliable'), 'sensor_qos'),
+    (*M, _p('map_extent:=huge'), 'map_extent'),
+    (*M, _p('fixed_pose:=[1.0]', 'pose_source:=fixed'), 'fixed_pose'),
+    (*M, _p('sensor_ring:=/nonexistent/ring.yaml'), 'ring'),
+    (*M, _p('sensor_ring:=bad_ring.yaml'), 'fov'),                    # fov -1 (parse_ring's other refusals: unit tests)
+    (*M, _p('map_name:=-'), 'map_name'),
+    (*M, _p('width:=100000', 'height:=100000'), 'max_cells'),
+    (*M, _p('origin_x:=1e308'), 'origin_x'),                           # origin + size overflows
+    (*M, _p("range_topics:=['bad topic!']"), 'range_topics'),
+    (*M, _p("scan_topics:=['/scan', 'a//b']"), 'scan_topics'),
+    (*M, ('-p', 'odom_topic:=bad', 'topic!'), 'topic!'),                # an unquoted space: not a ROS argument
+    (*P, _p('lethal_threshold:=0.0'), 'lethal_threshold'),
+    (*P, _p('world:=nowhere'), 'nowhere'),
+    (*P, _p('world:=huge.yaml'), 'huge.pgm'),                         # a 100000 x 100000 PGM header
+    (*P, _p('world:=broken.yaml'), 'broken.yaml'),                    # not YAML
+    (*S, _p('laser_mount:=[.nan, 0.0, 0.0]'), 'laser_mount'),          # also without laser:=true
 ]
 
 
@@ -44,21 +60,19 @@ def test_bad_start_up_values_give_one_line_naming_the_parameter(ros):
     (procs.home / 'huge.yaml').write_text('image: huge.pgm\nresolution: 0.1\norigin: [0, 0, 0]\nnegate: 0\n'
                                           'occupied_thresh: 0.65\nfree_thresh: 0.25\n')
     (procs.home / 'broken.yaml').write_text('image: [')
+    (procs.home / 'bad_ring.yaml').write_text('sensors:\n  - {frame_id: front, x: 0.2, y: 0.0, yaw: 0.0, fov: -1}\n')
     running = []
-    for package, name, params, word in BAD_STARTS:
-        args = [a for p in params.split() for a in ('-p', p)]
-        extra = ['-p', 'pose_source:=fixed'] if params.startswith('fixed_pose') else []
-        param = params
-        running.append((subprocess.Popen([str(executable(package, name)), '--ros-args', *args, *extra],
+    for package, name, args, word in BAD_STARTS:
+        running.append((subprocess.Popen([str(executable(package, name)), '--ros-args', *args],
                                          env=procs.env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                         cwd=procs.home, start_new_session=True), param, word))
-    for proc, param, word in running:
+                                         cwd=procs.home, start_new_session=True), args, word))
+    for proc, args, word in running:
         out, err = proc.communicate(timeout=120)
         text = (out + err).strip()
-        assert proc.returncode == 2, (param, proc.returncode, text)
-        assert 'Traceback' not in text, (param, text)
+        assert proc.returncode == 2, (args, proc.returncode, text)
+        assert 'Traceback' not in text, (args, text)
         last = text.splitlines()[-1]
-        assert word in last and ('\n' not in err.strip() or err.strip().endswith(last)), (param, text)
+        assert word in last and ('\n' not in err.strip() or err.strip().endswith(last)), (args, text)
 
 
 def spec_bad_values() -> list[tuple[str, str, str]]:
@@ -99,31 +113,66 @@ pose = pose_stamped
 
 
 def test_the_planner_ignores_malformed_maps_and_plans_beyond_its_true_map(ros):
+    """Malformed maps (data length, zero resolution) and maps no grid can be (NaN or inf origin,
+    resolution 1e-30, an origin whose cells cannot be told apart) are refused when they arrive:
+    one line per kind of problem, counted; plan_path answers UNKNOWN while there is no usable map
+    and plans on the previous map after one; the node lives on."""
+    from diagnostic_msgs.msg import DiagnosticArray
     procs, client = ros
     world = load_world('lab')
     pub = client.node.create_publisher(OccupancyGrid, 'map', MAP_QOS)
+    metrics: list[DiagnosticArray] = []
+    client.node.create_subscription(DiagnosticArray, 'plan_metrics', metrics.append, 10)
     procs.start('astar_planner', 'astar_planner_node', params={'world': 'lab'})
     evaluate = client.node.create_client(Trigger, 'evaluate')
     srv = client.node.create_client(GetPlan, 'plan_path')
     assert client.call(evaluate, Trigger.Request()).success is False          # no map yet
-    # malformed: data shorter than width x height, zero resolution
-    short = occupancy_grid(world.occupancy_values(), world.geometry, 'odom', Time())
-    short.data = short.data[:100]
-    # the map QoS keeps one message: wait for each rejection before sending the next
+
+    def lab_map(**info) -> OccupancyGrid:
+        msg = occupancy_grid(world.occupancy_values(), world.geometry, 'odom', Time())
+        for key, value in info.items():
+            if key == 'resolution':
+                msg.info.resolution = value
+            else:
+                setattr(msg.info.origin.position, key, value)
+        return msg
+
+    def refused(n: int) -> None:          # the map QoS keeps one message: await each refusal
+        client.spin_until(lambda: json.loads(client.call(evaluate, Trigger.Request()).message)['rejected_maps'] == n,
+                          30, lambda: f'{n} maps refused\n' + procs.logs())
+
+    def plan(start, goal) -> tuple[list, dict]:
+        """plan_path's poses and plan_metrics values (asked again until the metrics come: the
+        planner's writer may not have matched our reader yet)."""
+        for _ in range(10):
+            metrics.clear()
+            res = client.call(srv, GetPlan.Request(start=start, goal=goal))
+            try:
+                client.spin_until(lambda: metrics, 3, 'plan_metrics')
+            except AssertionError:
+                continue
+            return res.plan.poses, {kv.key: kv.value for kv in metrics[-1].status[0].values}
+        raise AssertionError('no plan_metrics\n' + procs.logs())
+
     client.spin_until(lambda: pub.get_subscription_count() > 0, 30, 'the planner to subscribe')
-    pub.publish(short)
-    client.spin_until(lambda: procs.logs().count('malformed') >= 1, 30,
-                      lambda: 'the short map refused\n' + procs.logs())
-    zero = occupancy_grid(world.occupancy_values(), world.geometry, 'odom', Time())
-    zero.info.resolution = 0.0
-    pub.publish(zero)
-    client.spin_until(lambda: procs.logs().count('malformed') >= 2, 30, lambda: 'the zero map refused\n' + procs.logs())
+    short = lab_map()
+    short.data = short.data[:100]                                             # data shorter than width x height
+    bad = [short, lab_map(resolution=0.0), lab_map(x=math.nan), lab_map(resolution=1e-30), lab_map(x=1e308),
+           lab_map(y=math.inf), lab_map(x=math.nan)]
+    for n, msg in enumerate(bad, 1):
+        pub.publish(msg)
+        refused(n)
+    poses, values = plan(pose(1.05, 1.05), pose(5.05, 5.05))                 # no usable map: UNKNOWN
+    assert poses == [] and values['error_code'] == '200' and values['rejected_maps'] == str(len(bad))
     # then a map larger than the true map (as a grown map is), free beyond the lab
     big = GridGeometry(width=400, height=300, resolution=0.1, origin_x=-10.0, origin_y=-10.0)
     values = np.zeros(big.shape, dtype=np.int8)
     values[100:250, 100:300] = world.occupancy_values()
     pub.publish(occupancy_grid(values, big, 'odom', Time()))
     client.spin_until(lambda: client.call(evaluate, Trigger.Request()).success, 60, 'the planner to take the map')
+    for n, msg in enumerate((lab_map(resolution=1e-30), lab_map(y=math.inf)), len(bad) + 1):
+        pub.publish(msg)                                                      # refused: the big map stays
+        refused(n)
     doc = json.loads(client.call(evaluate, Trigger.Request()).message)
     assert doc['found'] == 30 and doc['fitness'] == 1.0                        # judged on the lab's window
     res = client.call(srv, GetPlan.Request(start=pose(-5.05, -5.05), goal=pose(25.05, -5.05)))  # off the lab
@@ -132,7 +181,9 @@ def test_the_planner_ignores_malformed_maps_and_plans_beyond_its_true_map(ros):
     assert res.plan.poses == []                                                # another frame: refused (TF_ERROR)
     assert procs.procs[0][0].poll() is None                                    # still running
     log = procs.logs()
-    assert 'malformed' in log and 'Traceback' not in log
+    lines = [line for line in log.splitlines() if 'malformed' in line]
+    assert len(lines) == 4 and 'Traceback' not in log, log                     # data, resolution, origin, extent
+    assert all(word in log for word in ('100 values for 200 x 150', 'resolution 0 m', 'origin (nan, 0)', '2**40'))
 
 
 def test_a_simulator_with_nothing_to_publish_says_done_at_once(ros):

@@ -204,6 +204,10 @@ def _replay(stream: BagStream, s: Mapping[str, Any], given: Mapping[str, Any], p
 def _check_result(stream: BagStream, live: LiveMapper, s: Mapping[str, Any], feed: Feed) -> None:
     """Refuse what would be an empty or silently wrong map; warn about partial ones."""
     c = live.counters.summary()
+    if c['received'] == 0:
+        damaged = ' (it is damaged before the first one: see the warnings)' if stream.warnings else ''
+        raise BagError(f'{stream.path}: not one message of its Range or LaserScan topics could be read{damaged}; '
+                       'nothing to map')
     if live.unknown_frames:
         empty = '"" (empty: name the topic in the ring YAML, topic: ...)'
         names = sorted(live.unknown_frames)

@@ -12,8 +12,8 @@ from collections.abc import Mapping
 from typing import Any
 
 from sonar_fusion_common.extent import DEFAULT_MAX_CELLS
-from sonar_fusion_common.geometry import GridGeometry
-from sonar_fusion_common.params import Param
+from sonar_fusion_common.geometry import MIN_RESOLUTION, GridGeometry, grid_problem
+from sonar_fusion_common.params import Param, ParameterValueError
 from sonar_fusion_common.ring import SensorRing, load_ring
 
 from .grids import MAX_GRID_LAMBDA
@@ -28,15 +28,18 @@ QOS_MODES = ('auto', 'best_effort', 'reliable')
 _MODEL = SonarModel()
 
 SPEC = (
-    Param('range_topics', DEFAULT_TOPICS, 'sensor_msgs/Range topics to fuse'),
-    Param('scan_topics', [''], "sensor_msgs/LaserScan topics to fuse (mounts: the ring YAML's lasers, or TF)"),
-    Param('pointcloud_topics', [''], 'sensor_msgs/PointCloud sonar topics (RosAria /RosAria/sonar)'),
-    Param('pointcloud2_topics', [''], 'sensor_msgs/PointCloud2 sonar topics (RosAria /RosAria/sonar_pointcloud2)'),
-    Param('odom_topic', 'odom', 'robot pose topic (pose_source odometry or pose)'),
+    Param('range_topics', DEFAULT_TOPICS, 'sensor_msgs/Range topics to fuse', topic=True),
+    Param('scan_topics', [''], "sensor_msgs/LaserScan topics to fuse (mounts: the ring YAML's lasers, or TF)",
+          topic=True),
+    Param('pointcloud_topics', [''], 'sensor_msgs/PointCloud sonar topics (RosAria /RosAria/sonar)', topic=True),
+    Param('pointcloud2_topics', [''], 'sensor_msgs/PointCloud2 sonar topics (RosAria /RosAria/sonar_pointcloud2)',
+          topic=True),
+    Param('odom_topic', 'odom', 'robot pose topic (pose_source odometry or pose)', topic=True),
     Param('pose_source', 'odometry',
           'odometry (nav_msgs/Odometry) | pose (PoseWithCovarianceStamped) | tf | fixed (a stationary rig at '
           'fixed_pose)', choices=POSE_SOURCES),
-    Param('fixed_pose', [0.0, 0.0, 0.0], 'pose_source fixed: [x, y, yaw] of the base frame in the map frame (m, rad)'),
+    Param('fixed_pose', [0.0, 0.0, 0.0], 'pose_source fixed: [x, y, yaw] of the base frame in the map frame (m, rad)',
+          size=3),
     Param('use_tf', True, 'read /tf and /tf_static: sensor mounts from TF first, the ring YAML as fallback'),
     Param('base_frame', 'base_link', 'robot frame of the mounts (TF)'),
     Param('tf_map_frame', 'odom', 'frame of robot poses from TF (pose_source tf)'),
@@ -48,9 +51,9 @@ SPEC = (
     Param('publish_rate', 2.0, 'map publications per second', lo=0.01, hi=100.0),
     Param('width', 200, 'grid width (cells)', lo=1, hi=100000),
     Param('height', 150, 'grid height (cells)', lo=1, hi=100000),
-    Param('resolution', 0.1, 'cell size (m)', lo=1e-4, hi=100.0),
-    Param('origin_x', 0.0, 'x of the grid corner in the map frame (m)', lo=-1e12, hi=1e12),
-    Param('origin_y', 0.0, 'y of the grid corner in the map frame (m)', lo=-1e12, hi=1e12),
+    Param('resolution', 0.1, 'cell size (m)', lo=MIN_RESOLUTION, hi=100.0),
+    Param('origin_x', 0.0, 'x of the grid corner in the map frame (m)'),
+    Param('origin_y', 0.0, 'y of the grid corner in the map frame (m)'),
     Param('map_extent', 'auto',
           'auto: the map grows in chunks wherever readings reach (the grid parameters give its start); fixed: '
           'it keeps the grid parameters, readings reaching off it are clipped and counted', choices=EXTENTS),
@@ -151,12 +154,13 @@ def sonar_model(s: Mapping[str, Any]) -> SonarModel:
 
 
 def start_geometry(s: Mapping[str, Any]) -> GridGeometry:
-    """The grid the map starts from (ValueError if its far corner is not a finite number)."""
-    g = GridGeometry(width=s['width'], height=s['height'], resolution=s['resolution'], origin_x=s['origin_x'],
-                     origin_y=s['origin_y'])
-    if not (math.isfinite(g.origin_x + g.width * g.resolution) and math.isfinite(g.origin_y + g.height * g.resolution)):
-        raise ValueError('the grid parameters give a grid whose far corner is not a finite number')
-    return g
+    """The grid the map starts from; ParameterValueError (naming the parameters) if no grid can be
+    so (an origin + size that overflows, or whose coordinates cannot tell its cells apart)."""
+    problem = grid_problem(s['width'], s['height'], s['resolution'], s['origin_x'], s['origin_y'])
+    if problem is not None:
+        raise ParameterValueError(f'parameters origin_x, origin_y, width, height, resolution: {problem[1]}')
+    return GridGeometry(width=s['width'], height=s['height'], resolution=s['resolution'], origin_x=s['origin_x'],
+                        origin_y=s['origin_y'])
 
 
 def footprint_radius(s: Mapping[str, Any], ring: SensorRing) -> float | None:

@@ -31,7 +31,7 @@ from sonar_fusion_common.ring import load_ring
 from sonar_fusion_common.ros_messages import MAP_QOS, occupancy_grid
 from sonar_fusion_common.runner import run_node
 
-from ..checkpoint import load_checkpoint, save_checkpoint
+from ..checkpoint import resume_at_start, save_checkpoint
 from ..config import SPEC, make_mapper, topics
 from ..grids import warm_up
 from ..intake import Intake
@@ -66,7 +66,7 @@ class FusionMapperNode(Node):
                              log=self.get_logger().warning)
         self.checkpoint_path = self._file_in_save_dir('.checkpoint.npz') \
             if p['checkpoint_period'] or p['resume'] else None
-        resumed = self._resume() if p['resume'] else ''
+        resumed = self._resume(p['resume'])
         self._rule_target = (self.live.rule, p['dombi_lambda'])
         self._change_started = 0.0
         self.add_on_set_parameters_callback(self._check_parameters)
@@ -105,11 +105,13 @@ class FusionMapperNode(Node):
             inputs.tf(tf_kind)
         return inputs
 
-    def _resume(self) -> str:
-        if self.checkpoint_path is None or not self.checkpoint_path.exists():
+    def _resume(self, load: bool) -> str:
+        """Temporaries of a killed checkpoint write go; with ``load`` the checkpoint is restored (a
+        bad one is moved aside, the map starts empty)."""
+        if self.checkpoint_path is None:
             return ''
-        n = load_checkpoint(self.live, self.checkpoint_path)
-        return f'; resumed {n} fused readings from {self.checkpoint_path}'
+        n = resume_at_start(self.live, self.checkpoint_path, self.get_logger(), load=load)
+        return f'; resumed {n} fused readings from {self.checkpoint_path}' if n is not None else ''
 
     def _start_line(self, tf: bool, compile_s: float) -> str:
         p = self.p
