@@ -81,21 +81,23 @@ def test_one_mapper_survives_hostile_streams_and_counts_them(ros):
 
 def test_a_looped_bag_is_fused_on_every_loop(ros, tmp_path):
     procs, client = ros
-    times = np.arange(0.0, 3.0, 0.1)
-    log = write_log(tmp_path / 'short', times, np.arange(0.0, 3.11, 0.05), line((2.0, 2.0), (3.0, 2.0), 3.0))
+    times = np.arange(0.0, 12.0, 0.1)         # longer than the 10 s pose horizon: each loop is a jump back
+    log = write_log(tmp_path / 'short', times, np.arange(0.0, 12.11, 0.05), line((2.0, 2.0), (3.0, 2.0), 12.0))
     counters = mapper_counters(client)
     procs.start('fusion_mapper', 'fusion_mapper_node', params={
         'range_topics': [f'/sonar/range_{i}' for i in range(8)], 'odom_topic': '/odom',
         'sensor_ring': str(log.ring_yaml), 'publish_rate': 5.0})
     client.spin_until(lambda: 'ready (kernel loaded' in procs.logs(), 120, lambda: 'the mapper\n' + procs.logs())
-    procs.start('sonar_sim', 'bag_player', '--bag', str(log.path), '--loop', '--rate', '2',
+    procs.start('sonar_sim', 'bag_player', '--bag', str(log.path), '--loop', '--rate', '4',
                 '--wait-for', '/odom,/sonar/range_0')
     loops = 3
     client.spin_until(lambda: int(counters.get('time_jumps_back', 0)) >= loops, 120,
                       lambda: f'{loops} loops ({counters})\n' + procs.logs())
-    # every loop but the one running is fused whole: at most the last scan of each pass is lost at
-    # its jump (its pose, after it, belongs to the pass that ended)
-    fused, jumps = int(counters['fused']), int(counters['time_jumps_back'])
-    assert fused >= jumps * (log.readings - 8), counters
+    # every loop is fused but for readings at the loop's seams: the last ones of a pass, whose pose
+    # after them never comes, and those the mapper takes after the next pass's first
+    fused, received = int(counters['fused']), int(counters['received'])
+    assert int(counters['time_jumps_back']) <= received // log.readings       # each loop's jump counted once
+    assert received >= loops * log.readings and fused >= 0.95 * received, \
+        str({k: v for k, v in counters.items() if v != '0' and '/' not in k}) + procs.logs()
     assert int(counters['dropped_stale_pose']) == 0, counters
     assert math.isclose(int(counters['received']) - int(counters['handled']), int(counters['pending']))

@@ -253,6 +253,9 @@ def test_best_effort_losses_are_estimated_from_the_stamp_cadence(ros):
     for i in range(8):
         assert int(counters[f'sonar/range_{i}/dropped_transport']) >= 3
         assert 57 <= accounted(i) <= 59
+    procs.stop()
+    # the shutdown summary counts what /diagnostics counts, the transport's losses too
+    assert int(procs.logs().split('counters:')[-1].split('dropped_transport=')[1].split(',')[0]) >= 3 * 8
 
 
 def test_a_publisher_the_input_qos_cannot_match_is_named_in_a_warning(ros):

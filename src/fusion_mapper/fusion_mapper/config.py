@@ -17,7 +17,7 @@ from sonar_fusion_common.params import Param, ParameterValueError
 from sonar_fusion_common.ring import SensorRing, load_ring
 
 from .grids import MAX_GRID_LAMBDA
-from .laser import LASER_DELTA_R, LASER_K_E, LASER_K_O, laser_model
+from .laser import LASER_DELTA_R, LASER_K_E, LASER_K_O, LASER_MAX_RANGE, laser_model
 from .live import EXTENTS, LiveMapper
 from .rules import RULES
 from .sensor_model import PROFILES, SonarModel
@@ -73,8 +73,11 @@ SPEC = (
     Param('laser_k_o', LASER_K_O, 'laser model k_O', lo=0.0, hi=1.0),
     Param('laser_delta_r', LASER_DELTA_R, 'laser model delta_r (m)', lo=1e-3, hi=10.0),
     Param('laser_beam_width', 0.0,
-          'width of a laser beam (rad); 0: angle_increment times beam_stride (the beams tile the scan)',
-          lo=0.0, hi=math.pi),
+          "a laser beam's width (rad): 0, a ray (the cells it passes, each scan's cells updated once, occupied "
+          "before free); > 0, a cone that wide (no wider than the beam's real divergence)", lo=0.0, hi=math.pi),
+    Param('laser_max_range', LASER_MAX_RANGE,
+          'laser beams are cut here (m): an echo beyond clears up to it, a no return clears no farther (as '
+          "slam_toolbox's max_laser_range); 0: the scan's range_max", lo=0.0, hi=1e4),
     Param('beam_stride', 1, 'fuse every n-th beam of a scan', lo=1, hi=100000),
     Param('neighbour_safe', True, 'free space of one sonar never erases an obstacle a sonar of the same scan sees'),
     Param('clear_footprint', True,
@@ -105,7 +108,7 @@ OFFLINE = ('range_topics', 'scan_topics', 'pointcloud_topics', 'pointcloud2_topi
            'fixed_pose', 'use_tf', 'base_frame', 'tf_map_frame', 'fusion_rule', 'dombi_lambda', 'width', 'height',
            'resolution', 'origin_x', 'origin_y', 'map_extent', 'max_cells', 'sensor_ring', 'k_e', 'k_o', 'delta_r',
            'occupancy_profile', 'visibility_range', 'clear_on_max_reading', 'fov_scale', 'laser_k_e', 'laser_k_o',
-           'laser_delta_r', 'laser_beam_width', 'beam_stride', 'neighbour_safe', 'clear_footprint',
+           'laser_delta_r', 'laser_beam_width', 'laser_max_range', 'beam_stride', 'neighbour_safe', 'clear_footprint',
            'footprint_radius')
 #: The node's alone: input QoS, what it publishes and serves, checkpoints, and waiting on its clock
 #: (offline, readings wait for their pose until the bag ends) and re-fusion on a rule change.
@@ -185,6 +188,8 @@ def make_mapper(s: Mapping[str, Any], *, live: bool, geometry: GridGeometry | No
         scan_hold_ns=500_000_000 if live else None, keep_evidence=keep_evidence,
         fixed_pose=tuple(s['fixed_pose']) if s['pose_source'] == 'fixed' else None,
         max_kept_readings=s['max_kept_readings'] if live else None,
-        laser=laser if laser is not None else laser_model(s['laser_k_e'], s['laser_k_o'], s['laser_delta_r']),
+        laser=laser if laser is not None else laser_model(s['laser_k_e'], s['laser_k_o'], s['laser_delta_r'],
+                                                          max_range=s['laser_max_range'] or None,
+                                                          ray=not s['laser_beam_width']),
         beam_stride=s['beam_stride'], laser_beam_width=s['laser_beam_width'] or None,
         footprint_radius=footprint_radius(s, ring))

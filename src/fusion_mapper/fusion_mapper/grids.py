@@ -34,6 +34,7 @@ from sonar_fusion_common.readings import Kind, Readings
 
 from .footprint import FOOTPRINT_M_E
 from .kernel import BAYES, DEMPSTER_SHAFER, FUZZY_DOMBI, FUZZY_MAX, fuse_kernel
+from .ray_kernel import fuse_rays
 from .rules import RULES, fuzzy_map, sigmoid
 from .sensor_model import SonarModel
 
@@ -114,6 +115,32 @@ class FusionGrid:
         (a laser's beams tile their scan: there is no neighbour's cone to protect). Returns this
         batch's counts."""
         return _fuse([self], readings, model, neighbour_safe)
+
+    def fuse_rays(self, readings: Readings, model: SonarModel) -> FuseStats:
+        """Fuse laser beams as rays (:mod:`.ray_kernel`): each scan's cells updated once, the
+        occupied ones without emptiness; ``model`` gives the constants (its cone is not used)."""
+        kinds = readings.kinds()
+        echo = kinds == Kind.ECHO
+        no_echo = kinds == Kind.NO_ECHO
+        use = echo | (no_echo & model.clear_on_max_reading)
+        stats = FuseStats(fused=int(use.sum()), echo=int(echo.sum()), no_echo=int(no_echo.sum()),
+                          too_close=int((kinds == Kind.TOO_CLOSE).sum()), invalid=int((kinds == Kind.INVALID).sum()),
+                          no_echo_skipped=int((no_echo & ~use).sum()))
+        if stats.fused:
+            sel = readings.subset(np.flatnonzero(use))
+            e = echo[use]
+            r = self._clamped_range(sel, e, model.delta_r)
+            ax, ay, col0, row0 = lattice(self.geometry)
+            scan = sel.scan - sel.scan[0]
+            g = self.geometry
+            fuse_rays(self._flat_state(), self.count, self._RULE_ID, self.lam, sel.x, sel.y, sel.yaw,
+                      np.ascontiguousarray(r), np.ascontiguousarray(e), np.ascontiguousarray(scan), ax, ay,
+                      float(g.resolution), col0, row0, g.height, g.width, float(model.k_e), float(model.k_o),
+                      float(model.delta_r), model.profile_id, model.rho_v, self._scan_base, self._mark_scan,
+                      self._mark_owner)
+            self._scan_base += int(scan[-1]) + 1
+        self.stats.add(stats)
+        return stats
 
     def _flat_state(self) -> np.ndarray:
         return self._state.reshape(self._state.shape[0], -1)

@@ -9,6 +9,8 @@ range_min too close (not fused). The laser's own inverse-model constants are
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from sonar_fusion_common.readings import Readings
@@ -18,19 +20,33 @@ from .sensor_model import SonarModel
 LASER_K_E = 0.6       # free space along a laser beam is measured, not guessed: stronger than a sonar's
 LASER_K_O = 0.9
 LASER_DELTA_R = 0.1   # half-width of the occupied band (m): one cell, several times a scanner's range noise
+LASER_MAX_RANGE = 30.0  # m: beams are cut here (slam_toolbox's max_laser_range, octomap's sensor_model/max_range)
 
 
-def laser_model(k_e: float = LASER_K_E, k_o: float = LASER_K_O, delta_r: float = LASER_DELTA_R) -> SonarModel:
-    """The inverse model for laser beams: the sonar's formulas with the laser's constants, the
-    whole beam (fov_scale 1) and clearing on no return."""
-    return SonarModel(k_e=k_e, k_o=k_o, delta_r=delta_r, clear_on_max_reading=True, fov_scale=1.0)
+def laser_model(k_e: float = LASER_K_E, k_o: float = LASER_K_O, delta_r: float = LASER_DELTA_R,
+                max_range: float | None = LASER_MAX_RANGE, ray: bool = True) -> SonarModel:
+    """The inverse model for laser beams: the sonar's formulas with the laser's constants, on the
+    beam's axis (``ray``; else over the beam's cone), beams cut at ``max_range`` (None: the
+    scan's range_max), clearing on no return."""
+    return SonarModel(k_e=k_e, k_o=k_o, delta_r=delta_r, clear_on_max_reading=True, fov_scale=1.0,
+                      max_range=max_range, ray=ray)
+
+
+def cut(beams: Readings, model: SonarModel) -> Readings:
+    """The beams with their max_range cut to the model's: an echo beyond it is a beam that
+    clears up to it, and a no-return clears no farther."""
+    if model.max_range is None or not len(beams) or (beams.max_range <= model.max_range).all():
+        return beams
+    return replace(beams, max_range=np.minimum(beams.max_range, model.max_range))
 
 
 def fuse_beams(grid, beams: Readings, model: SonarModel | None = None):
-    """Fuse laser beams into a grid with the laser's model (default :func:`laser_model`) and no
-    neighbour-safe marking: a laser's beams tile their scan, there is no neighbour's cone to
-    protect. Returns the grid's FuseStats."""
-    return grid.fuse(beams, model if model is not None else laser_model(), neighbour_safe=False)
+    """Fuse laser beams into a grid with the laser's model (default :func:`laser_model`): rays
+    (:meth:`FusionGrid.fuse_rays`), or cones with no neighbour-safe marking (the beams tile their
+    scan, there is no neighbour's cone to protect). Returns the grid's FuseStats."""
+    model = model if model is not None else laser_model()
+    beams = cut(beams, model)
+    return grid.fuse_rays(beams, model) if model.ray else grid.fuse(beams, model, neighbour_safe=False)
 
 
 def beam_angles(angle_min: float, angle_increment: float, beams: int, stride: int = 1) -> np.ndarray:

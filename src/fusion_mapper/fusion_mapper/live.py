@@ -33,8 +33,8 @@ from sonar_fusion_common.ring import POLAROID_FOV, POLAROID_MAX_RANGE, POLAROID_
 
 from .footprint import FootprintTrail, capsule_cells
 from .grids import FusionGrid, make_grid
-from .laser import fuse_beams, laser_model, scan_readings
-from .pending import COLUMNS, PendingReadings
+from .laser import cut, fuse_beams, laser_model, scan_readings
+from .pending import PendingReadings
 from .pose_buffer import OK, TOO_OLD, WAIT, FixedPose, PoseBuffer
 from .sensor_model import SonarModel
 
@@ -42,6 +42,7 @@ READING_DROPS = ('unknown_frame', 'no_pose', 'stale_pose', 'invalid')
 DROP_REASONS = (*READING_DROPS, 'out_of_order_pose', 'invalid_pose', 'future_pose')   # the rest count poses
 
 EXTENTS = ('auto', 'fixed')
+SEAM_NS = 2_000_000_000            # after a jump back, messages of the old timeline are stragglers this long
 UNKNOWN_NAMED = 100               # unknown frame ids kept to name (the counters count them all)
 CLOUD_NO_ECHO_TOLERANCE = 0.005   # m: a cloud point this close to a sonar's max_range is its no-echo point
 
@@ -160,6 +161,8 @@ class LiveMapper:
         self.footprint = None if footprint_radius is None else FootprintTrail(footprint_radius, geometry.resolution / 2)
         self._sweeps: list[np.ndarray] = []
         self.notes: list[str] = []              # lines for the owner's log (time jumps), taken by take_notes()
+        self._clock = 0                         # the newest arrival time seen (ns, the caller's clock)
+        self._seam: list[int] | None = None     # after a jump back: [the new timeline's newest stamp, until when]
         self._newest: dict[int, int] = {}       # topic id -> its newest Range stamp
         self._scan_newest: dict[int, int] = {}  # topic id -> its newest LaserScan stamp
         self.surplus_beams = 0                  # scan ranges beyond what angle_max implies (dropped as invalid)
@@ -255,6 +258,9 @@ class LiveMapper:
         if not all(math.isfinite(v) for v in pose):
             self.counters.dropped['invalid_pose'] += 1
             return False
+        if self._straggler(np.array([stamp_ns])).any():
+            self.counters.dropped['out_of_order_pose'] += 1     # of the timeline a jump back left
+            return False
         newest = self.poses.newest_ns
         if newest is not None and stamp_ns < newest - self.pose_horizon_ns and not self.poses.inside_jump(stamp_ns):
             self._time_jump(int(stamp_ns), newest, 'the poses')
@@ -278,42 +284,40 @@ class LiveMapper:
 
     def _time_jump(self, stamp: int, newest: int, stream: str) -> None:
         """Time went back beyond the pose horizon (a looped bag, a restarted driver, a reset
-        simulator): everything stamped after ``stamp`` plus the horizon belongs to the old timeline.
-        Its waiting readings are fused where their pose came, else given up (dropped_no_pose); its
-        poses are forgotten; the map is kept, and fusing goes on with the new pass."""
-        future = stamp + self.pose_horizon_ns
+        simulator) on one stream: it is the first message of the new timeline (any other stream's
+        first new message would have been found first), so every pose and waiting reading is of
+        the old one. Waiting readings are fused where their pose came, else given up
+        (dropped_no_pose); the poses are forgotten; the map is kept, and fusing goes on."""
+        # what still comes of the old timeline shortly after (the mapper takes its streams in turn, so
+        # some of their last messages come after another stream's first new ones) is given up
+        self._seam = [stamp, self._clock + SEAM_NS]
         before = self.counters.dropped['no_pose']
-        self._settle_after(future)
+        self._process_ranges(0, flush=True)
+        self._process_scans(0, flush=True)
         dropped = self.counters.dropped['no_pose'] - before
-        cleared = self.poses.drop_after(future)
-        for tid in [t for t, v in self._newest.items() if v > future]:
-            del self._newest[tid]
-            self._heard.pop(tid, None)
-        for tid in [t for t, v in self._scan_newest.items() if v > future]:
-            del self._scan_newest[tid]
+        cleared = self.poses.drop_after(np.iinfo(np.int64).min)
+        self._newest.clear()
+        self._heard.clear()
+        self._scan_newest.clear()
         if self.footprint is not None:
             self.footprint.reset()
         self._hold()
-        if cleared or dropped:
+        if cleared or (dropped and isinstance(self.poses, FixedPose)):
             self.counters.time_jumps_back += 1
             self.notes.append(f'time went back {(newest - stamp) / 1e9:.1f} s on {stream} (a looped bag or a '
                               f'restarted driver?): {cleared} poses of the old timeline forgotten, {dropped} '
                               'readings still waiting for one given up (dropped_no_pose); the map is kept')
 
-    def _settle_after(self, future: int) -> None:
-        """Fuse the waiting readings and scans stamped after ``future`` that have their pose, give
-        up the others (dropped_no_pose); those stamped earlier go on waiting."""
-        rest = PendingReadings()
-        if len(self._queue):
-            q = self._queue.arrays()
-            old = q['stamp'] > future
-            rest.extend(*(q[c][~old] for c in COLUMNS))
-            self._queue.retain(q, old)
-        waiting = [sc for sc in self._scans if sc.stamp <= future]
-        self._scans = [sc for sc in self._scans if sc.stamp > future]
-        self._process_ranges(0, flush=True)
-        self._process_scans(0, flush=True)
-        self._queue, self._scans = rest, waiting
+    def _straggler(self, stamp: np.ndarray) -> np.ndarray:
+        """Which stamps are of the old timeline a jump back just left (see :meth:`_time_jump`):
+        shortly after it, those more than the pose horizon ahead of everything since."""
+        seam = self._seam
+        if seam is None or self._clock >= seam[1]:
+            return np.zeros(len(stamp), dtype=bool)
+        old = stamp > seam[0] + self.pose_horizon_ns
+        if not old.all():
+            seam[0] = max(seam[0], int(stamp[~old].max()))
+        return old
 
     def take_notes(self) -> list[str]:
         """The lines noted for the owner's log since the last call."""
@@ -392,6 +396,14 @@ class LiveMapper:
                     value: np.ndarray, fov: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
         """Queue readings of known sensors (topic ids ``tid``), in arrival order; where a topic's
         stamps step back beyond the pose horizon, time went back (:meth:`_time_jump`) there."""
+        self._clock = max(self._clock, int(arrival.max()))
+        old = self._straggler(stamp)
+        if old.any():
+            self._drop_many(tid[old], 'no_pose')
+            tid, sensor, stamp, arrival, value, fov, lo, hi = (c[~old] for c in
+                                                               (tid, sensor, stamp, arrival, value, fov, lo, hi))
+            if not len(tid):
+                return
         cols = (tid, sensor, stamp, arrival, value, fov, lo, hi)
         jump = self._first_step_back(tid, stamp)
         if jump is None:
@@ -474,6 +486,9 @@ class LiveMapper:
         if len(beams) == 0:
             return None
         tid = self._topic(topic)
+        self._clock = max(self._clock, int(now_ns))
+        if self._straggler(np.array([stamp_ns])).any():
+            return self._drop(topic, 'no_pose', len(beams))
         newest = self._scan_newest.get(tid)
         if newest is not None and stamp_ns < newest - self.pose_horizon_ns:
             self._time_jump(int(stamp_ns), newest, f'topic {topic}')
@@ -499,6 +514,10 @@ class LiveMapper:
     def _wait(self, topic: int, sensor: int, stamp: int, arrival: int, value: float, fov: float, lo: float,
               hi: float) -> None:
         """Queue a reading; the pose buffer keeps every pose it may need until it is fused."""
+        self._clock = max(self._clock, arrival)
+        if self._straggler(np.array([stamp])).any():
+            self._drop(self._topics[topic], 'no_pose')
+            return
         newest = self._newest.get(topic)
         if newest is not None and stamp < newest - self.pose_horizon_ns:
             self._time_jump(stamp, newest, f'topic {self._topics[topic]}')
@@ -592,6 +611,7 @@ class LiveMapper:
         ``flush`` fuses held-back scans at once and gives up on readings still without a pose
         (end of a stream). Returns the number of readings (laser beams included) fused.
         """
+        self._clock = max(self._clock, int(now_ns))
         done = self._process_ranges(now_ns, flush) + self._process_scans(now_ns, flush)
         self._process_sweeps()
         self._hold()
@@ -671,7 +691,7 @@ class LiveMapper:
                                  sc.range_max, beam_width=sc.width, stride=sc.stride) for i, sc in enumerate(ready)]
         readings = Readings.concatenate(batches)
         topics = np.concatenate([np.full(sc.beams, sc.topic, dtype=np.int64) for sc in ready])
-        self._fuse_batch(readings, topics, laser=True)
+        self._fuse_batch(cut(readings, self.laser_model), topics, laser=True)
         return len(readings)
 
     def _fuse_batch(self, readings: Readings, topic_ids: np.ndarray, laser: bool) -> None:
@@ -743,8 +763,8 @@ class LiveMapper:
         if not use.any():
             return changes
         res = self.geometry.resolution
-        xmin, xmax, ymin, ymax = cone_bounds(readings.x[use], readings.y[use], readings.yaw[use],
-                                             readings.fov[use] / 2.0 * model.fov_scale, reach[use])
+        half = 0.0 * reach[use] if model.ray else readings.fov[use] / 2.0 * model.fov_scale     # a ray: no cone
+        xmin, xmax, ymin, ymax = cone_bounds(readings.x[use], readings.y[use], readings.yaw[use], half, reach[use])
         # one cell of margin: the kernel's own bounds may differ from these in the last bit
         xmin, xmax, ymin, ymax = xmin - res, xmax + res, ymin - res, ymax + res
         inside = self._make_room(xmin, xmax, ymin, ymax)

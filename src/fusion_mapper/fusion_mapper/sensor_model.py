@@ -42,6 +42,8 @@ class SonarModel:
     visibility_range: float | None = None
     clear_on_max_reading: bool = True
     fov_scale: float = 1.0          # the model's cone: this fraction of the sensor's field of view
+    max_range: float | None = None  # beams cut here (an echo beyond clears to it); None: the sensor's own
+    ray: bool = False               # a beam is a ray (its cells along the axis), not a cone (lasers)
 
     def __post_init__(self) -> None:
         for name in ('k_e', 'k_o'):
@@ -55,6 +57,8 @@ class SonarModel:
                              f'got "{self.occupancy_profile}"')
         if not (np.isfinite(self.fov_scale) and 0.0 < self.fov_scale <= 1.0):
             raise ValueError(f'fov_scale must be in (0, 1], got {self.fov_scale}')
+        if self.max_range is not None and not (np.isfinite(self.max_range) and self.max_range > 0):
+            raise ValueError(f'max_range must be > 0 metres or None, got {self.max_range}')
         if self.visibility_range is not None and not (np.isfinite(self.visibility_range)
                                                       and self.visibility_range > 0):
             raise ValueError(f'visibility_range must be > 0 metres or None, got {self.visibility_range}')

@@ -54,7 +54,7 @@ def busy(rule: str = 'bayes') -> LiveMapper:
         live.add_pose(k, (3.0, 3.0, 0.3 * k))
         for i in range(8):
             live.add_range(f'/r{i % 2}', f'sonar_{i}_link', k, 1.0 + 0.1 * i, FOV, 0.15, 10.0, 0)
-    live.add_pose(15, (0.0, 0.0, 0.0))                                          # out of order
+    live.add_pose(-2_000_000_000, (0.0, 0.0, 0.0))                              # 2 s out of order
     live.add_range('/r0', 'nowhere', 12, 1.0, FOV, 0.15, 10.0, 0)               # unknown frame
     live.add_range('/r0', 'sonar_0_link', 12, math.nan, FOV, 0.15, 10.0, 0)     # invalid
     live.add_range('/r1', 'sonar_1_link', 12, 0.05, FOV, 0.15, 10.0, 0)         # too close
@@ -125,7 +125,7 @@ def test_damaged_checkpoints_are_moved_aside_and_the_mapper_starts_empty(tmp_pat
     good = save_checkpoint(live, tmp_path / 'good.npz').read_bytes()
     (tmp_path / 'directory' / 'map.checkpoint.npz').mkdir(parents=True)       # not even a file
     paths = damaged_copies(good, tmp_path) | {'directory': tmp_path / 'directory' / 'map.checkpoint.npz'}
-    assert len(paths) == 20
+    assert len(paths) == 21                    # one flipped header per member: meta, state, count, visits
     for name, path in paths.items():
         with pytest.raises(CheckpointError, match='not a readable checkpoint'):
             load_checkpoint(fresh(), path)

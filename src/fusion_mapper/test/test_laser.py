@@ -1,4 +1,4 @@
-"""Laser scans: beams as narrow cones fused by the same rules, offline and through the live mapper."""
+"""Laser scans: beams fused by the same rules (as rays by default), offline and through the live mapper."""
 from __future__ import annotations
 
 import math

@@ -208,10 +208,7 @@ class FusionMapperNode(Node):
     def _diagnostics(self) -> None:
         status = DiagnosticStatus(name=f'{self.get_fully_qualified_name()}: fusion', hardware_id='fusion_mapper')
         c = self.live.counters
-        summary = c.summary()
-        if self.inputs.best_effort:
-            summary['dropped_transport'] = self.inputs.gaps.total
-        summary['waiting_for_tf'] = self.intake.held
+        summary = self._totals()
         dropped = sum(v for k, v in summary.items() if k.startswith('dropped_'))
         status.level = DiagnosticStatus.WARN if dropped else DiagnosticStatus.OK
         status.message = f'{summary["fused"]} fused, {dropped} dropped, rule {self.live.rule}'
@@ -276,9 +273,18 @@ class FusionMapperNode(Node):
         response.message = str(path)
         return response
 
+    def _totals(self) -> dict[str, int]:
+        """The mapper's counters, the transport's estimated losses (best effort input) and the
+        readings waiting for a TF mount."""
+        totals = self.live.counters.summary()
+        if self.inputs.best_effort:
+            totals['dropped_transport'] = self.inputs.gaps.total
+        totals['waiting_for_tf'] = self.intake.held
+        return totals
+
     def summary(self) -> str:
-        """The counters, for the log at shutdown."""
-        return 'counters: ' + ', '.join(f'{k}={v}' for k, v in self.live.counters.summary().items())
+        """The counters, for the log at shutdown (the same as /diagnostics')."""
+        return 'counters: ' + ', '.join(f'{k}={v}' for k, v in self._totals().items())
 
 
 def main(args: list[str] | None = None) -> None:

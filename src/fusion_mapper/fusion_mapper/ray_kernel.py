@@ -1,0 +1,124 @@
+"""Laser beams as rays (numba, cached on disk, one thread): every cell a beam passes through, the
+inverse model on its axis, each scan's cells updated once.
+
+A beam from the sensor at angle ``yaw`` with range r is traced cell by cell (Amanatides and Woo's
+traversal, in the grid's global lattice indices, so a grown grid and one pre-sized to it see the
+same cells) up to r + delta_r, or to r for a beam that clears (no return). Each cell gets the
+model of :func:`fusion_mapper.sensor_model.cell_evidence` on the beam's axis (h = 1) at the
+distance of its centre, as the cone model does; the cell that holds an echo's end point is the
+hit, occupied with the full k_O wherever in it the point lies. Within one scan (readings with one scan id), as
+OctoMap inserts a scan: a cell several beams pass gets one update, the largest m_O and m_E any
+of them gives it, and a cell where some beam of the scan ends (its hit) gets no emptiness from
+the others (the beams that graze a wall on their way through a doorway cannot erase it). Then the
+rule's update (:func:`fusion_mapper.kernel.list_update`) applies each cell's evidence once.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .kernel import list_update
+from .sensor_model import cell_evidence
+
+_STEP_LIMIT = 1 << 22        # cells one ray may step through (a guard; a 400 m ray at 0.1 m is 8,000)
+
+
+@njit(cache=True)
+def _trace(sx, sy, yaw, r, echo, ox, oy, res, col0, row0, rows, cols, k_e, k_o, dr, profile, rho_v, sid,
+           mark_scan, mark_owner, cell, m_o, m_e, hit, k):
+    """Append the cells of one ray to the scan's list (``k`` cells so far): a cell the scan has
+    already listed keeps the largest evidence. Returns the new length."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    length = r + dr if echo else r
+    gx = (sx - ox) / res              # position in global cell units
+    gy = (sy - oy) / res
+    ix = math.floor(gx)
+    iy = math.floor(gy)
+    step_x = 1 if c > 0.0 else -1
+    step_y = 1 if s > 0.0 else -1
+    # distance (in metres along the ray) to the first vertical / horizontal cell edge, and between them
+    t_dx = res / abs(c) if c != 0.0 else math.inf
+    t_dy = res / abs(s) if s != 0.0 else math.inf
+    t_x = ((ix + 1 - gx) if c > 0.0 else (gx - ix)) * t_dx if c != 0.0 else math.inf
+    t_y = ((iy + 1 - gy) if s > 0.0 else (gy - iy)) * t_dy if s != 0.0 else math.inf
+    inv_dr = 1.0 / dr
+    # the cell holding the end point is the hit: occupied with the model's full k_O (echoes only)
+    end_x = math.floor(gx + r * c / res) if echo else -(1 << 62)
+    end_y = math.floor(gy + r * s / res) if echo else -(1 << 62)
+    t = 0.0
+    steps = 0
+    while t <= length and steps < _STEP_LIMIT:
+        lc = ix - col0
+        lr = iy - row0
+        if 0 <= lc < cols and 0 <= lr < rows:
+            px = ox + (ix + 0.5) * res - sx
+            py = oy + (iy + 0.5) * res - sy
+            rho = math.sqrt(px * px + py * py)
+            mo, me = cell_evidence(0.0, rho, r, echo, 0.0, k_e, k_o, dr, inv_dr, profile)
+            end = ix == end_x and iy == end_y
+            if end:
+                mo = k_o
+            if rho_v > 0.0:
+                att = 0.5 * (1.0 + math.tanh(2.0 * (rho_v - rho)))
+                mo *= att
+                me *= att
+            if mo > 0.0 or me > 0.0:
+                i = lr * cols + lc
+                if mark_scan[i] != sid:
+                    mark_scan[i] = sid
+                    mark_owner[i] = k
+                    cell[k] = i
+                    m_o[k] = mo
+                    m_e[k] = me
+                    hit[k] = end
+                    k += 1
+                else:
+                    j = mark_owner[i]
+                    m_o[j] = max(m_o[j], mo)
+                    m_e[j] = max(m_e[j], me)
+                    hit[j] = hit[j] or end
+        if t_x < t_y:
+            t = t_x
+            t_x += t_dx
+            ix += step_x
+        else:
+            t = t_y
+            t_y += t_dy
+            iy += step_y
+        steps += 1
+    return k
+
+
+@njit(cache=True)
+def fuse_rays(state, count, rule, lam, sx, sy, yaw, r, echo, scan, ox, oy, res, col0, row0, rows, cols, k_e, k_o,
+              dr, profile, rho_v, scan_base, mark_scan, mark_owner):
+    """Fuse rays scan by scan (``scan`` ids non-decreasing) into the flat ``state`` of one rule
+    (layers, cells) and ``count``; marks use scan ids from ``scan_base`` (never reused)."""
+    n = sx.shape[0]
+    flat_scan = mark_scan.reshape(-1)
+    flat_owner = mark_owner.reshape(-1)
+    flat_count = count.reshape(-1)
+    start = 0
+    while start < n:
+        end = start
+        cap = 0
+        while end < n and scan[end] == scan[start]:
+            reach = r[end] + dr if echo[end] else r[end]
+            cap += int(2.0 * reach / res) + 4
+            end += 1
+        cell = np.empty(cap, dtype=np.int64)
+        m_o = np.empty(cap)
+        m_e = np.empty(cap)
+        hit = np.empty(cap, dtype=np.bool_)
+        sid = scan_base + scan[start]
+        k = 0
+        for b in range(start, end):
+            k = _trace(sx[b], sy[b], yaw[b], r[b], echo[b], ox, oy, res, col0, row0, rows, cols, k_e, k_o, dr,
+                       profile, rho_v, sid, flat_scan, flat_owner, cell, m_o, m_e, hit, k)
+        for j in range(k):
+            if hit[j]:                    # a beam of this scan ended here: no emptiness from the others
+                m_e[j] = 0.0
+        list_update(state, flat_count, rule, lam, k, cell, m_o, m_e, np.empty(k))
+        start = end
