@@ -1,5 +1,7 @@
 """A bag's messages into the mapper's :class:`~fusion_mapper.intake.Intake`, one at a time or a
-block of MCAP messages at once (the same result), in batches bounded by count and bag time."""
+block of MCAP messages at once (the same result), in batches of what is ready: a batch closes
+after BATCH readings (a laser scan counts its beams), however far apart in bag time they are
+(readings wait for their pose as long as the bag goes on; the pose buffer keeps what they need)."""
 from __future__ import annotations
 
 import sys
@@ -15,8 +17,7 @@ from .intake import CLOUD, CLOUD2, ODOMETRY, RANGE, SCAN, Intake
 from .live import LiveMapper
 from .mcap_bulk import Block, parse_poses, parse_ranges
 
-BATCH = 32768                   # messages handed to the grid at once at most ...
-BATCH_SPAN_NS = 8_000_000_000   # ... and at most this much bag time apart (inside the 10 s pose horizon)
+BATCH = 65536                   # readings (Range readings, laser beams, cloud points) handed to the grid at once
 MAX_PENDING = 1_000_000         # readings waiting for a pose at once (memory bound)
 TF_TYPES = ('tf2_msgs/msg/TFMessage', 'tf/msg/tfMessage')   # ROS 2 and ROS 1 (tf's old type) /tf messages
 
@@ -44,37 +45,27 @@ def decode(raw: bytes, msgtype: str):
 
 
 class Batches:
-    """Hands the queued readings to the grid every BATCH messages or BATCH_SPAN_NS of bag time."""
+    """Hands the queued readings to the grid every BATCH readings."""
 
     def __init__(self, live: LiveMapper, intake: Intake) -> None:
         self.live = live
         self.intake = intake
         self.pending = 0
-        self.first_t = 0
 
-    def note(self, t: int) -> bool:
-        """One more message logged at ``t``; True when it closed a batch."""
-        if self.pending == 0:
-            self.first_t = t
-        self.pending += 1
-        if self.pending < BATCH and t - self.first_t < BATCH_SPAN_NS:
+    def note(self, t: int, weight: int = 1) -> bool:
+        """``weight`` more readings of a message logged at ``t``; True when it closed a batch."""
+        self.pending += weight
+        if self.pending < BATCH:
             return False
         self.close(t)
         return True
 
-    def closing(self, times: np.ndarray) -> int | None:
-        """Of the next messages (logged at ``times``), the index of the one that closes a batch,
-        as :meth:`note` would find it; None if none does (they are then noted as pending)."""
-        if not len(times):
-            return None
-        first = self.first_t if self.pending else int(times[0])
-        by_count = BATCH - self.pending - 1
-        by_time = int(np.searchsorted(times, first + BATCH_SPAN_NS, side='left'))
-        end = min(by_count, by_time)
-        if end >= len(times):
-            if self.pending == 0:
-                self.first_t = first
-            self.pending += len(times)
+    def closing(self, count: int) -> int | None:
+        """Of the next ``count`` messages of one reading each, the index of the one that closes a
+        batch, as :meth:`note` would find it; None if none does (they are then noted as pending)."""
+        end = BATCH - self.pending - 1
+        if end >= count:
+            self.pending += count
             return None
         return end
 
@@ -111,10 +102,11 @@ class Feed:
         self.bar.update(self.stream.messages_read - self.bar.n)
 
     def message(self, topic: str, t: int, msg, raw: bool) -> None:
-        """One message (``raw``: its CDR bytes, else a decoded message); a sensor message counts
+        """One message (``raw``: its CDR bytes, else a decoded message); its readings count
         towards the batch."""
         self.last_t = t
-        if self._one(topic, t, msg, raw) and self.batch.note(t):
+        weight = self._one(topic, t, msg, raw)
+        if weight and self.batch.note(t, weight):
             self._show()
 
     def _decoded(self, topic: str, msg, raw: bool, msgtype: str):
@@ -126,39 +118,40 @@ class Feed:
             self.undecodable[topic] += 1
             return None
 
-    def _one(self, topic: str, t: int, msg, raw: bool) -> bool:
-        """Hand one message to the intake; True if it was a sensor message."""
+    def _one(self, topic: str, t: int, msg, raw: bool) -> int:
+        """Hand one message to the intake; returns how many readings it held (0: no sensor message)."""
         intake, types = self.intake, self.stream.topics
         if topic == self.topics.tf:
             m = self._decoded(topic, msg, raw, types[topic])
             if m is not None:
                 self._poses(intake.tf_message(m, False, t))
-            return False
+            return 0
         if topic == self.topics.pose:
             stamp = intake.pose_bytes(msg, self.odometry) if raw else intake.pose_msg(msg)[0]
             if stamp is None:
                 self.undecodable[topic] += 1
             else:
                 self._poses([stamp])
-            return False
+            return 0
         if topic in self.range_topics:
             stamp = intake.range_bytes(topic, msg, t, log_ns=t) if raw else intake.range_msg(topic, msg, t, log_ns=t)
             if stamp is None:
                 self.undecodable[topic] += 1
             else:
                 self._readings([stamp])
-            return True
+            return 1
         kind = SCAN if topic in self.topics.scans else CLOUD if topic in self.topics.clouds else CLOUD2
         m = self._decoded(topic, msg, raw, kind)
         if m is None:
             self.live.reject(topic, 'invalid')
-            return True
+            return 1
         self._readings([int(m.header.stamp.sec) * 1_000_000_000 + int(m.header.stamp.nanosec) or t])
+        before = sum(self.live.counters.received.values())
         if kind == SCAN:
             intake.scan(topic, m, t, log_ns=t)
         else:
             intake.cloud(topic, m, t, log_ns=t, two=kind == CLOUD2)
-        return True
+        return max(1, sum(self.live.counters.received.values()) - before)
 
     def _readings(self, stamps) -> None:
         self.reading_stamps = _span(self.reading_stamps, stamps)
@@ -170,17 +163,31 @@ class Feed:
         return block.data[block.offset[i]:block.offset[i] + block.length[i]].tobytes()
 
     def block(self, block: Block, topic_of: dict[int, str]) -> None:
-        """The messages of a block, in order; a batch closes where :meth:`message` would close it."""
+        """The messages of a block, in order; a batch closes where :meth:`message` would close it.
+        Runs of Range, pose and other messages go in bulk; each scan or cloud message alone (it
+        weighs its readings)."""
         kinds = np.array([_RANGE_MSG if topic_of.get(c) in self.range_topics else _SCAN_MSG
                           if topic_of.get(c) in self.sensors else _POSE_MSG if topic_of.get(c) == self.topics.pose
                           else _OTHER_MSG for c in range(max(topic_of, default=0) + 1)], dtype=np.int8)
         kind = kinds[block.channel]
-        counted = np.flatnonzero(kind <= _SCAN_MSG)       # sensor messages count towards a batch
-        start = 0                                  # first message of the open segment
+        singles = np.flatnonzero(kind == _SCAN_MSG)
+        start = 0
+        for stop in [*singles.tolist(), len(block)]:
+            self._run(block, kind, start, stop, topic_of)
+            if stop == len(block):
+                return
+            t = int(block.log_time[stop])
+            self.stream.messages_read += 1
+            self.message(topic_of[int(block.channel[stop])], t, self._raw(block, stop), raw=True)
+            start = stop + 1
+
+    def _run(self, block: Block, kind: np.ndarray, start: int, stop: int, topic_of: dict[int, str]) -> None:
+        """Messages start..stop-1 (no scan or cloud among them) in segments that end where a batch closes."""
+        counted = np.flatnonzero(kind[start:stop] == _RANGE_MSG) + start       # one reading each
         k = 0                                      # first counted message not yet noted
         while True:
-            close = self.batch.closing(block.log_time[counted[k:]])
-            end = len(block) if close is None else int(counted[k + close]) + 1
+            close = self.batch.closing(len(counted) - k)
+            end = stop if close is None else int(counted[k + close]) + 1
             self._segment(block, kind, start, end, topic_of)
             if close is None:
                 return
@@ -202,7 +209,7 @@ class Feed:
         poses = np.flatnonzero(kind[sl] == _POSE_MSG) + start
         if len(poses):
             self._bulk_poses(block, poses)
-        for i in (np.flatnonzero((kind[sl] == _SCAN_MSG) | (kind[sl] == _OTHER_MSG)) + start).tolist():
+        for i in (np.flatnonzero(kind[sl] == _OTHER_MSG) + start).tolist():
             self._one(topic_of[int(block.channel[i])], int(block.log_time[i]), self._raw(block, i), raw=True)
 
     def _bulk_ranges(self, block: Block, rows: np.ndarray, topic_of: dict[int, str]) -> None:
@@ -298,4 +305,4 @@ def _progress_bar(total: int | None, progress: bool):
     return tqdm(total=total, desc='bag_to_map', unit=' msgs', file=sys.stderr, unit_scale=True)
 
 
-__all__ = ['BATCH', 'BATCH_SPAN_NS', 'MAX_PENDING', 'RANGE', 'TF_TYPES', 'Feed', 'Topics', 'decode', 'warn']
+__all__ = ['BATCH', 'MAX_PENDING', 'RANGE', 'TF_TYPES', 'Feed', 'Topics', 'decode', 'warn']

@@ -23,6 +23,7 @@ from .kernel import list_update
 from .sensor_model import cell_evidence
 
 _STEP_LIMIT = 1 << 22        # cells one ray may step through (a guard; a 400 m ray at 0.1 m is 8,000)
+_HALF_DIAGONAL = 0.7071067811865476 + 1e-12
 
 
 @njit(cache=True)
@@ -47,23 +48,29 @@ def _trace(sx, sy, yaw, r, echo, ox, oy, res, col0, row0, rows, cols, k_e, k_o, 
     # the cell holding the end point is the hit: occupied with the model's full k_O (echoes only)
     end_x = math.floor(gx + r * c / res) if echo else -(1 << 62)
     end_y = math.floor(gy + r * s / res) if echo else -(1 << 62)
+    # a cell the ray leaves before this distance has its centre surely nearer than r - delta_r (the
+    # centre is within half a diagonal of the exit point; 1e-9 r of margin for rounding): free, no root
+    surely_free = (r - dr if echo else r) - _HALF_DIAGONAL * res - 1e-9 * r if rho_v == 0.0 else -1.0
     t = 0.0
     steps = 0
     while t <= length and steps < _STEP_LIMIT:
         lc = ix - col0
         lr = iy - row0
         if 0 <= lc < cols and 0 <= lr < rows:
-            px = ox + (ix + 0.5) * res - sx
-            py = oy + (iy + 0.5) * res - sy
-            rho = math.sqrt(px * px + py * py)
-            mo, me = cell_evidence(0.0, rho, r, echo, 0.0, k_e, k_o, dr, inv_dr, profile)
             end = ix == end_x and iy == end_y
-            if end:
-                mo = k_o
-            if rho_v > 0.0:
-                att = 0.5 * (1.0 + math.tanh(2.0 * (rho_v - rho)))
-                mo *= att
-                me *= att
+            if min(t_x, t_y) < surely_free and not end:
+                mo, me = 0.0, k_e
+            else:
+                px = ox + (ix + 0.5) * res - sx
+                py = oy + (iy + 0.5) * res - sy
+                rho = math.sqrt(px * px + py * py)
+                mo, me = cell_evidence(0.0, rho, r, echo, 0.0, k_e, k_o, dr, inv_dr, profile)
+                if end:
+                    mo = k_o
+                if rho_v > 0.0:
+                    att = 0.5 * (1.0 + math.tanh(2.0 * (rho_v - rho)))
+                    mo *= att
+                    me *= att
             if mo > 0.0 or me > 0.0:
                 i = lr * cols + lc
                 if mark_scan[i] != sid:
