@@ -42,6 +42,8 @@ READING_DROPS = ('unknown_frame', 'no_pose', 'stale_pose', 'invalid')
 DROP_REASONS = (*READING_DROPS, 'out_of_order_pose', 'invalid_pose', 'future_pose')   # the rest count poses
 
 EXTENTS = ('auto', 'fixed')
+POSE_HORIZON_NS = 60_000_000_000   # poses kept behind the newest: readings of a backlog this long still get theirs
+JUMP_BACK_NS = 10_000_000_000      # stamps stepping back more than this: time jumped back (a loop, a restart)
 SEAM_NS = 2_000_000_000            # after a jump back, messages of the old timeline are stragglers this long
 UNKNOWN_NAMED = 100               # unknown frame ids kept to name (the counters count them all)
 CLOUD_NO_ECHO_TOLERANCE = 0.005   # m: a cloud point this close to a sonar's max_range is its no-echo point
@@ -133,7 +135,7 @@ class LiveMapper:
     def __init__(self, geometry: GridGeometry, ring: SensorRing, *, rule: str = 'bayes',
                  model: SonarModel | None = None, dombi_lambda: float = 4.0, neighbour_safe: bool = True,
                  pose_timeout_ns: int | None = 500_000_000, scan_hold_ns: int | None = 500_000_000,
-                 pose_horizon_ns: int = 10_000_000_000, keep_evidence: bool = True, extent: str = 'auto',
+                 pose_horizon_ns: int = POSE_HORIZON_NS, keep_evidence: bool = True, extent: str = 'auto',
                  max_cells: int = DEFAULT_MAX_CELLS, fixed_pose: tuple[float, float, float] | None = None,
                  max_kept_readings: int | None = None, laser: SonarModel | None = None,
                  beam_stride: int = 1, laser_beam_width: float | None = None,
@@ -156,7 +158,8 @@ class LiveMapper:
         self.neighbour_safe = neighbour_safe
         self.pose_timeout_ns = pose_timeout_ns
         self.scan_hold_ns = scan_hold_ns
-        self.pose_horizon_ns = int(pose_horizon_ns)
+        self.pose_horizon_ns = int(pose_horizon_ns)     # poses kept this far behind the newest
+        self.jump_back_ns = min(JUMP_BACK_NS, self.pose_horizon_ns)   # stamps going back more: time jumped back
         # footprint clearing (None: off): capsules swept by the poses, fused by process()
         self.footprint = None if footprint_radius is None else FootprintTrail(footprint_radius, geometry.resolution / 2)
         self._sweeps: list[np.ndarray] = []
@@ -262,7 +265,7 @@ class LiveMapper:
             self.counters.dropped['out_of_order_pose'] += 1     # of the timeline a jump back left
             return False
         newest = self.poses.newest_ns
-        if newest is not None and stamp_ns < newest - self.pose_horizon_ns and not self.poses.inside_jump(stamp_ns):
+        if newest is not None and stamp_ns < newest - self.jump_back_ns and not self.poses.inside_jump(stamp_ns):
             self._time_jump(int(stamp_ns), newest, 'the poses')
         ok, withdrawn = self.poses.add(stamp_ns, pose)
         if withdrawn:
@@ -314,7 +317,7 @@ class LiveMapper:
         seam = self._seam
         if seam is None or self._clock >= seam[1]:
             return np.zeros(len(stamp), dtype=bool)
-        old = stamp > seam[0] + self.pose_horizon_ns
+        old = stamp > seam[0] + self.jump_back_ns
         if not old.all():
             seam[0] = max(seam[0], int(stamp[~old].max()))
         return old
@@ -425,7 +428,7 @@ class LiveMapper:
             prev = np.empty_like(own)
             prev[0] = self._newest.get(k, own[0])
             prev[1:] = np.maximum(np.maximum.accumulate(own)[:-1], prev[0])
-            back = np.flatnonzero(own < prev - self.pose_horizon_ns)
+            back = np.flatnonzero(own < prev - self.jump_back_ns)
             if len(back) and (first is None or mine[back[0]] < first[0]):
                 first = (int(mine[back[0]]), int(prev[back[0]]))
         return first
@@ -490,7 +493,7 @@ class LiveMapper:
         if self._straggler(np.array([stamp_ns])).any():
             return self._drop(topic, 'no_pose', len(beams))
         newest = self._scan_newest.get(tid)
-        if newest is not None and stamp_ns < newest - self.pose_horizon_ns:
+        if newest is not None and stamp_ns < newest - self.jump_back_ns:
             self._time_jump(int(stamp_ns), newest, f'topic {topic}')
         self._scan_newest[tid] = max(int(stamp_ns), self._scan_newest.get(tid, int(stamp_ns)))
         self._scans.append(PendingScan(tid, laser, int(stamp_ns), int(now_ns), float(angle_min),
@@ -519,7 +522,7 @@ class LiveMapper:
             self._drop(self._topics[topic], 'no_pose')
             return
         newest = self._newest.get(topic)
-        if newest is not None and stamp < newest - self.pose_horizon_ns:
+        if newest is not None and stamp < newest - self.jump_back_ns:
             self._time_jump(stamp, newest, f'topic {self._topics[topic]}')
         self._queue.append(topic, sensor, stamp, arrival, value, fov, lo, hi)
         if stamp > self._newest.get(topic, -1):
