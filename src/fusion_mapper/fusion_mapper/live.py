@@ -45,7 +45,8 @@ EXTENTS = ('auto', 'fixed')
 POSE_HORIZON_NS = 60_000_000_000   # poses kept behind the newest: readings of a backlog this long still get theirs
 JUMP_BACK_NS = 10_000_000_000      # stamps stepping back more than this: time jumped back (a loop, a restart)
 SEAM_NS = 2_000_000_000            # after a jump back, messages of the old timeline are stragglers this long
-UNKNOWN_NAMED = 100               # unknown frame ids kept to name (the counters count them all)
+UNKNOWN_NAMED = 100                # unknown frame ids kept to name (the counters count them all)
+MAX_SCAN_BEAMS = 16384             # a scan with more beams is fused in pieces of this many (scans of their own)
 CLOUD_NO_ECHO_TOLERANCE = 0.005   # m: a cloud point this close to a sonar's max_range is its no-echo point
 
 
@@ -496,9 +497,12 @@ class LiveMapper:
         if newest is not None and stamp_ns < newest - self.jump_back_ns:
             self._time_jump(int(stamp_ns), newest, f'topic {topic}')
         self._scan_newest[tid] = max(int(stamp_ns), self._scan_newest.get(tid, int(stamp_ns)))
-        self._scans.append(PendingScan(tid, laser, int(stamp_ns), int(now_ns), float(angle_min),
-                                       float(angle_increment), every, float(range_min), float(range_max),
-                                       float(width), self.beam_stride))
+        piece = MAX_SCAN_BEAMS * self.beam_stride       # a huge scan goes in pieces (scans of their own)
+        for first in range(0, len(every), piece):
+            self._scans.append(PendingScan(tid, laser, int(stamp_ns), int(now_ns),
+                                           float(angle_min) + first * float(angle_increment), float(angle_increment),
+                                           every[first:first + piece], float(range_min), float(range_max),
+                                           float(width), self.beam_stride))
         self._hold_for(int(stamp_ns))
         return None
 
@@ -607,15 +611,17 @@ class LiveMapper:
             self.counters.dropped[reason] += len(topic_ids)
             self._count(topic_ids, self.counters.dropped_by_topic)
 
-    def process(self, now_ns: int, flush: bool = False) -> int:
+    def process(self, now_ns: int, flush: bool = False, laser_budget: int | None = None) -> int:
         """Fuse every pending reading (and laser scan) whose pose is known; drop those that waited
         too long.
 
         ``flush`` fuses held-back scans at once and gives up on readings still without a pose
-        (end of a stream). Returns the number of readings (laser beams included) fused.
+        (end of a stream). ``laser_budget``: fuse at most about this many laser beams now (the
+        oldest scans first), the rest at the next call (a node stays responsive under huge scans).
+        Returns the number of readings (laser beams included) fused.
         """
         self._clock = max(self._clock, int(now_ns))
-        done = self._process_ranges(now_ns, flush) + self._process_scans(now_ns, flush)
+        done = self._process_ranges(now_ns, flush) + self._process_scans(now_ns, flush, laser_budget)
         self._process_sweeps()
         self._hold()
         return done
@@ -667,8 +673,9 @@ class LiveMapper:
         active = [self._newest[t] for t, heard in self._heard.items() if now_ns - heard < hold_ns]
         return min(active) if active else np.iinfo(np.int64).max
 
-    def _process_scans(self, now_ns: int, flush: bool) -> int:
-        """Fuse the laser scans whose pose is known, all of them in one call of the kernel."""
+    def _process_scans(self, now_ns: int, flush: bool, budget: int | None = None) -> int:
+        """Fuse the laser scans whose pose is known in one call of the kernel: all of them, or the
+        oldest up to ``budget`` beams (at least one scan; the others wait for the next call)."""
         if not self._scans:
             return 0
         stamps = np.array([sc.stamp for sc in self._scans], dtype=np.int64)
@@ -689,6 +696,11 @@ class LiveMapper:
             return 0
         order = np.argsort(stamps[ok], kind='stable')
         ready = [ready[i] for i in order]
+        if budget is not None and not flush:
+            beams = np.cumsum([sc.beams for sc in ready])
+            take = max(1, int(np.searchsorted(beams, budget, side='right')))
+            self._scans = ready[take:] + self._scans          # ready, fused by a later call
+            ready, order = ready[:take], order[:take]
         sensor = compose_pairs(poses[ok][order], self._laser_mounts[[sc.laser for sc in ready]])
         batches = [scan_readings(sensor[i], sc.angle_min, sc.angle_increment, sc.ranges[None, :], sc.range_min,
                                  sc.range_max, beam_width=sc.width, stride=sc.stride) for i, sc in enumerate(ready)]

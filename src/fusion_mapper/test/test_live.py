@@ -202,3 +202,20 @@ def test_a_negative_min_range_is_invalid_not_off_the_map():
     live.process(0, flush=True)
     c = live.counters.summary()
     assert c['dropped_invalid'] == 1 and c['off_map'] == 0 and c['handled'] == 1
+
+
+def test_a_huge_scan_is_fused_in_pieces_and_a_budget_leaves_the_rest_for_later():
+    ring = parse_ring({'lasers': [{'frame_id': 'laser', 'x': 0.0, 'y': 0.0, 'yaw': 0.0}]})
+    whole = LiveMapper(G, ring, pose_timeout_ns=None)
+    sliced = LiveMapper(G, ring, pose_timeout_ns=None)
+    ranges = np.full(40_000, 3.0, dtype=np.float32)
+    for live in (whole, sliced):
+        live.add_pose(0, (5.0, 5.0, 0.0))
+        live.add_scan('/scan', 'laser', 0, -math.pi, 2 * math.pi / 40_000, ranges, 0.05, 30.0, 0)
+    assert len(sliced._scans) == 3                       # 16384 + 16384 + 7232 beams
+    assert whole.process(0) == 40_000
+    calls = []
+    while sliced._scans:
+        calls.append(sliced.process(0, laser_budget=20_000))
+    assert calls == [16384, 16384, 7232]
+    np.testing.assert_array_equal(sliced.grid._state, whole.grid._state)

@@ -39,6 +39,7 @@ from .inputs import Inputs, rclpy_decode, tf_message_class
 from .markers import cone_markers
 
 REFUSE_SLICE_S = 0.05   # a rule switch re-fuses this long per fusion tick (the node keeps answering)
+LASER_BEAMS_PER_TICK = 16384   # laser beams fused per fusion tick at most (a huge scan cannot block the node)
 PARAMETERS = SPEC
 
 
@@ -163,7 +164,7 @@ class FusionMapperNode(Node):
         now = self._now_ns()
         if self.intake.held:
             self.intake.release(now)
-        self.live.process(now)
+        self.live.process(now, laser_budget=LASER_BEAMS_PER_TICK)
         for note in self.live.take_notes():
             self.get_logger().warning(note)
         if self.live.changing and self.live.refuse_step(REFUSE_SLICE_S):
