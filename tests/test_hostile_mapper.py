@@ -4,6 +4,7 @@ wrongly; and a looped bag. The node must go on, log each class of problem once, 
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -101,3 +102,36 @@ def test_a_looped_bag_is_fused_on_every_loop(ros, tmp_path):
         str({k: v for k, v in counters.items() if v != '0' and '/' not in k}) + procs.logs()
     assert int(counters['dropped_stale_pose']) == 0, counters
     assert math.isclose(int(counters['received']) - int(counters['handled']), int(counters['pending']))
+
+
+def test_the_mapper_answers_within_a_second_while_it_fuses_a_million_beam_scan(ros):
+    from rcl_interfaces.srv import GetParameters
+    procs, client = ros
+    procs.start('fusion_mapper', 'fusion_mapper_node', params={
+        'range_topics': [''], 'scan_topics': ['/scan'], 'odom_topic': '/odom', 'sensor_qos': 'reliable'})
+    qos = sensor_qos(True)
+    scan_pub = client.node.create_publisher(LaserScan, '/scan', qos)
+    odom = client.node.create_publisher(Odometry, '/odom', qos)
+    counters = mapper_counters(client)
+    client.spin_until(lambda: scan_pub.get_subscription_count() and odom.get_subscription_count(), 120,
+                      lambda: 'the mapper\n' + procs.logs())
+    ask = client.node.create_client(GetParameters, '/fusion_mapper_node/get_parameters')
+    client.call(ask, GetParameters.Request(names=['fusion_rule']))        # the service is up
+    odom.publish(odometry(np.array([5.0, 5.0, 0.0]), ns_to_stamp(10 * S)))
+    scan = LaserScan()
+    scan.header.stamp, scan.header.frame_id = ns_to_stamp(10 * S + S // 2), 'laser_link'
+    beams = 1_000_000
+    scan.angle_min, scan.angle_increment = -math.pi, 2 * math.pi / beams
+    scan.angle_max = scan.angle_min + (beams - 1) * scan.angle_increment
+    scan.range_min, scan.range_max = 0.05, 30.0
+    scan.ranges = np.full(beams, 4.0, dtype=np.float32).tolist()
+    scan_pub.publish(scan)
+    odom.publish(odometry(np.array([5.0, 5.0, 0.0]), ns_to_stamp(11 * S)))
+    worst = 0.0
+    while counters.get('handled') != str(beams):
+        t0 = time.monotonic()
+        client.call(ask, GetParameters.Request(names=['fusion_rule']), timeout=30)
+        worst = max(worst, time.monotonic() - t0)
+        client.spin_until(lambda: True, 1)
+        assert procs.procs[0][0].poll() is None, procs.logs()
+    assert counters['fused'] == str(beams) and worst < 1.0, (worst, counters)
