@@ -220,7 +220,7 @@ def test_best_effort_losses_are_estimated_from_the_stamp_cadence(ros):
                                       ring.max_range[i]))
 
     def arrived(i: int) -> int:
-        return int(counters.get(f'sonar/range_{i}/received', 0))
+        return int(counters.get(f'/sonar/range_{i}/received', 0))
 
     def next_report() -> None:
         seen = counters.get('_reports', 0)
@@ -246,12 +246,12 @@ def test_best_effort_losses_are_estimated_from_the_stamp_cadence(ros):
         client.executor.spin_once(timeout_sec=0.01)      # pace the stream (a driver, not a burst)
 
     def accounted(i: int) -> int:
-        return arrived(i) - first[i] + int(counters.get(f'sonar/range_{i}/dropped_transport', 0))
+        return arrived(i) - first[i] + int(counters.get(f'/sonar/range_{i}/dropped_transport', 0))
     # 59 scans follow the first; only losses at the very end of the stream cannot be seen.
     client.spin_until(lambda: all(accounted(i) >= 57 for i in range(8)), 60,
                       lambda: f'the stream accounted for (counters {counters})\n' + procs.logs())
     for i in range(8):
-        assert int(counters[f'sonar/range_{i}/dropped_transport']) >= 3
+        assert int(counters[f'/sonar/range_{i}/dropped_transport']) >= 3
         assert 57 <= accounted(i) <= 59
     procs.stop()
     # the shutdown summary counts what /diagnostics counts, the transport's losses too

@@ -135,3 +135,37 @@ def test_rule_switch_at_run_time(ros):
     reset = client.call(client.node.create_client(Trigger, '/fusion_mapper_node/reset'), Trigger.Request())
     assert reset.success
     client.spin_until(lambda: (grid_values(maps[-1])[0] == -1).all(), 30, 'an all-unknown map after reset')
+
+
+def test_rough_edges_remapped_counters_latched_cones_no_idle_ignorance_no_needless_refuse(ros):
+    """Counters under the topics' resolved names (a remap shows), ~/cones latched for a view opened
+    later, /map_ignorance advertised only while the rule has one, and a lambda change under
+    another rule re-fusing nothing."""
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    from visualization_msgs.msg import MarkerArray
+    procs, client = ros
+    renamed = ('-r', 'sonar/range_3:=/renamed/sonar_3')
+    procs.start('sonar_sim', 'sonar_sim_node', params={'num_points': 50, 'seed': SEED, 'rate': 200.0},
+                ros_args=renamed)
+    procs.start('fusion_mapper', 'fusion_mapper_node', params={'fusion_rule': 'bayes', 'publish_rate': 5.0},
+                ros_args=renamed)
+    counters = fused_count(client)
+    client.spin_until(lambda: counters.get('handled') == str(50 * 8), 90,
+                      lambda: f'the readings (counters {counters})\n' + procs.logs())
+    assert counters['/renamed/sonar_3/received'] == '50' and 'sonar/range_3/received' not in counters
+    assert '/sonar/range_3/received' not in counters and counters['/sonar/range_0/received'] == '50'
+    assert client.node.count_publishers('/map_ignorance') == 0
+    cones: list[MarkerArray] = []
+    client.node.create_subscription(MarkerArray, '/fusion_mapper_node/cones', cones.append, MAP_QOS)
+    client.spin_until(lambda: cones, 20, 'the latched cones')
+    setter = client.node.create_client(SetParameters, '/fusion_mapper_node/set_parameters')
+    lam = Parameter(name='dombi_lambda', value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=2.0))
+    assert client.call(setter, SetParameters.Request(parameters=[lam])).results[0].successful
+    rule = Parameter(name='fusion_rule', value=ParameterValue(type=ParameterType.PARAMETER_STRING,
+                                                             string_value='dempster_shafer'))
+    assert client.call(setter, SetParameters.Request(parameters=[rule])).results[0].successful
+    client.spin_until(lambda: client.node.count_publishers('/map_ignorance') == 1, 30, 'the ignorance map')
+    procs.stop()
+    log = procs.logs()
+    assert log.count('re-fusing') == 1 and 'fusion rule now dempster_shafer' in log

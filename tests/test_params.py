@@ -81,3 +81,22 @@ def test_config_yaml_holds_the_specs_defaults(name):
     assert set(doc) <= set(params)
     differ = {k: (v, params[k].default) for k, v in doc.items() if v != params[k].default}
     assert not differ, f'{config} and the spec disagree: {differ}'
+
+
+def test_integers_are_taken_for_double_parameters_at_start_and_at_run_time(ros):
+    """Stock rclpy stops a node given -p dombi_lambda:=3 for a double; the spec takes the integer."""
+    from rcl_interfaces.msg import Parameter, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    procs, client = ros
+    procs.start('fusion_mapper', 'fusion_mapper_node', params={'dombi_lambda': 3, 'k_e': 0, 'publish_rate': 2})
+    client.spin_until(lambda: 'ready (kernel loaded' in procs.logs(), 120, lambda: 'the mapper\n' + procs.logs())
+    got = client.call(client.node.create_client(GetParameters, '/fusion_mapper_node/get_parameters'),
+                      GetParameters.Request(names=['dombi_lambda'])).values[0]
+    assert (got.type, got.double_value) == (ParameterType.PARAMETER_DOUBLE, 3.0)
+    setter = client.node.create_client(SetParameters, '/fusion_mapper_node/set_parameters')
+    for value, ok in ((ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=5), True),
+                      (ParameterValue(type=ParameterType.PARAMETER_STRING, string_value='five'), False)):
+        res = client.call(setter, SetParameters.Request(parameters=[Parameter(name='dombi_lambda', value=value)]))
+        assert res.results[0].successful is ok, res.results[0].reason
+    assert 'must be a number' in res.results[0].reason
+    assert procs.procs[0][0].poll() is None and 'Traceback' not in procs.logs()

@@ -114,7 +114,8 @@ class Intake:
         self.decode = decode
         self.warnings = Warnings(log)
         self.report_unknown = report_unknown      # offline, the end of the run names every unknown frame
-        self.pose_frame = ''              # the first pose message's frame (the map's frame)
+        # the map's frame: TF's map frame, else the first pose message's
+        self.pose_frame = tf_map_frame.lstrip('/') if pose_source == 'tf' else ''
         self.unstamped = 0                # readings stamped 0 whose log time stood in (offline)
         self._mounted: set[str] = set()   # frames whose TF mount the mapper has
         self._held: dict[str, _Held] = {}

@@ -174,6 +174,7 @@ def replacing(path: Path):
     never see half a file, and a symlink at ``path`` is replaced, never followed (the file it
     points to is left alone)."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f'.{path.name}.', suffix='.tmp')
+    os.fchmod(fd, 0o666 & ~_umask())    # mkstemp makes 0600: the file gets what the umask allows (0644)
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -183,6 +184,13 @@ def replacing(path: Path):
         os.replace(tmp_path, path)
     finally:
         tmp_path.unlink(missing_ok=True)
+
+
+def _umask() -> int:
+    """The process's umask (read by setting it and back: there is no other way)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def probability_to_occupancy(prob: np.ndarray, unknown: np.ndarray | None = None) -> np.ndarray:

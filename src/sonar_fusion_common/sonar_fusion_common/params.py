@@ -46,7 +46,9 @@ class Param:
     def descriptor(self) -> ParameterDescriptor:
         """The ParameterDescriptor ``ros2 param describe`` shows."""
         from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-        desc = ParameterDescriptor(description=self.description, read_only=self.read_only)
+        # a double parameter takes an integer too (-p dombi_lambda:=3): typed by the spec, not by rclpy
+        desc = ParameterDescriptor(description=self.description, read_only=self.read_only,
+                                   dynamic_typing=self.double)
         if self.choices:
             desc.additional_constraints = 'one of: ' + ', '.join(self.choices)
         if self.size is not None:
@@ -65,8 +67,15 @@ class Param:
                     to_value=float(self.hi if self.hi is not None else _FLOAT_LIMIT), step=0.0)]
         return desc
 
+    @property
+    def double(self) -> bool:
+        """True for a floating-point parameter (which takes an integer value as well)."""
+        return isinstance(self.default, float)
+
     def refusal(self, value: Any) -> str | None:
         """Why ``value`` is refused (one line naming the parameter), or None."""
+        if self.double and (isinstance(value, bool) or not isinstance(value, (int, float))):
+            return f'parameter {self.name} must be a number, got {value!r}'
         if self.choices and value not in self.choices:
             return f'parameter {self.name} must be one of {", ".join(self.choices)}, got "{value}"'
         if isinstance(value, float) and not math.isfinite(value) and isinstance(self.default, float):
@@ -104,12 +113,16 @@ def declare_all(node: Node, spec: Sequence[Param]) -> dict[str, Any]:
 
     A value the spec refuses raises ParameterValueError (one line naming the parameter); a value
     of the wrong type is refused by rclpy with a message naming it too."""
+    from rclpy.parameter import Parameter
     values = {}
     for param in spec:
         value = node.declare_parameter(param.name, param.default, param.descriptor()).value
         reason = param.refusal(value) or param.topic_refusal(node, value)
         if reason:
             raise ParameterValueError(reason)
+        if param.double and isinstance(value, int):        # an integer given for a double: stored as one
+            value = float(value)
+            node.set_parameters([Parameter(param.name, Parameter.Type.DOUBLE, value)])
         values[param.name] = value
     return values
 

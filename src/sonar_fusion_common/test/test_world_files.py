@@ -1,6 +1,8 @@
 """World files: map_server YAML + PGM semantics and round trips."""
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -102,6 +104,16 @@ def test_save_map_trinary_and_raw(tmp_path):
     assert tri.data.tolist() == [[-1, 0, 0, -1], [-1, 100, 100, -1]]
     raw = load_map(save_map(data, g, tmp_path / 'r.yaml', mode='raw'))
     assert np.array_equal(raw.data, data)
+    # as the umask allows (a map_server run by another user reads them), not mkstemp's 0600
+    old = os.umask(0o022)
+    try:
+        save_map(data, g, tmp_path / 'u.yaml')
+        assert {(tmp_path / f).stat().st_mode & 0o777 for f in ('u.yaml', 'u.pgm')} == {0o644}
+        os.umask(0o077)
+        save_map(data, g, tmp_path / 'p.yaml')
+        assert (tmp_path / 'p.yaml').stat().st_mode & 0o777 == 0o600
+    finally:
+        os.umask(old)
 
 
 def test_bad_files_name_the_file(tmp_path):

@@ -57,19 +57,22 @@ class Inputs:
     def ranges(self, topics: list[str]) -> None:
         """sensor_msgs/Range as raw bytes (a fixed-layout parser: about 15 times cheaper than a message)."""
         for topic in topics:
-            self._subscribe(Range, topic, lambda raw, t=topic: self._on_range(t, raw), raw=True,
-                            keep=lambda sub, t=topic: self._ranges.__setitem__(t, sub))
+            name = self.node.resolve_topic_name(topic)      # counters by the topic's name, remaps applied
+            self._subscribe(Range, topic, lambda raw, t=name: self._on_range(t, raw), raw=True,
+                            keep=lambda sub, t=name: self._ranges.__setitem__(t, sub))
 
     def scans(self, topics: list[str]) -> None:
         """sensor_msgs/LaserScan."""
         for topic in topics:
-            self._subscribe(LaserScan, topic, lambda msg, t=topic: self._then_drain(
-                self.intake.scan, t, msg, self.now_ns()))
+            name = self.node.resolve_topic_name(topic)
+            self._subscribe(LaserScan, topic, lambda msg, t=name: self._then_drain(self.intake.scan, t, msg,
+                                                                                    self.now_ns()))
 
     def clouds(self, topics: list[str], two: bool) -> None:
         """sensor_msgs/PointCloud (``two``: PointCloud2) sonar echoes."""
         for topic in topics:
-            self._subscribe(PointCloud2 if two else PointCloud, topic, lambda msg, t=topic: self._then_drain(
+            name = self.node.resolve_topic_name(topic)
+            self._subscribe(PointCloud2 if two else PointCloud, topic, lambda msg, t=name: self._then_drain(
                 self.intake.cloud, t, msg, self.now_ns(), two=two))
 
     def poses(self, topic: str, odometry: bool) -> None:
@@ -103,7 +106,7 @@ class Inputs:
                                                 event_callbacks=SubscriptionEventCallbacks(
                                                     incompatible_qos=incompatible))
             if not reliable:
-                self.best_effort.add(topic)
+                self.best_effort.add(self.node.resolve_topic_name(topic))
             if keep is not None:
                 keep(sub)
         if self.qos_mode == 'auto':

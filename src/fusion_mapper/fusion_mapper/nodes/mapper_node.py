@@ -22,6 +22,7 @@ from nav_msgs.msg import OccupancyGrid
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
@@ -76,9 +77,10 @@ class FusionMapperNode(Node):
         self.inputs = self._subscribe_inputs(tf_kind)
         self._adopt_timer = self.create_timer(0.1, self._adopt, clock=self._steady) if self.inputs.waiting else None
         self.map_pub = self.create_publisher(OccupancyGrid, 'map', MAP_QOS)
-        self.cones_pub = self.create_publisher(MarkerArray, '~/cones', 1) if p['publish_cones'] else None
+        # latched, as the map: a view opened later still shows the newest cones
+        self.cones_pub = self.create_publisher(MarkerArray, '~/cones', MAP_QOS) if p['publish_cones'] else None
         self._cones_shown: dict[bool, int] = {}
-        self.ign_pub = self.create_publisher(OccupancyGrid, 'map_ignorance', MAP_QOS)
+        self.ign_pub: Publisher | None = None       # map_ignorance: advertised while the rule has one (DS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(Trigger, '~/save_map', self._on_save)
@@ -143,17 +145,18 @@ class FusionMapperNode(Node):
         reason = refusal(PARAMETERS, params)        # choices, ranges, finiteness: the spec's
         if reason:
             return SetParametersResult(successful=False, reason=reason)
-        rule, lam = self.live.rule, self.get_parameter('dombi_lambda').value
+        rule, lam = self._rule_target
         for p in params:
             if p.name == 'fusion_rule':
                 rule = p.value
             elif p.name == 'dombi_lambda':
-                lam = p.value
-        touched = any(p.name in ('fusion_rule', 'dombi_lambda') for p in params)
-        if touched and (rule, lam) != self._rule_target:
+                lam = float(p.value)                 # an integer is taken for the double
+        # lambda only matters to fuzzy_dombi: changing it under another rule re-fuses nothing
+        changed = rule != self._rule_target[0] or (rule == 'fuzzy_dombi' and lam != self._rule_target[1])
+        self._rule_target = (rule, lam)
+        if changed:
             # answer at once: the kept readings are re-fused by the fusion timer, a slice at a time
             self.live.start_rule(rule, lam)
-            self._rule_target = (rule, lam)
             self._change_started = time.perf_counter()
             self.get_logger().info(f'fusion rule now {rule} (lambda {lam:g}): re-fusing {self.live.kept_readings} '
                                    'kept readings; the map switches when they are done')
@@ -194,7 +197,12 @@ class FusionMapperNode(Node):
         self.map_pub.publish(occupancy_grid(self.live.occupancy(), self.live.geometry, frame, stamp))
         ign = self.live.ignorance()
         if ign is not None:
+            if self.ign_pub is None:
+                self.ign_pub = self.create_publisher(OccupancyGrid, 'map_ignorance', MAP_QOS)
             self.ign_pub.publish(occupancy_grid(ign, self.live.geometry, frame, stamp))
+        elif self.ign_pub is not None:              # the rule changed away from dempster_shafer
+            self.destroy_publisher(self.ign_pub)
+            self.ign_pub = None
 
     def _publish_cones(self) -> None:
         """The newest scan's model cones and laser beams, in the map frame, replacing the previous ones."""
