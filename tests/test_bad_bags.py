@@ -15,8 +15,10 @@ from robot_logs import line, write_log
 from ros_harness import executable
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from fusion_mapper.bag_replay import TYPESTORE, BagError
+from fusion_mapper.bag_replay import BagError, typestore
 from fusion_mapper.bag_to_map import replay
+
+JAZZY = typestore()
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -77,8 +79,8 @@ def test_a_bag_that_yields_no_message_exits_2_not_an_empty_map(tmp_path):
     assert not (tmp_path / 'o.yaml').exists()
     empty = tmp_path / 'no_readings'                         # the topics, not one reading on them
     with Writer(empty, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        writer.add_connection('/sonar/range_0', 'sensor_msgs/msg/Range', typestore=TYPESTORE)
-        writer.add_connection('/odom', 'nav_msgs/msg/Odometry', typestore=TYPESTORE)
+        writer.add_connection('/sonar/range_0', 'sensor_msgs/msg/Range', typestore=JAZZY)
+        writer.add_connection('/odom', 'nav_msgs/msg/Odometry', typestore=JAZZY)
     for bulk in (True, False):
         with pytest.raises(BagError, match='not one message of its Range or LaserScan topics'):
             replay(empty, bulk=bulk)

@@ -14,10 +14,12 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 
 import fusion_mapper.bag_to_map as b2m
 import fusion_mapper.intake as intake
-from fusion_mapper.bag_replay import TYPESTORE
+from fusion_mapper.bag_replay import typestore
 from fusion_mapper.cdr import parse_grid_info, parse_pose, parse_range
 from fusion_mapper.mcap_bulk import blocks, parse_poses, parse_ranges, read_summary
 from sonar_sim.bag_record import main as record_bag
+
+JAZZY = typestore()
 
 ROOT = Path(__file__).resolve().parents[1]
 DRIVE = line((0.0, 0.0), (12.0, -6.0), 40.0)
@@ -76,9 +78,9 @@ def test_unstamped_readings_tf_poses_and_undecodable_bytes(tmp_path, monkeypatch
     src = ROOT / 'bags' / 'lab'
     junk = tmp_path / 'junk'
     rng = np.random.default_rng(3)
-    with AnyReader([src], default_typestore=TYPESTORE) as reader, \
+    with AnyReader([src], default_typestore=JAZZY) as reader, \
             Writer(junk, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        conns = {c.topic: writer.add_connection(c.topic, c.msgtype, typestore=TYPESTORE) for c in reader.connections}
+        conns = {c.topic: writer.add_connection(c.topic, c.msgtype, typestore=JAZZY) for c in reader.connections}
         for k, (c, t, raw) in enumerate(reader.messages()):
             if c.topic == '/sonar/range_3' and k % 5 == 0:
                 raw = bytes([0, 1, 0, 0]) + rng.integers(0, 256, 9, dtype=np.uint8).tobytes()
@@ -91,9 +93,9 @@ def test_chunks_overlapping_in_time_are_merged_in_order(tmp_path, monkeypatch):
     """Odometry written after all the ranges: its chunk spans the whole drive."""
     src = ROOT / 'bags' / 'lab'
     out = tmp_path / 'late_odom'
-    with AnyReader([src], default_typestore=TYPESTORE) as reader, \
+    with AnyReader([src], default_typestore=JAZZY) as reader, \
             Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        conns = {c.topic: writer.add_connection(c.topic, c.msgtype, typestore=TYPESTORE) for c in reader.connections}
+        conns = {c.topic: writer.add_connection(c.topic, c.msgtype, typestore=JAZZY) for c in reader.connections}
         everything = list(reader.messages())
         for c, t, raw in sorted(everything, key=lambda m: m[0].topic == '/odom'):
             writer.write(conns[c.topic], t, raw)
@@ -129,7 +131,7 @@ def test_bulk_parsers_equal_the_one_message_parsers(tmp_path):
                     assert ok[k] and (stamp[k], *vals[k]) == parse_pose(raw, True)
                 n_pose += len(raws)
     assert n_range == 60 * 8 and n_pose == 60
-    with AnyReader([bag], default_typestore=TYPESTORE) as reader:
+    with AnyReader([bag], default_typestore=JAZZY) as reader:
         (conn,) = [c for c in reader.connections if c.msgtype == 'nav_msgs/msg/OccupancyGrid']
         (_, _, raw), = list(reader.messages(connections=[conn]))
         info = reader.deserialize(raw, conn.msgtype).info

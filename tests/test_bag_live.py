@@ -15,11 +15,13 @@ from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import Range
 from std_msgs.msg import UInt64
 
-from fusion_mapper.bag_replay import TYPESTORE
+from fusion_mapper.bag_replay import typestore
 from fusion_mapper.bag_to_map import replay
 from sonar_fusion_common.ros_messages import MAP_QOS, grid_values, sensor_qos
 from sonar_fusion_common.world import load_world
 from sonar_sim.simulate import simulate
+
+JAZZY = typestore()
 
 pytestmark = pytest.mark.nodes
 ROOT = Path(__file__).resolve().parents[1]
@@ -91,7 +93,7 @@ def test_recorder_keeps_every_message_and_finalises_on_sigterm(ros, tmp_path):
     client.spin_until(lambda: recorded and recorded[-1].data == 901, 30, 'the recorder to write all 901 messages')
     os.killpg(recorder.pid, signal.SIGTERM)
     recorder.wait(timeout=20)
-    with AnyReader([out], default_typestore=TYPESTORE) as reader:
+    with AnyReader([out], default_typestore=JAZZY) as reader:
         counts = Counter(c.topic for c, _, _ in reader.messages())
         conn = [c for c in reader.connections if c.topic == '/sonar/range_2'][0]
         values = [reader.deserialize(raw, conn.msgtype).range for _, _, raw in reader.messages(connections=[conn])]

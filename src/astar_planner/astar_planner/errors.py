@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import enum
 
+from sonar_fusion_common.errors import SonarFusionError
+
 
 class PlanError(enum.IntEnum):
     """Result codes of a planning request: the values of nav2_msgs/action/ComputePathToPose in
@@ -21,7 +23,7 @@ class PlanError(enum.IntEnum):
     NO_VALID_PATH = 208
 
 
-class PlanningError(Exception):
+class PlanningError(SonarFusionError):
     """A planning request failed; ``code`` says why and the message names the offending cell or point."""
 
     def __init__(self, code: PlanError, message: str) -> None:

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sonar_fusion_common.bagfiles import bag_path_problem
+from sonar_fusion_common.errors import SonarFusionError
 
 from . import ros1_salvage
 from .mcap_bulk import McapSummary, read_summary
@@ -39,12 +40,6 @@ def typestore():
     return get_typestore(Stores.ROS2_JAZZY)
 
 
-def __getattr__(name: str) -> Any:
-    if name == 'TYPESTORE':          # the typestore, as a module attribute
-        return typestore()
-    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
-
-
 def _any_reader(path: Path):
     from rosbags.highlevel import AnyReader
     reader = AnyReader([path], default_typestore=typestore())
@@ -52,7 +47,7 @@ def _any_reader(path: Path):
     return reader
 
 
-class BagError(Exception):
+class BagError(SonarFusionError):
     """A bag that cannot be used; the message names the file and the problem."""
 
 

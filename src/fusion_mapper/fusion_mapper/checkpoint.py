@@ -24,6 +24,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from sonar_fusion_common.errors import SonarFusionError
 from sonar_fusion_common.geometry import GridGeometry, grid_problem
 from sonar_fusion_common.mapio import replacing
 
@@ -36,11 +37,11 @@ _TOTALS = ('poses', 'no_echo', 'too_close', 'no_echo_ignored', 'off_map', 'dead_
 _REQUIRED = ('received', 'fused', 'poses', 'no_echo', 'too_close')      # in every version-1 checkpoint
 
 
-class CheckpointError(ValueError):
+class CheckpointError(SonarFusionError, ValueError):
     """A checkpoint that cannot be read (cut short, damaged, not a checkpoint at all)."""
 
 
-class CheckpointMismatchError(ValueError):
+class CheckpointMismatchError(SonarFusionError, ValueError):
     """A readable checkpoint of another rule or grid than the mapper's."""
 
 

@@ -244,10 +244,6 @@ class LiveMapper:
             self._topics.append(topic)
         return tid
 
-    def knows(self, frame_id: str) -> bool:
-        """True if the ring has a mount for this frame."""
-        return frame_id in self._index
-
     @property
     def rule(self) -> str:
         """The fusion rule in use."""
@@ -888,14 +884,6 @@ class LiveMapper:
         self.version += 1
         return True
 
-    def set_rule(self, rule: str, dombi_lambda: float) -> int:
-        """Switch rule (or lambda) and re-fuse the kept evidence with it at once (ValueError if
-        invalid); returns how many fused readings were no longer kept and so are missing from
-        the new map."""
-        self.start_rule(rule, dombi_lambda)
-        self.refuse_step()
-        return self.switch_missing
-
     def reset(self) -> None:
         """Forget every reading fused so far (poses and counters stay); a pending rule switch
         starts from nothing too."""
@@ -924,10 +912,3 @@ class LiveMapper:
     def kept(self) -> list[Readings]:
         """The sonar batches fused so far (kept for re-fusion), oldest first."""
         return [b for b, laser in self._kept if not laser]
-
-    @property
-    def kept_laser(self) -> list[Readings]:
-        """The laser batches fused so far (kept for re-fusion), oldest first."""
-        return [b for b, laser in self._kept if laser]
-
-

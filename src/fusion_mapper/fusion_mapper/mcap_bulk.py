@@ -17,12 +17,14 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
+from sonar_fusion_common.errors import SonarFusionError
+
 _CHUNK = 0x06
 _MESSAGE = 0x05
 _CHUNK_HEAD = struct.Struct('<BQQQQI')      # opcode, length, start, end, uncompressed size, crc
 
 
-class DamagedChunkError(Exception):
+class DamagedChunkError(SonarFusionError):
     """A chunk that cannot be decompressed or fails its CRC."""
 
 

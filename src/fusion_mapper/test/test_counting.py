@@ -37,7 +37,9 @@ def test_readings_kept_for_refusion_are_bounded():
     assert live.counters.summary()['fused'] == 160
     assert live.kept_readings <= 50 and live.forgotten_readings == 160 - live.kept_readings
     before = live.occupancy()
-    missing = live.set_rule('dempster_shafer', 4.0)
+    live.start_rule('dempster_shafer', 4.0)
+    live.refuse_step()
+    missing = live.switch_missing
     assert missing == live.forgotten_readings > 0
     assert (live.occupancy() >= 0).sum() < (before >= 0).sum()      # only what was kept is in the new map
 
@@ -55,7 +57,8 @@ def test_a_rule_switch_is_re_fused_a_slice_at_a_time_and_equals_an_immediate_one
     ring = load_ring('sim_ring8')
     now = LiveMapper(G, ring, scan_hold_ns=0)
     scans(now, 0, 40)
-    now.set_rule('dempster_shafer', 4.0)
+    now.start_rule('dempster_shafer', 4.0)
+    now.refuse_step()                             # all at once
     scans(now, 40, 60, x0=-3.0)                   # the map grows to the west after the switch
     sliced = LiveMapper(G, ring, scan_hold_ns=0)
     scans(sliced, 0, 40)
@@ -91,7 +94,8 @@ def test_a_rule_switch_survives_a_reset_and_forgotten_batches():
     assert live.grid.stats.fused == all_in.grid.stats.fused - live.switch_missing
     immediate = LiveMapper(G, ring, scan_hold_ns=0, max_kept_readings=80)
     scans(immediate, 0, 40)
-    assert immediate.set_rule('fuzzy_max', 4.0) == immediate.forgotten_readings
+    immediate.start_rule('fuzzy_max', 4.0)
+    assert immediate.refuse_step() and immediate.switch_missing == immediate.forgotten_readings
     live.start_rule('bayes', 4.0)
     live.refuse_step(0.0)
     live.reset()

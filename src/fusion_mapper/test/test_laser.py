@@ -105,7 +105,8 @@ def test_live_scans_give_the_offline_map_bitwise_with_a_stride():
         assert c['received'] == len(offline) == 60 * 251 and c['handled'] == c['received']
         np.testing.assert_array_equal(live.grid.map(), want[rule].map)
         # a rule change re-fuses the kept laser beams with the laser's model
-        live.set_rule('fuzzy_max', 4.0)
+        live.start_rule('fuzzy_max', 4.0)
+        live.refuse_step()
         np.testing.assert_array_equal(live.grid.map(), fuse_readings(None, world, ('fuzzy_max',),
                                                                       laser=offline)['fuzzy_max'].map)
 

@@ -101,7 +101,7 @@ def test_set_mount_adopts_a_frame_the_yaml_does_not_know():
     live.add_pose(0, (5.0, 5.0, 0.0))
     assert live.add_range('/x', 'extra_link', 0, 2.0, FOV, 0.15, 10.0, 0) == 'unknown_frame'
     live.set_mount('extra_link', Mount(0.0, 0.0, math.pi / 2))        # e.g. learnt from TF
-    assert live.knows('extra_link') and 'extra_link' not in live.unknown_frames
+    assert 'extra_link' in live.ring.mounts and 'extra_link' not in live.unknown_frames
     assert live.add_range('/x', 'extra_link', 0, 2.0, FOV, 0.15, 10.0, 0) is None
     live.process(0, flush=True)
     assert live.occupancy()[live.geometry.world_to_cell(5.0, 7.0)] > 50           # 2 m straight up (+y)

@@ -87,11 +87,6 @@ def from_float32(value: float) -> float:
     return float(str(np.float32(value)))
 
 
-def wrap_angle(a: np.ndarray | float) -> np.ndarray:
-    """Wrap angles to [-pi, pi)."""
-    return (np.asarray(a, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
-
-
 def compose(pose: np.ndarray, mount: np.ndarray) -> np.ndarray:
     """World pose of sensors: robot pose(s) (..., 3) composed with every mount pose (S, 3).
 

@@ -10,6 +10,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from .errors import SonarFusionError
+
 if TYPE_CHECKING:          # the spec itself needs no ROS (bag_to_map makes its flags from it)
     from rcl_interfaces.msg import ParameterDescriptor
     from rclpy.node import Node
@@ -18,7 +20,7 @@ _INT_LIMIT = 2**62
 _FLOAT_LIMIT = 1e300
 
 
-class ParameterValueError(ValueError):
+class ParameterValueError(SonarFusionError, ValueError):
     """A parameter value the spec refuses (the message names the parameter)."""
 
 
