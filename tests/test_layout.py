@@ -31,13 +31,33 @@ def modules(package: str) -> list[str]:
 
 
 def imported_packages(path: Path) -> set[str]:
-    """The suite's packages a file imports anywhere (module level or inside functions)."""
+    """The suite's packages a file imports anywhere (module level or inside functions), by an
+    import statement or by name (``importlib.import_module('...')``, ``__import__('...')``)."""
     found = set()
     for node in ast.walk(ast.parse(path.read_text())):
         names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
-            [node.module] if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module else []
+            [node.module] if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module else \
+            [node.args[0].value] if _by_name(node) else []
         found |= {n.split('.')[0] for n in names} & set(OURS)
     return found
+
+
+def _by_name(node: ast.AST) -> bool:
+    """A call importing a module named by a string: import_module('x') or __import__('x')."""
+    if not (isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant)
+            and isinstance(node.args[0].value, str)):
+        return False
+    f = node.func
+    return (isinstance(f, ast.Attribute) and f.attr == 'import_module') or \
+        (isinstance(f, ast.Name) and f.id in ('import_module', '__import__'))
+
+
+def test_imports_by_name_are_seen(tmp_path):
+    """The test above would miss an upward import made by name if the walk did not see them."""
+    path = tmp_path / 'm.py'
+    path.write_text("import importlib\nimportlib.import_module('sonar_fusion_experiments.table1')\n"
+                    "def f():\n    return __import__('sonar_sim')\n")
+    assert imported_packages(path) == {'sonar_fusion_experiments', 'sonar_sim'}
 
 
 @pytest.mark.parametrize('package', OURS)
@@ -84,21 +104,6 @@ def test_the_blocker_really_blocks():
     res = subprocess.run([sys.executable, '-c', BLOCK, 'sonar_sim', 'sonar_fusion_experiments.experiment'],
                          capture_output=True, text=True, timeout=300)
     assert res.returncode != 0 and 'made unimportable by the test' in res.stderr
-
-
-def test_astar_planner_table1_forwards_to_the_harness_or_says_it_is_missing():
-    """`ros2 run astar_planner table1` (a name users know) runs the harness's table1; without the
-    harness installed it is one line and exit status 2, not a traceback."""
-    from ros_harness import executable
-    exe = executable('astar_planner', 'table1')
-    res = subprocess.run([str(exe), '--help'], capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0 and '--seeds' in res.stdout, res.stderr[-500:]
-    code = BLOCK.split('for name in')[0] + 'from astar_planner.harness import table1\nraise SystemExit(table1())\n'
-
-    res = subprocess.run([sys.executable, '-c', code, 'sonar_fusion_experiments'], capture_output=True, text=True,
-                         timeout=120)
-    assert res.returncode == 2 and 'Traceback' not in res.stderr
-    assert len(res.stderr.strip().splitlines()) == 1 and 'sonar_fusion_experiments' in res.stderr
 
 
 #: the rosdep key of each third-party module (rosbags and mcap have none: pip only, README)

@@ -23,7 +23,6 @@ setup(
     entry_points={
         'console_scripts': [
             'astar_planner_node = astar_planner.nodes.planner_node:main',
-            'table1 = astar_planner.harness:table1',
         ],
     },
 )
