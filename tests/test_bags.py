@@ -15,7 +15,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.metadata import QosDurability
 from wire import wire_occupancy
 
-from fusion_mapper.bag_replay import TYPESTORE
+from fusion_mapper.bag_replay import typestore
 from fusion_mapper.bag_to_map import replay
 from fusion_mapper.sensor_model import SonarModel
 from sonar_fusion_common.extent import window
@@ -44,7 +44,7 @@ def test_same_seed_same_bytes(recorded, tmp_path):
 
 def test_round_trip_with_rosbags_and_mcap(recorded):
     _, scans, path = recorded
-    with AnyReader([path], default_typestore=TYPESTORE) as reader:
+    with AnyReader([path], default_typestore=typestore()) as reader:
         counts = Counter(c.topic for c, _, _ in reader.messages())
         conns = [c for c in reader.connections if c.topic == '/sonar/range_3']
         values = [reader.deserialize(raw, c.msgtype).range for c, _, raw in reader.messages(connections=conns)]
@@ -60,7 +60,7 @@ def test_round_trip_with_rosbags_and_mcap(recorded):
         for schema, channel, message in make_reader(fh).iter_messages():
             raw_counts[channel.topic] += 1
             if channel.topic == '/odom':
-                odom_x.append(TYPESTORE.deserialize_cdr(message.data, schema.name).pose.pose.position.x)
+                odom_x.append(typestore().deserialize_cdr(message.data, schema.name).pose.pose.position.x)
     assert raw_counts == counts
     assert np.array_equal(odom_x, scans.poses[:, 0])
 
@@ -135,8 +135,8 @@ def test_bad_inputs_give_one_line_errors(recorded, tmp_path):
     # a bag without Range topics
     norange = tmp_path / 'norange'
     with Writer(norange, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        conn = writer.add_connection('/odom', ODOM, typestore=TYPESTORE)
-        writer.write(conn, 1, TYPESTORE.serialize_cdr(odom_message(np.zeros(3), 1), ODOM))
+        conn = writer.add_connection('/odom', ODOM, typestore=typestore())
+        writer.write(conn, 1, typestore().serialize_cdr(odom_message(np.zeros(3), 1), ODOM))
     assert_one_line_error(run_cli('--bag', str(norange), '--out', str(tmp_path / 'o')), 'norange',
                           'no sensor_msgs/msg/Range topics')
     assert_one_line_error(run_cli('--bag', str(path), '--range-topics', '/nothere', '--out', str(tmp_path / 'o')),
@@ -190,7 +190,7 @@ def test_fast_range_parser_equals_rosbags(recorded):
     from fusion_mapper.cdr import parse_range
     from sonar_fusion_common.stamps import stamp_to_ns
     _, _, path = recorded
-    with AnyReader([path], default_typestore=TYPESTORE) as reader:
+    with AnyReader([path], default_typestore=typestore()) as reader:
         conns = [c for c in reader.connections if c.msgtype == 'sensor_msgs/msg/Range']
         n = 0
         for conn, _, raw in reader.messages(connections=conns):
@@ -207,9 +207,9 @@ def test_sqlite3_bags_are_read_too(recorded, tmp_path):
     """The same messages stored as rosbag2 sqlite3 give the same map (rosbags' AnyReader)."""
     _, _, path = recorded
     out = tmp_path / 'sq'
-    with AnyReader([path], default_typestore=TYPESTORE) as reader, \
+    with AnyReader([path], default_typestore=typestore()) as reader, \
             Writer(out, version=9, storage_plugin=StoragePlugin.SQLITE3) as writer:
-        conns = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=TYPESTORE,
+        conns = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=typestore(),
                                              offered_qos_profiles=c.ext.offered_qos_profiles)
                  for c in reader.connections}
         for c, t, raw in reader.messages():

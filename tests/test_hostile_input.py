@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from fusion_mapper.bag_replay import TYPESTORE
+from fusion_mapper.bag_replay import typestore
 from fusion_mapper.live import LiveMapper
 from sonar_fusion_common.geometry import GridGeometry, quaternion_to_yaw
 from sonar_fusion_common.mapio import load_map, save_map
@@ -60,18 +60,19 @@ def test_beams_reaching_1e30_m_are_clipped_not_fatal():
 
 
 def one_range_bag(path, value: float, max_range: float, raw: bytes | None = None):
-    t = TYPESTORE.types
+    t = typestore().types
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
-        rng = w.add_connection('/sonar/range_0', 'sensor_msgs/msg/Range', typestore=TYPESTORE)
-        odom = w.add_connection('/odom', 'nav_msgs/msg/Odometry', typestore=TYPESTORE)
+        rng = w.add_connection('/sonar/range_0', 'sensor_msgs/msg/Range', typestore=typestore())
+        odom = w.add_connection('/odom', 'nav_msgs/msg/Odometry', typestore=typestore())
         from sonar_sim.bag_record import odom_message
-        w.write(odom, 10, TYPESTORE.serialize_cdr(odom_message(np.array([5.0, 5.0, 0.7]), 10), 'nav_msgs/msg/Odometry'))
+        w.write(odom, 10, typestore().serialize_cdr(odom_message(np.array([5.0, 5.0, 0.7]), 10),
+                                                    'nav_msgs/msg/Odometry'))
         header = t['std_msgs/msg/Header'](stamp=t['builtin_interfaces/msg/Time'](sec=0, nanosec=10),
                                           frame_id='sonar_0_link')
         msg = t['sensor_msgs/msg/Range'](header=header, radiation_type=0, field_of_view=FOV, min_range=0.15,
                                          max_range=max_range, range=value, variance=0.0)
         for k in range(3):
-            data = raw if raw is not None else TYPESTORE.serialize_cdr(msg, 'sensor_msgs/msg/Range')
+            data = raw if raw is not None else typestore().serialize_cdr(msg, 'sensor_msgs/msg/Range')
             w.write(rng, 11 + k, data)
 
 

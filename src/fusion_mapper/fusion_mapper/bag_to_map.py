@@ -237,7 +237,7 @@ def _span(stamps: list[int]) -> str:
 def bag_readings(bag: str | Path, **kwargs) -> Readings:
     """Every fusable reading of a bag in the map frame, in order (to fuse with several rules)."""
     live = replay(bag, keep_evidence=True, **kwargs)
-    return Readings.concatenate(live.kept)
+    return Readings.concatenate(live.kept_sonar())
 
 
 def write_outputs(live: LiveMapper, out: Path) -> tuple[Path, Path]:

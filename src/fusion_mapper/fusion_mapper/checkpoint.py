@@ -202,7 +202,7 @@ def load_checkpoint(live: LiveMapper, path: Path) -> int:
     for key in _TOTALS:
         setattr(live.counters, key, getattr(live.counters, key) + c.get(key, 0))
     restored = sum(c['fused'].values())
-    live.forgotten_readings += restored        # fused, but not kept for re-fusion
+    live.kept.forgotten += restored            # fused, but not kept for re-fusion
     live.version += 1
     return restored
 

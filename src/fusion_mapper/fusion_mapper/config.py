@@ -17,8 +17,9 @@ from sonar_fusion_common.params import Param, ParameterValueError
 from sonar_fusion_common.ring import SensorRing, load_ring
 
 from .grids import MAX_GRID_LAMBDA
+from .growth import EXTENTS
 from .laser import LASER_DELTA_R, LASER_K_E, LASER_K_O, LASER_MAX_RANGE, laser_model
-from .live import EXTENTS, LiveMapper
+from .live import LiveMapper
 from .rules import RULES
 from .sensor_model import PROFILES, SonarModel
 

@@ -11,37 +11,26 @@ topics flow, a silent topic costs one hold and then no longer counts. Offline
 from __future__ import annotations
 
 import math
-import time
-from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from sonar_fusion_common.extent import (
-    CHUNK_CELLS,
-    DEFAULT_MAX_CELLS,
-    can_grow,
-    cells,
-    cone_bounds,
-    grown,
-    snap_to_lattice,
-)
+from sonar_fusion_common.extent import DEFAULT_MAX_CELLS, cells, snap_to_lattice
 from sonar_fusion_common.geometry import GridGeometry, compose_pairs
 from sonar_fusion_common.mapio import UNKNOWN, probability_to_occupancy
 from sonar_fusion_common.readings import Kind, Readings
 from sonar_fusion_common.ring import POLAROID_FOV, POLAROID_MAX_RANGE, POLAROID_MIN_RANGE, Mount, SensorRing
 
+from .counters import Counters, add_by_topic
 from .footprint import FootprintTrail, capsule_cells
 from .grids import FusionGrid, make_grid
+from .growth import Growth, misses
 from .laser import cut, fuse_beams, laser_model, scan_readings
 from .pending import PendingReadings
 from .pose_buffer import OK, TOO_OLD, WAIT, FixedPose, PoseBuffer
+from .rule_switch import KeptReadings
 from .sensor_model import SonarModel
 
-READING_DROPS = ('unknown_frame', 'no_pose', 'stale_pose', 'invalid')
-DROP_REASONS = (*READING_DROPS, 'out_of_order_pose', 'invalid_pose', 'future_pose')   # the rest count poses
-
-EXTENTS = ('auto', 'fixed')
 POSE_HORIZON_NS = 60_000_000_000   # poses kept behind the newest: readings of a backlog this long still get theirs
 JUMP_BACK_NS = 10_000_000_000      # stamps stepping back more than this: time jumped back (a loop, a restart)
 SEAM_NS = 2_000_000_000            # after a jump back, messages of the old timeline are stragglers this long
@@ -72,56 +61,6 @@ class PendingScan:
         return -(-len(self.ranges) // self.stride)
 
 
-@dataclass
-class RuleChange:
-    """A rule switch in progress: the new rule's grid, how many kept batches are in it, and how
-    many fused readings it will miss (given up, max_kept_readings, before it got them)."""
-
-    grid: FusionGrid
-    done: int = 0
-    missing: int = 0
-
-
-@dataclass
-class Counters:
-    """What happened to every message, in total and per topic.
-
-    Every reading received ends in exactly one of: ``fused`` (it changed the evidence of at least
-    one cell), ``too_close`` (-inf or below min_range: nothing to fuse, REP-117),
-    ``no_echo_ignored`` (a no-echo reading with clear_on_max_reading off), ``off_map`` (its cone
-    misses a map that may not grow), ``dead_points`` (a cloud point at exactly (0, 0, 0), RosAria's
-    sonar that is not fitted or not fired) or a reading's ``dropped_*`` reason; ``handled`` is their sum,
-    ``pending`` what still waits for a pose, so received == handled + pending.
-    """
-
-    received: Counter = field(default_factory=Counter)     # per topic
-    fused: Counter = field(default_factory=Counter)        # per topic
-    dropped: Counter = field(default_factory=Counter)      # per reason
-    dropped_by_topic: Counter = field(default_factory=Counter)
-    no_echo: int = 0            # fused no-echo readings (they cleared their cone)
-    too_close: int = 0
-    no_echo_ignored: int = 0
-    off_map: int = 0
-    dead_points: int = 0        # cloud points at exactly (0, 0, 0): a sonar not fitted or not fired
-    time_jumps_back: int = 0    # times the stamps went back beyond the pose horizon (a looped bag, a restart)
-    poses: int = 0
-    clipped: int = 0            # fused, but the cone reaches off the map (fixed extent or max_cells)
-    grown: int = 0              # times the map grew
-
-    def summary(self) -> dict[str, int]:
-        """Flat totals for logs and diagnostics."""
-        fused = sum(self.fused.values())
-        dropped = sum(self.dropped[r] for r in READING_DROPS)
-        out = {'received': sum(self.received.values()), 'fused': fused,
-               'handled': fused + self.too_close + self.no_echo_ignored + self.off_map + self.dead_points + dropped,
-               'no_echo': self.no_echo, 'too_close': self.too_close, 'no_echo_ignored': self.no_echo_ignored,
-               'off_map': self.off_map, 'dead_points': self.dead_points, 'poses': self.poses,
-               'clipped': self.clipped, 'grown': self.grown, 'time_jumps_back': self.time_jumps_back}
-        out['pending'] = out['received'] - out['handled']
-        out.update({f'dropped_{r}': self.dropped[r] for r in DROP_REASONS})
-        return out
-
-
 class LiveMapper:
     """Readings in, map out.
 
@@ -141,8 +80,7 @@ class LiveMapper:
                  max_kept_readings: int | None = None, laser: SonarModel | None = None,
                  beam_stride: int = 1, laser_beam_width: float | None = None,
                  footprint_radius: float | None = None):
-        if extent not in EXTENTS:
-            raise ValueError(f'map_extent must be one of {", ".join(EXTENTS)}, got "{extent}"')
+        self.growth = Growth(extent, max_cells)
         if extent == 'auto':
             geometry = snap_to_lattice(geometry)
         if cells(geometry) > max_cells:
@@ -172,8 +110,6 @@ class LiveMapper:
         self.surplus_beams = 0                  # scan ranges beyond what angle_max implies (dropped as invalid)
         self._heard: dict[int, int] = {}        # topic id -> when (now_ns) it last delivered
         self.keep_evidence = keep_evidence
-        self.extent = extent
-        self.max_cells = int(max_cells)
         self.poses: PoseBuffer | FixedPose = PoseBuffer(pose_horizon_ns) if fixed_pose is None else FixedPose(
             fixed_pose)
         self.counters = Counters()
@@ -181,19 +117,28 @@ class LiveMapper:
         self._queue = PendingReadings()
         self._topics: list[str] = []            # topic id -> name
         self._topic_id: dict[str, int] = {}
-        self._kept: list[tuple[Readings, bool]] = []      # (batch, is laser)
-        self._change: RuleChange | None = None           # a rule switch being re-fused
+        self.kept = KeptReadings(max_kept_readings)      # fused batches kept to re-fuse on a rule change
         self.latest: dict[bool, Readings] = {}           # the last fused batch, sonar (False) and laser (True)
-        self.switch_missing = 0                          # fused readings the last switch's grid lacks
         self._scans: list[PendingScan] = []
-        self.max_kept_readings = max_kept_readings     # None: keep every reading for re-fusion
-        self.kept_readings = 0
-        self.forgotten_readings = 0                    # fused, but no longer kept for re-fusion
         self.unknown_frames: set[str] = set()    # the first UNKNOWN_NAMED frame ids no mount was found for
-        self.limit_reached = False          # max_cells stopped the growth at least once
         self.grid: FusionGrid = make_grid(rule, geometry, self.model, dombi_lambda=dombi_lambda,
                                           neighbour_safe=neighbour_safe)
         self.version = 0
+
+    @property
+    def extent(self) -> str:
+        """``auto`` (the map grows) or ``fixed``."""
+        return self.growth.extent
+
+    @property
+    def max_cells(self) -> int:
+        """The largest map an ``auto`` extent grows to."""
+        return self.growth.max_cells
+
+    @property
+    def limit_reached(self) -> bool:
+        """True once max_cells stopped the map's growth."""
+        return self.growth.limit_reached
 
     @property
     def geometry(self) -> GridGeometry:
@@ -592,20 +537,10 @@ class LiveMapper:
             self.unknown_frames.add(frame_id)
 
     def _drop(self, topic: str, reason: str, n: int = 1) -> str:
-        self.counters.dropped[reason] += n
-        self.counters.dropped_by_topic[topic] += n
-        return reason
-
-    def _count(self, topic_ids: np.ndarray, counter: Counter) -> None:
-        """Add the readings of topic_ids to a per-topic counter."""
-        for tid, n in enumerate(np.bincount(topic_ids, minlength=len(self._topics)).tolist()):
-            if n:
-                counter[self._topics[tid]] += n
+        return self.counters.drop(topic, reason, n)
 
     def _drop_many(self, topic_ids: np.ndarray, reason: str) -> None:
-        if len(topic_ids):
-            self.counters.dropped[reason] += len(topic_ids)
-            self._count(topic_ids, self.counters.dropped_by_topic)
+        self.counters.drop_ids(self._topics, topic_ids, reason)
 
     def process(self, now_ns: int, flush: bool = False, laser_budget: int | None = None) -> int:
         """Fuse every pending reading (and laser scan) whose pose is known; drop those that waited
@@ -630,8 +565,8 @@ class LiveMapper:
         segments = np.concatenate(self._sweeps)
         self._sweeps = []
         xmin, xmax, ymin, ymax = self.footprint.boxes(segments)
-        self._make_room(xmin, xmax, ymin, ymax)
-        on = np.flatnonzero(~self._misses(self.geometry, xmin, xmax, ymin, ymax))
+        self.growth.make_room(self.grid, xmin, xmax, ymin, ymax, self.counters)
+        on = np.flatnonzero(~misses(self.geometry, xmin, xmax, ymin, ymax))
         for k in range(0, len(on), chunk):
             self.grid.visit(capsule_cells(self.geometry, segments[on[k:k + chunk]], self.footprint.radius))
         self.version += 1
@@ -709,7 +644,8 @@ class LiveMapper:
         """Grow the map for, fuse and count one batch of readings (sonar or laser)."""
         self.latest[laser] = readings            # for views of the latest cones and beams
         kinds = readings.kinds()
-        changes = self._fit(readings, kinds, self.laser_model if laser else self.model)
+        changes = self.growth.fit(self.grid, readings, kinds, self.laser_model if laser else self.model,
+                                  self.counters)
         stats = self._fuse_into(self.grid, readings, laser)
         c = self.counters
         c.no_echo += int((changes & (kinds == Kind.NO_ECHO)).sum())
@@ -718,9 +654,9 @@ class LiveMapper:
         c.off_map += int(((kinds == Kind.ECHO) | (kinds == Kind.NO_ECHO)).sum()) - stats.no_echo_skipped - \
             int(changes.sum())
         self._drop_many(topic_ids[kinds == Kind.INVALID], 'invalid')
-        self._count(topic_ids[changes], c.fused)
+        add_by_topic(c.fused, self._topics, topic_ids[changes])
         if self.keep_evidence:
-            self._keep(readings, laser)
+            self.kept.keep(readings, laser)
         self.version += 1
 
     def _fuse_into(self, grid: FusionGrid, readings: Readings, laser: bool):
@@ -756,74 +692,6 @@ class LiveMapper:
         stamps = [sc.stamp for sc in self._scans] + ([int(queued.min())] if len(queued) else [])
         self.poses.hold_ns = min(stamps) if stamps else None
 
-    @staticmethod
-    def _reach(readings: Readings, kinds: np.ndarray, model: SonarModel) -> np.ndarray:
-        """How far each reading's cone reaches (0 for readings that change no cell)."""
-        echo = kinds == Kind.ECHO
-        clears = (kinds == Kind.NO_ECHO) & model.clear_on_max_reading
-        with np.errstate(invalid='ignore'):
-            return np.where(echo, readings.range + model.delta_r, np.where(clears, readings.max_range, 0.0))
-
-    def _fit(self, readings: Readings, kinds: np.ndarray, model: SonarModel) -> np.ndarray:
-        """Grow an ``auto`` grid to hold the batch's cones (in whole chunks, up to max_cells),
-        count the readings whose cones still reach off the map; returns which readings change
-        evidence (a cone to fuse that meets the map)."""
-        reach = self._reach(readings, kinds, model)
-        use = reach > 0
-        changes = use.copy()
-        if not use.any():
-            return changes
-        res = self.geometry.resolution
-        half = 0.0 * reach[use] if model.ray else readings.fov[use] / 2.0 * model.fov_scale     # a ray: no cone
-        xmin, xmax, ymin, ymax = cone_bounds(readings.x[use], readings.y[use], readings.yaw[use], half, reach[use])
-        # one cell of margin: the kernel's own bounds may differ from these in the last bit
-        xmin, xmax, ymin, ymax = xmin - res, xmax + res, ymin - res, ymax + res
-        inside = self._make_room(xmin, xmax, ymin, ymax)
-        misses = self._misses(self.geometry, xmin, xmax, ymin, ymax)
-        changes[np.flatnonzero(use)[misses]] = False
-        self.counters.clipped += int((~inside & ~misses).sum())
-        return changes
-
-    def _make_room(self, xmin: np.ndarray, xmax: np.ndarray, ymin: np.ndarray, ymax: np.ndarray) -> np.ndarray:
-        """Grow an ``auto`` grid (in whole chunks, up to max_cells) to hold the boxes; which boxes
-        lie wholly on it then. A box that alone would need more than max_cells (or is not finite)
-        is never grown for. While the grid is empty and every box misses it, the grid moves to
-        where the boxes are (poses may be in any frame, UTM coordinates say)."""
-        g = self.geometry
-        res = g.resolution
-        if self.extent == 'auto' and self.grid.empty() and self._misses(g, xmin, xmax, ymin, ymax).all():
-            finite = np.isfinite(xmin) & np.isfinite(ymin) & (np.abs(xmin) / res < 2**40) & \
-                (np.abs(ymin) / res < 2**40)
-            if finite.any():
-                c0 = CHUNK_CELLS * math.floor(float(np.min(xmin[finite])) / res / CHUNK_CELLS)
-                r0 = CHUNK_CELLS * math.floor(float(np.min(ymin[finite])) / res / CHUNK_CELLS)
-                self.grid.move(GridGeometry(width=g.width, height=g.height, resolution=res, origin_x=c0 * res,
-                                            origin_y=r0 * res))
-                g = self.geometry
-        inside = (xmin >= g.origin_x) & (ymin >= g.origin_y) & (xmax <= g.origin_x + g.width * res) & \
-            (ymax <= g.origin_y + g.height * res)
-        if inside.all() or self.extent != 'auto':
-            return inside
-        out = np.flatnonzero(~inside)
-        alone = np.array([can_grow(g, *box, self.max_cells)
-                          for box in zip(xmin[out], xmax[out], ymin[out], ymax[out], strict=True)], dtype=bool)
-        fits = out[alone]
-        if len(fits):
-            box = (float(xmin[fits].min()), float(xmax[fits].max()), float(ymin[fits].min()), float(ymax[fits].max()))
-            if can_grow(g, *box, self.max_cells):
-                self.grid.grow(grown(g, *box))
-                self.counters.grown += 1
-                inside[fits] = True
-        if not inside.all():
-            self.limit_reached = True
-        return inside
-
-    @staticmethod
-    def _misses(g: GridGeometry, xmin, xmax, ymin, ymax) -> np.ndarray:
-        """Which boxes lie wholly off the grid."""
-        return (xmax < g.origin_x) | (ymax < g.origin_y) | (xmin > g.origin_x + g.width * g.resolution) | \
-            (ymin > g.origin_y + g.height * g.resolution)
-
     def _to_readings(self, q: dict[str, np.ndarray], poses: np.ndarray, idx: np.ndarray) -> Readings:
         """The readings at ``idx`` (sorted by stamp, then sensor) in the map frame."""
         world = compose_pairs(poses[idx], self._mounts[q['sensor'][idx]])   # the simulator's own composition
@@ -832,55 +700,26 @@ class LiveMapper:
         return Readings.build(world[:, 0], world[:, 1], world[:, 2], q['value'][idx], q['fov'][idx],
                               q['min_range'][idx], q['max_range'][idx], scans)
 
-    def _keep(self, readings: Readings, laser: bool = False) -> None:
-        """Keep a fused batch for re-fusion, the oldest batches given up beyond max_kept_readings."""
-        self._kept.append((readings, laser))
-        self.kept_readings += len(readings)
-        while self.max_kept_readings is not None and self.kept_readings > self.max_kept_readings and self._kept:
-            old, _ = self._kept.pop(0)
-            self.kept_readings -= len(old)
-            self.forgotten_readings += len(old)
-            if self._change is not None:
-                if self._change.done > 0:
-                    self._change.done -= 1      # it is in the new grid already
-                else:
-                    self._change.missing += len(old)
-
     def start_rule(self, rule: str, dombi_lambda: float) -> None:
         """Begin a switch of rule (or lambda): the kept evidence is re-fused into a new grid by
         :meth:`refuse_step`, a little at a time, while the current grid goes on serving and
         fusing; ValueError if the rule or lambda is invalid. A second call restarts the switch."""
-        grid = make_grid(rule, self.geometry, self.model, dombi_lambda=dombi_lambda,
-                         neighbour_safe=self.neighbour_safe)
-        self._change = RuleChange(grid, missing=self.forgotten_readings)
+        self.kept.start(make_grid(rule, self.geometry, self.model, dombi_lambda=dombi_lambda,
+                                  neighbour_safe=self.neighbour_safe))
 
     @property
     def changing(self) -> bool:
         """True while a rule switch is being re-fused."""
-        return self._change is not None
+        return self.kept.change is not None
 
     def refuse_step(self, seconds: float = math.inf) -> bool:
         """Re-fuse kept batches into the pending rule's grid for about ``seconds`` (at least one
-        batch); when every kept batch is in it, it becomes the grid (version bumped): True then.
-        Batches fused meanwhile are kept too, so they are re-fused in their turn."""
-        change = self._change
-        if change is None:
+        batch); when every kept batch is in it, it becomes the grid (version bumped): True then."""
+        grid = self.kept.step(seconds, self.geometry, self._fuse_into)
+        if grid is None:
             return False
-        t0 = time.perf_counter()
-        while change.done < len(self._kept):
-            if change.grid.geometry != self.geometry:
-                change.grid.grow(self.geometry)     # the map grew meanwhile (evidence kept exactly)
-            batch, laser = self._kept[change.done]
-            self._fuse_into(change.grid, batch, laser)
-            change.done += 1
-            if time.perf_counter() - t0 >= seconds:
-                return False
-        if change.grid.geometry != self.geometry:
-            change.grid.grow(self.geometry)
-        change.grid.visits[...] = self.grid.visits      # footprint visits are the same for every rule
-        self.grid = change.grid
-        self._change = None
-        self.switch_missing = change.missing
+        grid.visits[...] = self.grid.visits      # footprint visits are the same for every rule
+        self.grid = grid
         self.version += 1
         return True
 
@@ -888,13 +727,23 @@ class LiveMapper:
         """Forget every reading fused so far (poses and counters stay); a pending rule switch
         starts from nothing too."""
         self.grid.reset()
-        if self._change is not None:
-            self._change.grid.reset()
-            self._change.done = self._change.missing = 0
-        self._kept.clear()
-        self.kept_readings = 0
-        self.forgotten_readings = 0
+        self.kept.reset()
         self.version += 1
+
+    @property
+    def kept_readings(self) -> int:
+        """Fused readings kept to re-fuse on a rule change."""
+        return self.kept.readings
+
+    @property
+    def forgotten_readings(self) -> int:
+        """Fused readings no longer kept (max_kept_readings, or restored from a checkpoint)."""
+        return self.kept.forgotten
+
+    @property
+    def switch_missing(self) -> int:
+        """Fused readings the last rule switch's grid lacks (they were no longer kept)."""
+        return self.kept.switch_missing
 
     def occupancy(self) -> np.ndarray:
         """The map as OccupancyGrid values: 0..100, -1 for cells no reading has touched."""
@@ -908,7 +757,6 @@ class LiveMapper:
         values[~self.grid.seen()] = UNKNOWN
         return values
 
-    @property
-    def kept(self) -> list[Readings]:
+    def kept_sonar(self) -> list[Readings]:
         """The sonar batches fused so far (kept for re-fusion), oldest first."""
-        return [b for b, laser in self._kept if not laser]
+        return [b for b, laser in self.kept.batches if not laser]

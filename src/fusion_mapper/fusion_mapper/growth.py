@@ -1,0 +1,101 @@
+"""The growing grid: how far readings reach, and growing an ``auto`` map to hold them.
+
+``auto`` grows the grid in whole chunks whenever a reading's cone (or a footprint) reaches
+beyond it, every cell's evidence kept exactly and the origin on the resolution's lattice, up to
+``max_cells``; ``fixed`` keeps the grid. While the grid is still empty and everything misses it,
+it moves to where the readings are (poses may be in any frame, UTM coordinates say).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sonar_fusion_common.extent import CHUNK_CELLS, can_grow, cone_bounds, grown
+from sonar_fusion_common.geometry import GridGeometry
+from sonar_fusion_common.readings import Kind, Readings
+
+from .counters import Counters
+from .grids import FusionGrid
+from .sensor_model import SonarModel
+
+EXTENTS = ('auto', 'fixed')
+
+
+def reach(readings: Readings, kinds: np.ndarray, model: SonarModel) -> np.ndarray:
+    """How far each reading's cone reaches (0 for readings that change no cell)."""
+    echo = kinds == Kind.ECHO
+    clears = (kinds == Kind.NO_ECHO) & model.clear_on_max_reading
+    with np.errstate(invalid='ignore'):
+        return np.where(echo, readings.range + model.delta_r, np.where(clears, readings.max_range, 0.0))
+
+
+def misses(g: GridGeometry, xmin, xmax, ymin, ymax) -> np.ndarray:
+    """Which boxes lie wholly off the grid."""
+    return (xmax < g.origin_x) | (ymax < g.origin_y) | (xmin > g.origin_x + g.width * g.resolution) | \
+        (ymin > g.origin_y + g.height * g.resolution)
+
+
+class Growth:
+    """The extent policy of one map (``auto`` or ``fixed``, up to ``max_cells``)."""
+
+    def __init__(self, extent: str, max_cells: int):
+        if extent not in EXTENTS:
+            raise ValueError(f'map_extent must be one of {", ".join(EXTENTS)}, got "{extent}"')
+        self.extent = extent
+        self.max_cells = int(max_cells)
+        self.limit_reached = False          # max_cells stopped the growth at least once
+
+    def fit(self, grid: FusionGrid, readings: Readings, kinds: np.ndarray, model: SonarModel,
+            counters: Counters) -> np.ndarray:
+        """Grow the grid to hold the batch's cones, count the readings whose cones still reach
+        off the map (``clipped``); returns which readings change evidence (a cone to fuse that
+        meets the map)."""
+        far = reach(readings, kinds, model)
+        use = far > 0
+        changes = use.copy()
+        if not use.any():
+            return changes
+        res = grid.geometry.resolution
+        half = 0.0 * far[use] if model.ray else readings.fov[use] / 2.0 * model.fov_scale     # a ray: no cone
+        xmin, xmax, ymin, ymax = cone_bounds(readings.x[use], readings.y[use], readings.yaw[use], half, far[use])
+        # one cell of margin: the kernel's own bounds may differ from these in the last bit
+        xmin, xmax, ymin, ymax = xmin - res, xmax + res, ymin - res, ymax + res
+        inside = self.make_room(grid, xmin, xmax, ymin, ymax, counters)
+        off = misses(grid.geometry, xmin, xmax, ymin, ymax)
+        changes[np.flatnonzero(use)[off]] = False
+        counters.clipped += int((~inside & ~off).sum())
+        return changes
+
+    def make_room(self, grid: FusionGrid, xmin: np.ndarray, xmax: np.ndarray, ymin: np.ndarray, ymax: np.ndarray,
+                  counters: Counters) -> np.ndarray:
+        """Grow the grid (``auto``) to hold the boxes; which boxes lie wholly on it then. A box
+        that alone would need more than max_cells (or is not finite) is never grown for."""
+        g = grid.geometry
+        res = g.resolution
+        if self.extent == 'auto' and grid.empty() and misses(g, xmin, xmax, ymin, ymax).all():
+            finite = np.isfinite(xmin) & np.isfinite(ymin) & (np.abs(xmin) / res < 2**40) & \
+                (np.abs(ymin) / res < 2**40)
+            if finite.any():
+                c0 = CHUNK_CELLS * math.floor(float(np.min(xmin[finite])) / res / CHUNK_CELLS)
+                r0 = CHUNK_CELLS * math.floor(float(np.min(ymin[finite])) / res / CHUNK_CELLS)
+                grid.move(GridGeometry(width=g.width, height=g.height, resolution=res, origin_x=c0 * res,
+                                       origin_y=r0 * res))
+                g = grid.geometry
+        inside = (xmin >= g.origin_x) & (ymin >= g.origin_y) & (xmax <= g.origin_x + g.width * res) & \
+            (ymax <= g.origin_y + g.height * res)
+        if inside.all() or self.extent != 'auto':
+            return inside
+        out = np.flatnonzero(~inside)
+        alone = np.array([can_grow(g, *box, self.max_cells)
+                          for box in zip(xmin[out], xmax[out], ymin[out], ymax[out], strict=True)], dtype=bool)
+        fits = out[alone]
+        if len(fits):
+            box = (float(xmin[fits].min()), float(xmax[fits].max()), float(ymin[fits].min()), float(ymax[fits].max()))
+            if can_grow(g, *box, self.max_cells):
+                grid.grow(grown(g, *box))
+                counters.grown += 1
+                inside[fits] = True
+        if not inside.all():
+            self.limit_reached = True
+        return inside
