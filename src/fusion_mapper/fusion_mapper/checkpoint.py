@@ -57,9 +57,9 @@ class Logger(Protocol):
 
 def _pending_by_topic(live: LiveMapper) -> Counter:
     """Readings received but still waiting for a pose (Range queue and laser scans), per topic."""
-    names = live._topics
-    pending = Counter(names[t] for t in live._queue.arrays()['topic'].tolist())
-    for scan in live._scans:
+    names = live.queue.topics
+    pending = Counter(names[t] for t in live.queue.pending.arrays()['topic'].tolist())
+    for scan in live.queue.scans:
         pending[names[scan.topic]] += scan.beams
     return pending
 

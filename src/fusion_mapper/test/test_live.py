@@ -120,7 +120,7 @@ def test_a_cloud_of_one_point_per_sonar_is_in_sonar_order_and_zero_points_are_de
     m3, m4 = mounts[3], mounts[4]
     cloud[3, :2] = m4.x + math.cos(m4.yaw), m4.y + math.sin(m4.yaw)
     assert live.add_cloud('/RosAria/sonar', 0, cloud, 0) == 8
-    q = live._queue.arrays()
+    q = live.queue.pending.arrays()
     assert q['sensor'].tolist() == list(range(8))
     assert q['value'][3] == pytest.approx(math.hypot(cloud[3, 0] - m3.x, cloud[3, 1] - m3.y))
     live.process(0, flush=True)
@@ -130,7 +130,7 @@ def test_a_cloud_of_one_point_per_sonar_is_in_sonar_order_and_zero_points_are_de
     assert (live.grid.count[live.geometry.world_to_cell(5.0, 5.0)]) == 0
     # a cloud of another size goes by nearest axis
     live.add_cloud('/RosAria/sonar', 10, cloud[3:4], 10)
-    assert live._queue.arrays()['sensor'].tolist() == [4]
+    assert live.queue.pending.arrays()['sensor'].tolist() == [4]
 
 
 def test_poses_stepping_back_a_little_are_put_in_order_and_every_reading_fused():
@@ -212,10 +212,10 @@ def test_a_huge_scan_is_fused_in_pieces_and_a_budget_leaves_the_rest_for_later()
     for live in (whole, sliced):
         live.add_pose(0, (5.0, 5.0, 0.0))
         live.add_scan('/scan', 'laser', 0, -math.pi, 2 * math.pi / 40_000, ranges, 0.05, 30.0, 0)
-    assert len(sliced._scans) == 3                       # 16384 + 16384 + 7232 beams
+    assert len(sliced.queue.scans) == 3                       # 16384 + 16384 + 7232 beams
     assert whole.process(0) == 40_000
     calls = []
-    while sliced._scans:
+    while sliced.queue.scans:
         calls.append(sliced.process(0, laser_budget=20_000))
     assert calls == [16384, 16384, 7232]
     np.testing.assert_array_equal(sliced.grid._state, whole.grid._state)
