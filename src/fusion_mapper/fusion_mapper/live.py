@@ -1,11 +1,9 @@
-"""The mapper's live state without ROS: pending readings, poses, the grid, evidence and counters.
+"""The mapper's fusion state without ROS: poses, the grid and its evidence, the counters.
 
-``fusion_mapper_node`` feeds it messages; tests and tools can drive it directly.
-Scans: readings with equal stamps form one scan (one firing of the ring), fused whole (the
-neighbour-safe marking needs every reading of a scan at once). Live, a reading of stamp S waits
-until every Range topic heard within ``scan_hold_ns`` has delivered a stamp >= S (each topic
-arrives in order, so then its scan is complete), at most ``scan_hold_ns``: no latency while all
-topics flow, a silent topic costs one hold and then no longer counts. Offline
+``fusion_mapper_node`` and bag_to_map feed it (through :mod:`.intake`); tests and tools drive it
+directly. Its rooms: :mod:`.reading_queue` (readings and scans waiting for their pose, scan
+assembly, time jumps), :mod:`.sensors` (the ring), :mod:`.growth` (the growing grid),
+:mod:`.rule_switch` (kept readings re-fused on a rule change), :mod:`.counters`. Offline
 (``scan_hold_ns=None``) the newest stamp's readings wait for the next batch or the end.
 """
 from __future__ import annotations
