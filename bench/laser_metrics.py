@@ -13,7 +13,8 @@ Maps are OccupancyGrid values (int, -1 unknown) with a :class:`GridGeometry`: a 
 
 The reference (:func:`reference_map`) is octomap's scan insertion, without clamping: per scan, a
 cell holding an end point gets +0.85 once, every other cell a beam passes gets -0.4 once; beams
-are cut at 30 m, and a no-return (+inf) or a return beyond 30 m clears out to 30 m. Cells are
+are cut at 30 m, and a no-return (+inf) or a return beyond 30 m clears out to 30 m (to the
+scanner's range_max if nearer). Cells are
 walked by an exact grid traversal (Amanatides & Woo) compiled with numba.
 """
 from __future__ import annotations
@@ -201,10 +202,13 @@ def _insert(L, hit_tag, miss_tag, ox, oy, res, sx, sy, sth, angles, ranges, cut,
 
 
 def reference_map(sensor_poses: np.ndarray, angles: np.ndarray, ranges: np.ndarray, resolution: float = 0.1,
-                  hit: float = HIT, miss: float = MISS, cut: float = CUT) -> tuple[np.ndarray, GridGeometry]:
+                  hit: float = HIT, miss: float = MISS, cut: float = CUT,
+                  range_max: float = math.inf) -> tuple[np.ndarray, GridGeometry]:
     """(values int8 0..100 / -1, geometry) of the reference map of scans ``ranges`` (N, B) taken
-    at ``sensor_poses`` (N, 3); the grid covers every sensor position +- ``cut``, on the lattice
-    of ``resolution`` through (0, 0)."""
+    at ``sensor_poses`` (N, 3) by a scanner of ``range_max`` (a no-return clears to the nearer of
+    it and ``cut``: it says nothing beyond the scanner's reach); the grid covers every sensor
+    position +- ``cut``, on the lattice of ``resolution`` through (0, 0)."""
+    cut = min(float(cut), float(range_max))
     sensor_poses = np.asarray(sensor_poses, dtype=np.float64)
     lo = np.floor((sensor_poses[:, :2].min(axis=0) - cut) / resolution) - 1
     hi = np.ceil((sensor_poses[:, :2].max(axis=0) + cut) / resolution) + 1
