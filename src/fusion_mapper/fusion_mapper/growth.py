@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from sonar_fusion_common.extent import CHUNK_CELLS, can_grow, cone_bounds, grown
+from sonar_fusion_common.extent import CHUNK_CELLS, can_grow, can_grow_each, cone_bounds, grown
 from sonar_fusion_common.geometry import GridGeometry
 from sonar_fusion_common.readings import Kind, Readings
 
@@ -87,9 +87,7 @@ class Growth:
         if inside.all() or self.extent != 'auto':
             return inside
         out = np.flatnonzero(~inside)
-        alone = np.array([can_grow(g, *box, self.max_cells)
-                          for box in zip(xmin[out], xmax[out], ymin[out], ymax[out], strict=True)], dtype=bool)
-        fits = out[alone]
+        fits = out[can_grow_each(g, xmin[out], xmax[out], ymin[out], ymax[out], self.max_cells)]
         if len(fits):
             box = (float(xmin[fits].min()), float(xmax[fits].max()), float(ymin[fits].min()), float(ymax[fits].max()))
             if can_grow(g, *box, self.max_cells):

@@ -98,6 +98,29 @@ def can_grow(geometry: GridGeometry, xmin: float, xmax: float, ymin: float, ymax
     return cells(grown(geometry, *box)) <= max_cells
 
 
+def can_grow_each(geometry: GridGeometry, xmin: np.ndarray, xmax: np.ndarray, ymin: np.ndarray, ymax: np.ndarray,
+                  max_cells: int) -> np.ndarray:
+    """:func:`can_grow` for many boxes at once (vectorised; the same answers)."""
+    res = geometry.resolution
+    _, _, col0, row0 = lattice(geometry)
+    box = np.stack([np.asarray(v, dtype=np.float64) for v in (xmin, xmax, ymin, ymax)])
+    ok = np.isfinite(box).all(axis=0) & (np.abs(box) / res < 2**40).all(axis=0)
+    if lattice(geometry)[:2] != (0.0, 0.0):
+        return np.array([can_grow(geometry, *b, max_cells) for b in box.T], dtype=bool)
+    safe = np.where(ok, box, 0.0)
+    c_lo, c_hi = np.ceil(safe[0] / res - 0.5), np.floor(safe[1] / res - 0.5)
+    r_lo, r_hi = np.ceil(safe[2] / res - 0.5), np.floor(safe[3] / res - 0.5)
+    c1, r1 = col0 + geometry.width - 1, row0 + geometry.height - 1
+    chunk = CHUNK_CELLS
+    new_c0 = np.where(c_lo >= col0, col0, chunk * np.floor(c_lo / chunk))
+    new_r0 = np.where(r_lo >= row0, row0, chunk * np.floor(r_lo / chunk))
+    new_c1 = np.where(c_hi <= c1, c1, chunk * np.ceil((c_hi + 1) / chunk) - 1)
+    new_r1 = np.where(r_hi <= r1, r1, chunk * np.ceil((r_hi + 1) / chunk) - 1)
+    inside = (c_lo >= col0) & (c_hi <= c1) & (r_lo >= row0) & (r_hi <= r1)
+    size = np.where(inside, float(cells(geometry)), (new_c1 - new_c0 + 1) * (new_r1 - new_r0 + 1))
+    return ok & (size <= max_cells)
+
+
 def offset_in(inner: GridGeometry, outer: GridGeometry) -> tuple[int, int]:
     """(rows, cols) offset of lattice grid ``inner``'s cell (0, 0) inside lattice grid ``outer``."""
     _, _, ci, ri = lattice(inner)
