@@ -27,10 +27,16 @@
     clear_on_max_reading: true    # +inf (no echo) clears the cone; off for the simulator's axis echoes
     fov_scale: 1.0                # the model's cone / the sensor's field of view; 0.3 for the axis echoes
     neighbour_safe: true
+    clear_footprint: true         # the cells under the robot at each pose are free
+    footprint_radius: 0.0         # m; 0: the ring's robot_radius
+    use_tf: true                  # mounts from /tf_static and /tf first, the ring YAML as fallback
+    base_frame: base_link
+    tf_map_frame: odom            # pose_source tf: poses tf_map_frame -> base_frame
     laser_k_e: 0.6                # the laser's inverse model
     laser_k_o: 0.9
     laser_delta_r: 0.1            # m
-    laser_beam_width: 0.0         # rad; 0: angle_increment x beam_stride (the beams tile the scan)
+    laser_beam_width: 0.0         # rad; 0: a ray (each beam's cells, each scan's once); > 0: a cone that wide
+    laser_max_range: 30.0         # m: laser beams cut here (an echo beyond clears to it); 0: the scan's range_max
     beam_stride: 1                # fuse every n-th beam of a scan
     pose_timeout: 2.0             # s a reading waits for a pose at or after its stamp
     max_kept_readings: 2000000    # readings kept to re-fuse on a rule change

@@ -139,3 +139,22 @@ def refusal(spec: Sequence[Param], params: Iterable) -> str | None:
         if reason:
             return reason
     return None
+
+
+def markdown_table(spec: Sequence[Param]) -> str:
+    """The spec as a Markdown table (name, default, range or choices, run time, description)."""
+    rows = ['| parameter | default | range / choices | set at run time | description |', '|---|---|---|---|---|']
+    for p in spec:
+        if p.choices:
+            limits = ' \\| '.join(p.choices)
+        elif p.lo is not None or p.hi is not None:
+            limits = f'[{"-inf" if p.lo is None else f"{p.lo:g}"}, {"inf" if p.hi is None else f"{p.hi:g}"}]'
+        elif p.size is not None:
+            limits = f'{p.size} values'
+        else:
+            limits = ''
+        default = p.default if not isinstance(p.default, bool) else str(p.default).lower()
+        text = p.description.replace('|', '\\|')
+        rows.append(f'| `{p.name}` | `{default}` | {limits} | {"" if p.read_only else "yes"} | {text} |')
+    return '\n'.join(rows) + '\n'
+
