@@ -156,3 +156,17 @@ def pose_stamped(x: float, y: float, frame: str = 'odom'):
     p.pose.position.x, p.pose.position.y = x, y
     p.pose.orientation.w = 1.0
     return p
+
+
+def processes_in(folder: Path) -> list[int]:
+    """PIDs of the processes whose working directory is ``folder`` (what a tool started there)."""
+    found = []
+    for proc in Path('/proc').iterdir():
+        if proc.name.isdigit():
+            try:
+                if Path(os.readlink(proc / 'cwd')) == Path(folder).resolve():
+                    found.append(int(proc.name))
+            except OSError:           # gone meanwhile, or not ours to read
+                continue
+    return found
+

@@ -18,6 +18,8 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from fusion_mapper.bag_replay import BagError, typestore
 from fusion_mapper.bag_to_map import replay
 
+pytestmark = pytest.mark.nodes            # starts the installed executables
+
 JAZZY = typestore()
 
 ROOT = Path(__file__).resolve().parents[1]

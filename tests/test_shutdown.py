@@ -16,6 +16,8 @@ import numpy as np
 import pytest
 from ros_harness import ROOT, executable, next_domain
 
+pytestmark = pytest.mark.nodes            # starts the installed executables
+
 NODES = (('sonar_sim', 'sonar_sim_node', ()), ('fusion_mapper', 'fusion_mapper_node', ()),
          ('astar_planner', 'astar_planner_node', ()), ('sonar_sim', 'bag_recorder', ('--out', 'rec')),
          ('sonar_sim', 'bag_player', ('--bag', str(ROOT / 'bags' / 'lab'), '--loop')))

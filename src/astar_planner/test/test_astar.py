@@ -476,7 +476,12 @@ def test_bad_config_raises_value_error_naming_parameter(kwargs: dict, name: str)
 
 
 def test_config_edges_are_accepted() -> None:
-    PlannerConfig(lethal_threshold=1.0, cost_weight=0.0, robot_radius=0.0, unknown_cost_value=0.0)
+    config = PlannerConfig(lethal_threshold=1.0, cost_weight=0.0, robot_radius=0.0, unknown_cost_value=0.0)
+    assert (config.lethal_threshold, config.cost_weight, config.robot_radius, config.unknown_cost_value) == \
+        (1.0, 0.0, 0.0, 0.0)
+    # at the edges the planner still plans: no weight means the shortest path, a threshold of 1 blocks nothing
+    plan = GridPlanner(np.full((3, 4), 0.99), 0.1, config=config).plan_cells((0, 0), (2, 3))
+    assert plan.cells[0].tolist() == [0, 0] and plan.cells[-1].tolist() == [2, 3] and len(plan.cells) == 4
 
 
 @pytest.mark.parametrize(('prob', 'res', 'name'), [

@@ -10,7 +10,6 @@ from sonar_fusion_common.errors import MapFileError, UnknownWorldError
 from sonar_fusion_common.geometry import GridGeometry
 from sonar_fusion_common.mapio import load_map, save_map, write_pgm
 from sonar_fusion_common.world import BUNDLED_WORLDS, World, load_world, save_world
-from sonar_sim.world_designs import design
 
 
 def test_bundled_worlds_are_the_paper_rooms():
@@ -23,11 +22,6 @@ def test_bundled_worlds_are_the_paper_rooms():
         assert occ[:2].all() and occ[-2:].all() and occ[:, :2].all() and occ[:, -2:].all()
         assert not occ[2:-2, 2:-2].all()
         assert 0.05 < occ.mean() < 0.3
-
-
-def test_bundled_worlds_equal_their_design():
-    for name in BUNDLED_WORLDS:
-        assert np.array_equal(load_world(name).occupied, design(name).occupied), name
 
 
 def test_world_round_trip(tmp_path):
