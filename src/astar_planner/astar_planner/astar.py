@@ -448,15 +448,16 @@ class GridPlanner:
         # the goal point in fractional cell units, where cell (r, c) has its centre at (r, c)
         goal_rc = ((float(goal_xy[1]) - self.origin[1]) / self.resolution - 0.5,
                    (float(goal_xy[0]) - self.origin[0]) / self.resolution - 0.5)
-        return self._plan(start, goal, f'point {tuple(start_xy)} (cell {start})',
-                          f'point {tuple(goal_xy)} (cell {goal})', goal_rc, tolerance)
+        return self._plan(start, goal, f'point {tuple(start_xy)} ({_cell_text(start)})',
+                          f'point {tuple(goal_xy)} ({_cell_text(goal)})', goal_rc, tolerance)
 
     def plan_cells(self, start: tuple[int, int], goal: tuple[int, int], tolerance: float = 0.0) -> Plan:
         """Plan between two (row, col) cells; raises PlanningError on failure (``tolerance`` as in
         :meth:`plan`, from the goal cell's centre)."""
         start = (int(start[0]), int(start[1]))
         goal = (int(goal[0]), int(goal[1]))
-        return self._plan(start, goal, f'cell {start}', f'cell {goal}', (float(goal[0]), float(goal[1])), tolerance)
+        return self._plan(start, goal, _cell_text(start), _cell_text(goal), (float(goal[0]), float(goal[1])),
+                          tolerance)
 
     def _plan(self, start: tuple[int, int], goal: tuple[int, int], start_name: str, goal_name: str,
               goal_rc: tuple[float, float], tolerance: float) -> Plan:
@@ -518,7 +519,8 @@ class GridPlanner:
         """Raise PlanningError(code) if the cell is off the map."""
         rows, cols = self.shape
         if not (0 <= cell[0] < rows and 0 <= cell[1] < cols):
-            raise PlanningError(code, f'{name} is outside the {rows}x{cols} map')
+            raise PlanningError(code, f'{name} is outside the {cols}x{rows} map (width x height, as the '
+                                      'OccupancyGrid says)')
 
     def _check_free(self, cell: tuple[int, int], name: str, code: PlanError) -> None:
         """Raise PlanningError(code) if the (in-map) cell is blocked."""
@@ -555,3 +557,8 @@ def plan_path(prob_map: np.ndarray, resolution: float, start: tuple[int, int], g
               config: PlannerConfig = PlannerConfig(), origin: tuple[float, float] = (0.0, 0.0)) -> Plan:
     """One-shot convenience: build a GridPlanner and plan between two (row, col) cells."""
     return GridPlanner(prob_map, resolution, origin, config).plan_cells(start, goal)
+
+
+def _cell_text(cell: tuple[int, int]) -> str:
+    """A (row, col) cell as messages name it: x first, as the OccupancyGrid (column, then row)."""
+    return f'cell column {cell[1]}, row {cell[0]}'

@@ -408,22 +408,24 @@ def walled() -> GridPlanner:
 
 
 @pytest.mark.parametrize(('start', 'goal', 'code', 'named'), [
-    ((-1, 0), (1, 1), PlanError.START_OUTSIDE_MAP, '(-1, 0)'),
-    ((6, 0), (1, 1), PlanError.START_OUTSIDE_MAP, '(6, 0)'),
-    ((1, 7), (0, 0), PlanError.START_OUTSIDE_MAP, '(1, 7)'),  # off-map wins over an occupied goal
-    ((1, 1), (2, -1), PlanError.GOAL_OUTSIDE_MAP, '(2, -1)'),
-    ((0, 0), (9, 9), PlanError.GOAL_OUTSIDE_MAP, '(9, 9)'),  # off-map goal wins over an occupied start
-    ((0, 0), (1, 1), PlanError.START_OCCUPIED, '(0, 0)'),
-    ((2, 3), (1, 1), PlanError.START_OCCUPIED, '(2, 3)'),
-    ((1, 1), (4, 3), PlanError.GOAL_OCCUPIED, '(4, 3)'),
-    ((0, 0), (4, 3), PlanError.START_OCCUPIED, '(0, 0)'),
-    ((1, 1), (4, 5), PlanError.NO_VALID_PATH, '(4, 5)'),
+    ((-1, 0), (1, 1), PlanError.START_OUTSIDE_MAP, 'column 0, row -1'),
+    ((6, 0), (1, 1), PlanError.START_OUTSIDE_MAP, 'column 0, row 6'),
+    ((1, 7), (0, 0), PlanError.START_OUTSIDE_MAP, 'column 7, row 1'),  # off-map wins over an occupied goal
+    ((1, 1), (2, -1), PlanError.GOAL_OUTSIDE_MAP, 'column -1, row 2'),
+    ((0, 0), (9, 9), PlanError.GOAL_OUTSIDE_MAP, 'column 9, row 9'),  # off-map goal wins over an occupied start
+    ((0, 0), (1, 1), PlanError.START_OCCUPIED, 'column 0, row 0'),
+    ((2, 3), (1, 1), PlanError.START_OCCUPIED, 'column 3, row 2'),
+    ((1, 1), (4, 3), PlanError.GOAL_OCCUPIED, 'column 3, row 4'),
+    ((0, 0), (4, 3), PlanError.START_OCCUPIED, 'column 0, row 0'),
+    ((1, 1), (4, 5), PlanError.NO_VALID_PATH, 'column 5, row 4'),
 ])
 def test_error_codes(walled: GridPlanner, start: tuple, goal: tuple, code: PlanError, named: str) -> None:
     with pytest.raises(PlanningError) as err:
         walled.plan_cells(start, goal)
     assert err.value.code is code
     assert named in str(err.value) and code.name in str(err.value)
+    if code in (PlanError.START_OUTSIDE_MAP, PlanError.GOAL_OUTSIDE_MAP):     # width x height, as the grid
+        assert f'{walled.shape[1]}x{walled.shape[0]} map' in str(err.value)
 
 
 def test_world_point_errors_name_the_point(walled: GridPlanner) -> None:
@@ -449,9 +451,9 @@ def test_search_exhaustion_also_reports_no_valid_path(walled: GridPlanner) -> No
 
 
 def test_planning_error_carries_code() -> None:
-    err = PlanningError(PlanError.GOAL_OCCUPIED, 'cell (1, 2) is blocked')
+    err = PlanningError(PlanError.GOAL_OCCUPIED, 'cell column 2, row 1 is blocked')
     assert isinstance(err, Exception) and err.code is PlanError.GOAL_OCCUPIED
-    assert 'GOAL_OCCUPIED' in str(err) and '(1, 2)' in str(err)
+    assert 'GOAL_OCCUPIED' in str(err) and 'column 2, row 1' in str(err)
     # the numbers of nav2_msgs/action/ComputePathToPose (Jazzy), in its order
     assert {c.name: c.value for c in PlanError} == {
         'NONE': 0, 'UNKNOWN': 200, 'INVALID_PLANNER': 201, 'TF_ERROR': 202, 'START_OUTSIDE_MAP': 203,
