@@ -13,6 +13,7 @@ precision and the driven path free, the same for the plain log-odds reference
     python bench/bench_laser_logs.py                      # quick: Bayes, idle
     python bench/bench_laser_logs.py --loaded --ds        # the full table
     python bench/bench_laser_logs.py --scale 0.1 --logs building,campus   # small logs
+    python bench/bench_laser_logs.py --logs building,building-nan,building-grazing   # variants
 """
 from __future__ import annotations
 
@@ -38,6 +39,10 @@ from sonar_sim.laser import Laser  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 LOGS = ('building', 'campus', 'sim')
+#: variants of the building and campus logs, as suffixes: -nan (the no-returns written as NaN),
+#: -grazing (beams meeting a wall more than GRAZING_DEG from its normal return nothing), or both
+VARIANTS = ('nan', 'grazing')
+GRAZING_DEG = 80.0
 RULES = {'bayes': 'Bayes', 'dempster_shafer': 'DS'}
 
 
@@ -109,7 +114,10 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--cache', type=Path, default=Path(tempfile.gettempdir()) / 'sonar_fusion_laser_logs',
                         help='folder of the logs (reused) and maps (default: in the temp folder)')
-    parser.add_argument('--logs', default=','.join(LOGS), help=f'which logs, of {",".join(LOGS)}')
+    parser.add_argument('--logs', default=','.join(LOGS),
+                        help=f'which logs, of {",".join(LOGS)}; building and campus also with the suffixes '
+                        f'-nan (no-returns as NaN), -grazing (no return beyond {GRAZING_DEG:g} degrees of incidence), '
+                        '-grazing-nan')
     parser.add_argument('--scale', type=float, default=1.0, help='fraction of the building and campus logs')
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--sim-points', type=int, default=1000, help='sensing points of the simulator bag '
@@ -119,9 +127,10 @@ def main() -> int:
     parser.add_argument('--repeats', type=int, default=1, help='runs of each; the fastest is shown')
     args = parser.parse_args()
     logs = [n for n in args.logs.split(',') if n]
-    unknown = set(logs) - set(LOGS)
+    unknown = [n for n in logs if n not in LOGS and not (n.split('-')[0] in ('building', 'campus') and
+                                                         set(n.split('-')[1:]) <= set(VARIANTS))]
     if unknown:
-        parser.error(f'unknown log {sorted(unknown)[0]} (logs: {", ".join(LOGS)})')
+        parser.error(f'unknown log {unknown[0]} (logs: {", ".join(LOGS)}, with -nan, -grazing)')
     args.cache.mkdir(parents=True, exist_ok=True)
     head = subprocess.run(['git', '-C', str(ROOT), 'rev-parse', '--short', 'HEAD'], capture_output=True,
                           text=True).stdout.strip() or '?'
@@ -133,9 +142,11 @@ def main() -> int:
         if name == 'sim':
             bags[name] = sim_log(args.cache, args.sim_points)
         else:
+            shape, *variants = name.split('-')
             suffix = f'_s{args.scale:g}' if args.scale != 1.0 else ''
-            bags[name] = ensure_log(name, args.cache / f'{name}{suffix}_seed{args.seed}', seed=args.seed,
-                                    scale=args.scale)
+            bags[name] = ensure_log(shape, args.cache / f'{name}{suffix}_seed{args.seed}', seed=args.seed,
+                                    scale=args.scale, no_return_as='nan' if 'nan' in variants else 'inf',
+                                    grazing_deg=GRAZING_DEG if 'grazing' in variants else 0.0)
         print(f'- {describe(bags[name][1])} ({bags[name][0].name}, ready in {time.perf_counter() - t0:.1f} s)')
     refs: dict[str, metrics.Score] = {}
     ref_sizes: dict[str, str] = {}

@@ -36,7 +36,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from sonar_sim.bag_qos import offered_qos
 from sonar_sim.bag_record import ODOM, SCAN, TYPESTORE, odom_message, scan_message
 from sonar_sim.laser import Laser
-from sonar_sim.segment_world import cast, rectangle, wall
+from sonar_sim.segment_world import cast_index, rectangle, wall
 
 TF = 'tf2_msgs/msg/TFMessage'
 START_NS = 1_650_000_000_000_000_000
@@ -246,6 +246,8 @@ class LaserLog:
     segments: np.ndarray           # (M, 4) walls (empty when unknown)
     seed: int = 0
     scale: float = 1.0
+    no_return_as: str = 'inf'      # how /scan writes a no-return: inf (REP-117) or nan (dropped by a mapper)
+    grazing_deg: float = 0.0       # > 0: a beam meeting a wall farther than this from its normal returns nothing
     version: int = VERSION
 
     @property
@@ -268,8 +270,8 @@ class LaserLog:
 
     @property
     def no_return(self) -> float:
-        """Fraction of beams with no return (+inf)."""
-        return float(np.isposinf(self.ranges).mean())
+        """Fraction of beams with no return (+inf, or NaN in a log that writes them so)."""
+        return float((np.isposinf(self.ranges) | np.isnan(self.ranges)).mean())
 
     @property
     def path_length(self) -> float:
@@ -286,9 +288,9 @@ class LaserLog:
         """Read an .npz written by :meth:`save`."""
         with np.load(path) as z:
             d = {k: z[k] for k in z.files}
-        for k in ('shape',):
+        for k in ('shape', 'no_return_as'):
             d[k] = str(d[k])
-        for k in ('angle_min', 'angle_increment', 'range_max', 'scale'):
+        for k in ('angle_min', 'angle_increment', 'range_max', 'scale', 'grazing_deg'):
             d[k] = float(d[k])
         for k in ('seed', 'version'):
             d[k] = int(d[k])
@@ -300,8 +302,15 @@ def truth_path(bag: Path) -> Path:
     return Path(bag).parent / f'{Path(bag).name}_truth.npz'
 
 
-def make_log(shape: str, *, seed: int = 0, scale: float = 1.0) -> LaserLog:
-    """Draw the world, the drive and the scans of a log (nothing written)."""
+def make_log(shape: str, *, seed: int = 0, scale: float = 1.0, no_return_as: str = 'inf',
+             grazing_deg: float = 0.0) -> LaserLog:
+    """Draw the world, the drive and the scans of a log (nothing written). ``no_return_as`` nan
+    writes the no-returns as NaN (the same log, its no-returns dropped by a mapper).
+    ``grazing_deg`` > 0: a beam meeting a wall more than this from the wall's normal returns
+    nothing (a real scanner's echo is too weak at grazing incidence; default off: every beam
+    that meets a wall within range_max returns)."""
+    if no_return_as not in ('inf', 'nan'):
+        raise ValueError(f'no_return_as must be inf or nan, got "{no_return_as}"')
     if shape not in SHAPES:
         raise ValueError(f'shape must be one of {", ".join(SHAPES)}, got "{shape}"')
     if not scale > 0:
@@ -325,14 +334,22 @@ def make_log(shape: str, *, seed: int = 0, scale: float = 1.0) -> LaserLog:
     log = LaserLog(shape=shape, stamps_ns=stamps, poses=poses, ranges=np.zeros((n, laser.beams), np.float32),
                    mount=np.array(MOUNT), angle_min=laser.angle_min, angle_increment=laser.angle_increment,
                    range_max=RANGE_MAX, odom_stamps_ns=odom_ns, odom_poses=odom_poses, segments=segments,
-                   seed=seed, scale=scale)
+                   seed=seed, scale=scale, no_return_as=no_return_as, grazing_deg=grazing_deg)
     sensor = log.sensor_poses
     theta = sensor[:, 2:3] + log.angles[None, :]
-    dist = cast(segments, np.repeat(sensor[:, 0], laser.beams), np.repeat(sensor[:, 1], laser.beams),
-                theta.ravel(), RANGE_MAX).reshape(n, laser.beams)
+    theta = theta.ravel()
+    dist, which = cast_index(segments, np.repeat(sensor[:, 0], laser.beams), np.repeat(sensor[:, 1], laser.beams),
+                             theta, RANGE_MAX)
+    if grazing_deg > 0:                                       # the same log, its grazing beams lost
+        hit = np.flatnonzero(which >= 0)
+        e = segments[which[hit], 2:] - segments[which[hit], :2]
+        # |sin| of the angle between beam and wall = |cos| of the angle from the wall's normal
+        cos_normal = np.abs(e[:, 0] * np.sin(theta[hit]) - e[:, 1] * np.cos(theta[hit])) / np.hypot(e[:, 0], e[:, 1])
+        dist[hit[cos_normal < math.cos(math.radians(grazing_deg))]] = np.inf
+    dist = dist.reshape(n, laser.beams)
     dist = dist + rng.normal(0.0, RANGE_STD, dist.shape)      # inf stays inf
     ranges = dist.astype(np.float32)
-    ranges[dist >= RANGE_MAX] = np.inf
+    ranges[dist >= RANGE_MAX] = np.inf if no_return_as == 'inf' else np.nan
     log.ranges = ranges
     return log
 
@@ -371,7 +388,8 @@ def write_bag(log: LaserLog, out: Path) -> Path:
     return out
 
 
-def ensure_log(shape: str, out: Path, *, seed: int = 0, scale: float = 1.0) -> tuple[Path, LaserLog]:
+def ensure_log(shape: str, out: Path, *, seed: int = 0, scale: float = 1.0, no_return_as: str = 'inf',
+               grazing_deg: float = 0.0) -> tuple[Path, LaserLog]:
     """The bag and truth at ``out``, written unless a log of the same recipe is already there."""
     out = Path(out)
     truth = truth_path(out)
@@ -380,9 +398,11 @@ def ensure_log(shape: str, out: Path, *, seed: int = 0, scale: float = 1.0) -> t
             log = LaserLog.load(truth)
         except (OSError, ValueError, KeyError, TypeError):
             log = None
-        if log is not None and (log.shape, log.seed, log.scale, log.version) == (shape, seed, scale, VERSION):
+        want = (shape, seed, scale, no_return_as, grazing_deg, VERSION)
+        if log is not None and (log.shape, log.seed, log.scale, log.no_return_as, log.grazing_deg,
+                                log.version) == want:
             return out, log
-    log = make_log(shape, seed=seed, scale=scale)
+    log = make_log(shape, seed=seed, scale=scale, no_return_as=no_return_as, grazing_deg=grazing_deg)
     return write_bag(log, out), log
 
 
@@ -426,7 +446,8 @@ def describe(log: LaserLog) -> str:
     span = xy.max(axis=0) - xy.min(axis=0)
     world = log.segments.reshape(-1, 2)
     extent = world.max(axis=0) - world.min(axis=0) if len(world) else (math.nan, math.nan)
-    return (f'{log.shape}: {n} scans of {b} beams ({log.beams:,} beams), {100 * log.no_return:.1f} % no return, '
+    return (f'{log.shape}: {n} scans of {b} beams ({log.beams:,} beams), {100 * log.no_return:.1f} % no return '
+            f'(as {log.no_return_as}), '
             f'a scan every {gaps.min():.2f}-{gaps.max():.2f} s (mean {gaps.mean():.2f} s), '
             f'{len(log.odom_stamps_ns)} odometry poses, {log.path_length:,.0f} m driven over '
             f'{span[0]:.0f} x {span[1]:.0f} m, walls {extent[0]:.0f} x {extent[1]:.0f} m ({len(log.segments)} '
@@ -440,9 +461,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--out', type=Path, required=True, help='bag directory to write')
     parser.add_argument('--scale', type=float, default=1.0, help='fraction of the full log\'s scans')
     parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--no-return-as', choices=('inf', 'nan'), default='inf',
+                        help='how a no-return is written (default inf, as REP-117 says)')
+    parser.add_argument('--grazing', type=float, default=0.0, metavar='DEG',
+                        help='beams meeting a wall farther than DEG from its normal return nothing (default 0: off)')
     args = parser.parse_args(argv)
     try:
-        log = make_log(args.shape, seed=args.seed, scale=args.scale)
+        log = make_log(args.shape, seed=args.seed, scale=args.scale, no_return_as=args.no_return_as,
+                       grazing_deg=args.grazing)
         path = write_bag(log, args.out)
     except (ValueError, OSError) as exc:
         parser.exit(2, f'laser_logs: {exc}\n')

@@ -43,11 +43,19 @@ def rectangle(x0: float, y0: float, x1: float, y1: float) -> np.ndarray:
 def cast(segments: np.ndarray, x: np.ndarray, y: np.ndarray, theta: np.ndarray, max_range: float) -> np.ndarray:
     """Distance along each ray (x, y, theta) to the nearest segment, +inf if none within
     ``max_range``. A ray grazing a segment's end point hits it; a ray along a segment does not."""
+    return cast_index(segments, x, y, theta, max_range)[0]
+
+
+def cast_index(segments: np.ndarray, x: np.ndarray, y: np.ndarray, theta: np.ndarray,
+               max_range: float) -> tuple[np.ndarray, np.ndarray]:
+    """(distance, index of the segment hit) of each ray, as :func:`cast`; the index is -1 where
+    nothing is within ``max_range``."""
     seg = np.asarray(segments, dtype=float).reshape(-1, 4)
     x, y, theta = (np.asarray(v, dtype=float).ravel() for v in (x, y, theta))
     out = np.full(x.shape, np.inf)
+    which = np.full(x.shape, -1, dtype=np.int64)
     if len(seg) == 0 or len(x) == 0:
-        return out
+        return out, which
     ex, ey = seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1]
     lo_x, hi_x = np.minimum(seg[:, 0], seg[:, 2]), np.maximum(seg[:, 0], seg[:, 2])
     lo_y, hi_y = np.minimum(seg[:, 1], seg[:, 3]), np.maximum(seg[:, 1], seg[:, 3])
@@ -70,6 +78,9 @@ def cast(segments: np.ndarray, x: np.ndarray, y: np.ndarray, theta: np.ndarray, 
             t = (ax * sy - ay * sx) / denom
             u = (ax * dy - ay * dx) / denom
         t = np.where((denom != 0.0) & (t > 0.0) & (u >= 0.0) & (u <= 1.0), t, np.inf)
-        best = t.min(axis=1)
-        out[idx] = np.where(best <= max_range, best, np.inf)
-    return out
+        arg = t.argmin(axis=1)
+        best = t[np.arange(len(idx)), arg]
+        hit = best <= max_range
+        out[idx] = np.where(hit, best, np.inf)
+        which[idx] = np.where(hit, np.flatnonzero(near)[arg], -1)
+    return out, which
