@@ -288,12 +288,11 @@ class LaserLog:
         """Read an .npz written by :meth:`save`."""
         with np.load(path) as z:
             d = {k: z[k] for k in z.files}
-        for k in ('shape', 'no_return_as'):
-            d[k] = str(d[k])
-        for k in ('angle_min', 'angle_increment', 'range_max', 'scale', 'grazing_deg'):
-            d[k] = float(d[k])
-        for k in ('seed', 'version'):
-            d[k] = int(d[k])
+        for kind, keys in ((str, ('shape', 'no_return_as')), (int, ('seed', 'version')),
+                           (float, ('angle_min', 'angle_increment', 'range_max', 'scale', 'grazing_deg'))):
+            for k in keys:
+                if k in d:                 # an older file lacks the newer fields: their defaults
+                    d[k] = kind(d[k])
         return cls(**d)
 
 
