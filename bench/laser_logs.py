@@ -9,17 +9,23 @@ world turned 4 degrees and shifted off the 0.1 m lattice (real walls do not foll
 
 - building: an office floor of 26 x 26 m (rooms round a corridor ring, four core rooms,
   doorways, windows and an open entrance to the outside), 180 beams at 1 degree, 900 scans,
-  about 2.5 % no return;
+  2.2 % no return (seed 0: beams leaving through windows and the entrance);
 - campus: 230 x 230 m of streets between 16 blocks (four open squares, the others one, two or
   four buildings with gaps between them; poles along the streets) and a broken row of buildings
   across the outer streets, a serpentine drive of about 1.9 km, 361 beams at 0.5 degree, 2,000
-  scans, about a quarter with no return.
+  scans, 25 % no return (seed 0: open directions).
+
+Variants of the same log: ``--no-return-as nan`` writes the no-returns as NaN (what a mapper
+drops); ``--grazing DEG`` makes the beams that meet a wall more than DEG from its normal return
+nothing, as a real scanner's weak echo at grazing incidence does (80 degrees: 4.1 % no return in
+the building, 27 % on the campus); with it, no-returns lie along walls and not only in open
+directions.
 
 The ground truth is kept beside the bag, ``<out>_truth.npz`` (walls, poses, what /scan holds):
 :class:`LaserLog`. ``--scale`` shrinks the number of scans (the robot drives a prefix of the
 route) for quick versions.
 
-    python bench/laser_logs.py --shape building --out /tmp/logs/building [--scale 0.05] [--seed 0]
+    python bench/laser_logs.py --shape building --out logs/building [--scale 0.05] [--seed 0]
 """
 from __future__ import annotations
 
