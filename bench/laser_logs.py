@@ -360,9 +360,13 @@ def make_log(shape: str, *, seed: int = 0, scale: float = 1.0, no_return_as: str
 
 
 def write_bag(log: LaserLog, out: Path) -> Path:
-    """Write the log as a rosbag2 MCAP directory (replaced if it exists) and its truth beside it."""
+    """Write the log as a rosbag2 MCAP directory and its truth beside it. An existing bag there is
+    replaced; any other existing file or folder is refused (ValueError), not deleted."""
     out = Path(out)
     if out.exists():
+        if not (out.is_dir() and (out / 'metadata.yaml').is_file()
+                and all(p.name == 'metadata.yaml' or p.suffix == '.mcap' for p in out.iterdir())):
+            raise ValueError(f'{out} exists and is not a rosbag2 MCAP bag: not replaced')
         shutil.rmtree(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     laser = SHAPES[log.shape].laser()
