@@ -10,6 +10,7 @@ import itertools
 import os
 import signal
 import subprocess
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -60,6 +61,14 @@ class RosProcesses:
         log = self.home / f'{name}-{len(self.procs)}.log'
         proc = subprocess.Popen(cmd, env=self.env, stdout=log.open('w'), stderr=subprocess.STDOUT,
                                 start_new_session=True, cwd=self.home)
+        self.procs.append((proc, log))
+        return proc
+
+    def start_script(self, script: Path, *args: str) -> subprocess.Popen:
+        """Start a Python script of the tests (a stand-in driver) on this domain, ended with the rest."""
+        log = self.home / f'{script.stem}-{len(self.procs)}.log'
+        proc = subprocess.Popen([sys.executable, str(script), *args], env=self.env, stdout=log.open('w'),
+                                stderr=subprocess.STDOUT, start_new_session=True, cwd=self.home)
         self.procs.append((proc, log))
         return proc
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -69,7 +70,7 @@ def test_one_mapper_survives_hostile_streams_and_counts_them(ros):
                       lambda: f'every reading handled (sent {sent}; {counters})\n' + procs.logs())
     assert counters['dropped_unknown_frame'] == str(2000 + 5000)
     assert counters['dropped_invalid'] == '1' and counters['time_jumps_back'] == '1'
-    assert int(counters['fused']) >= 20 and counters['pending'] == '0'
+    assert int(counters['fused']) >= 20 and counters['pending'] == '0', (counters, procs.logs())
     # alive and answering
     reset = client.call(client.node.create_client(Trigger, '/fusion_mapper_node/reset'), Trigger.Request())
     assert reset.success
@@ -109,29 +110,19 @@ def test_the_mapper_answers_within_a_second_while_it_fuses_a_million_beam_scan(r
     procs, client = ros
     procs.start('fusion_mapper', 'fusion_mapper_node', params={
         'range_topics': [''], 'scan_topics': ['/scan'], 'odom_topic': '/odom', 'sensor_qos': 'reliable'})
-    qos = sensor_qos(True)
-    scan_pub = client.node.create_publisher(LaserScan, '/scan', qos)
-    odom = client.node.create_publisher(Odometry, '/odom', qos)
     counters = mapper_counters(client)
-    client.spin_until(lambda: scan_pub.get_subscription_count() and odom.get_subscription_count(), 120,
-                      lambda: 'the mapper\n' + procs.logs())
     ask = client.node.create_client(GetParameters, '/fusion_mapper_node/get_parameters')
-    client.call(ask, GetParameters.Request(names=['fusion_rule']))        # the service is up
-    odom.publish(odometry(np.array([5.0, 5.0, 0.0]), ns_to_stamp(10 * S)))
-    scan = LaserScan()
-    scan.header.stamp, scan.header.frame_id = ns_to_stamp(10 * S + S // 2), 'laser_link'
+    client.call(ask, GetParameters.Request(names=['fusion_rule']), timeout=120)   # the mapper is up
     beams = 1_000_000
-    scan.angle_min, scan.angle_increment = -math.pi, 2 * math.pi / beams
-    scan.angle_max = scan.angle_min + (beams - 1) * scan.angle_increment
-    scan.range_min, scan.range_max = 0.05, 30.0
-    scan.ranges = np.full(beams, 4.0, dtype=np.float32).tolist()
-    scan_pub.publish(scan)
-    odom.publish(odometry(np.array([5.0, 5.0, 0.0]), ns_to_stamp(11 * S)))
-    worst = 0.0
+    # the driver is a process of its own, as on a robot (a participant that writes 4 MB and asks
+    # services in one breath waits behind its own burst: that is DDS, not the mapper)
+    driver = procs.start_script(Path(__file__).with_name('big_scan_driver.py'), str(beams))
+    worst, deadline = 0.0, time.monotonic() + 120
     while counters.get('handled') != str(beams):
+        assert time.monotonic() < deadline, f'the scan was not handled in 120 s: {counters}\n' + procs.logs()
         t0 = time.monotonic()
         client.call(ask, GetParameters.Request(names=['fusion_rule']), timeout=30)
         worst = max(worst, time.monotonic() - t0)
-        client.spin_until(lambda: True, 1)
-        assert procs.procs[0][0].poll() is None, procs.logs()
+        client.executor.spin_once(timeout_sec=0.02)
+        assert procs.procs[0][0].poll() is None and driver.poll() is None, procs.logs()
     assert counters['fused'] == str(beams) and worst < 1.0, (worst, counters)

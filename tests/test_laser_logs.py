@@ -18,7 +18,8 @@ from laser_logs import ensure_log  # noqa: E402
 @pytest.fixture(scope='module')
 def logs(tmp_path_factory):
     out = tmp_path_factory.mktemp('laser_logs')
-    return {shape: ensure_log(shape, out / shape, scale=scale) for shape, scale in (('building', 0.25), ('campus', 0.06))}
+    return {shape: ensure_log(shape, out / shape, scale=scale)
+            for shape, scale in (('building', 0.25), ('campus', 0.06))}
 
 
 @pytest.mark.parametrize('shape,walls', [('building', 0.85), ('campus', 0.65)])

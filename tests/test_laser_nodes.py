@@ -75,7 +75,7 @@ def test_the_simulator_publishes_scans_the_mapper_fuses_and_an_unknown_scanner_i
         stray.publish(odd)
     client.spin_until(lambda: counters.get('handled') == str(40 * 8 + 40 * 751 + 3 * 201), 60,
                       lambda: f'the scans handled (counters {counters})\n' + procs.logs())
-    assert int(counters['dropped_unknown_frame']) == 3 * 201 and int(counters['stray_scan/dropped']) == 603
-    assert int(counters['scan/fused']) > 0.9 * 40 * 751
+    assert int(counters['dropped_unknown_frame']) == 3 * 201 and int(counters['/stray_scan/dropped']) == 603
+    assert int(counters['/scan/fused']) > 0.9 * 40 * 751
     mapper_log = procs.procs[0][1].read_text()
     assert mapper_log.count('lidar_rear') == 1                       # named once, then only counted

@@ -68,3 +68,17 @@ def scan_readings(sensor_poses: np.ndarray, angle_min: float, angle_increment: f
     yaw = poses[:, 2:3] + beam_angles(angle_min, angle_increment, ranges.shape[1] * stride, stride)[None, :b]
     return Readings.build(np.repeat(poses[:, 0], b), np.repeat(poses[:, 1], b), yaw.ravel(), ranges.ravel(),
                           width, range_min, range_max, np.repeat(np.arange(first_scan, first_scan + n), b))
+
+
+def warm_up_rays(rule: str = 'bayes') -> float:
+    """Load (or compile) the ray kernel for ``rule`` now, not at the first scan; seconds taken."""
+    import time
+
+    from sonar_fusion_common.geometry import GridGeometry
+
+    from .grids import make_grid
+    t0 = time.perf_counter()
+    grid = make_grid(rule, GridGeometry(width=8, height=8, resolution=0.1))
+    fuse_beams(grid, Readings.build([0.2, 0.2], [0.2, 0.2], [0.0, 0.5], [0.3, np.inf], 0.01, 0.05, 1.0, [0, 0]))
+    return time.perf_counter() - t0
+

@@ -36,6 +36,7 @@ from ..checkpoint import resume_at_start, save_checkpoint
 from ..config import SPEC, make_mapper, topics
 from ..grids import warm_up
 from ..intake import Intake
+from ..laser import warm_up_rays
 from .inputs import Inputs, rclpy_decode, tf_message_class
 from .markers import cone_markers
 
@@ -73,7 +74,7 @@ class FusionMapperNode(Node):
         self._change_started = 0.0
         self.add_on_set_parameters_callback(self._check_parameters)
         # compile the kernel before subscribing: no reading waits (or overflows a queue) meanwhile
-        compile_s = warm_up()
+        compile_s = warm_up() + (warm_up_rays(p['fusion_rule']) if topics(p['scan_topics']) else 0.0)
         self.inputs = self._subscribe_inputs(tf_kind)
         self._adopt_timer = self.create_timer(0.1, self._adopt, clock=self._steady) if self.inputs.waiting else None
         self.map_pub = self.create_publisher(OccupancyGrid, 'map', MAP_QOS)

@@ -12,6 +12,8 @@ from sonar_fusion_common.readings import Kind, Readings
 
 from ..cone_view import beam_segments, cone_outlines, newest_scan
 
+MAX_BEAMS_SHOWN = 2048      # laser beams drawn at most (every n-th of a larger scan)
+
 
 def _marker(frame: str, stamp: Time, ns: str, mid: int, kind: int, color: ColorRGBA, width: float,
             points: Sequence[Sequence[float]]) -> Marker:
@@ -31,7 +33,9 @@ def cone_markers(latest: dict[bool, Readings], fov_scale: float, frame: str, sta
         ns = 'laser' if laser else 'sonar'
         markers.markers.append(Marker(header=Header(frame_id=frame, stamp=stamp), ns=ns, action=Marker.DELETEALL))
         if laser:
-            segments = beam_segments(scan).reshape(-1, 2).tolist()
+            segments = beam_segments(scan)
+            # a viewer needs no more lines than it can draw (and building them must not stall the node)
+            segments = segments[::max(1, -(-len(segments) // MAX_BEAMS_SHOWN))].reshape(-1, 2).tolist()
             markers.markers.append(_marker(frame, stamp, ns, 0, Marker.LINE_LIST,
                                            ColorRGBA(r=1.0, g=0.3, b=0.1, a=0.6), 0.01, segments))
             continue
