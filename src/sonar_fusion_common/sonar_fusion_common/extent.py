@@ -106,7 +106,8 @@ def can_grow_each(geometry: GridGeometry, xmin: np.ndarray, xmax: np.ndarray, ym
     box = np.stack([np.asarray(v, dtype=np.float64) for v in (xmin, xmax, ymin, ymax)])
     ok = np.isfinite(box).all(axis=0) & (np.abs(box) / res < 2**40).all(axis=0)
     if lattice(geometry)[:2] != (0.0, 0.0):
-        return np.array([can_grow(geometry, *b, max_cells) for b in box.T], dtype=bool)
+        return np.array([can_grow(geometry, float(b[0]), float(b[1]), float(b[2]), float(b[3]), max_cells)
+                         for b in box.T], dtype=bool)
     safe = np.where(ok, box, 0.0)
     c_lo, c_hi = np.ceil(safe[0] / res - 0.5), np.floor(safe[1] / res - 0.5)
     r_lo, r_hi = np.ceil(safe[2] / res - 0.5), np.floor(safe[3] / res - 0.5)

@@ -35,9 +35,9 @@ def cone_markers(latest: dict[bool, Readings], fov_scale: float, frame: str, sta
         if laser:
             segments = beam_segments(scan)
             # a viewer needs no more lines than it can draw (and building them must not stall the node)
-            segments = segments[::max(1, -(-len(segments) // MAX_BEAMS_SHOWN))].reshape(-1, 2).tolist()
+            shown = segments[::max(1, -(-len(segments) // MAX_BEAMS_SHOWN))].reshape(-1, 2).tolist()
             markers.markers.append(_marker(frame, stamp, ns, 0, Marker.LINE_LIST,
-                                           ColorRGBA(r=1.0, g=0.3, b=0.1, a=0.6), 0.01, segments))
+                                           ColorRGBA(r=1.0, g=0.3, b=0.1, a=0.6), 0.01, shown))
             continue
         outlines, kinds = cone_outlines(scan, fov_scale)
         for k, (outline, kind) in enumerate(zip(outlines, kinds.tolist(), strict=True)):
