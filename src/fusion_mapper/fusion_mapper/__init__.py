@@ -5,4 +5,6 @@
 """
 import time as _time
 
+import sonar_fusion_common  # noqa: F401  (numba's cache folder, set before numba loads)
+
 IMPORTED = _time.perf_counter()     # when the package was first imported (tools' rates count from it)
