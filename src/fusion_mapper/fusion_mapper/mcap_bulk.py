@@ -1,6 +1,6 @@
-"""Rosbag2 MCAP files read a chunk at a time: every message record of a chunk found, and every
-Range and pose message parsed, by compiled loops over the decompressed bytes (no Python per
-message).
+"""Rosbag2 MCAP files read a chunk at a time: every message record of a chunk found by a compiled
+loop over the decompressed bytes, and every Range and pose message parsed by vectorised numpy
+over all of them (no Python per message; nothing to compile but the record walk).
 
 Used by bag_to_map when a file has an intact summary (chunk index); anything else (a recording
 cut short, ROS 1 bags, sqlite3) goes through rosbags message by message. Messages come in
@@ -162,6 +162,11 @@ def _messages(b, wanted):
     return channel, log_time, offset, size, whole
 
 
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the record walk, with the types blocks() gives it."""
+    _messages(np.frombuffer(bytes(9), dtype=np.uint8), np.zeros(1, dtype=np.uint8))
+
+
 def blocks(summary: McapSummary, channels: set[int]) -> Iterator[Block]:
     """The messages of ``channels`` a block at a time in log-time order; DamagedChunkError at the
     first chunk that cannot be read (the blocks before it are good)."""
@@ -201,106 +206,110 @@ def _block(fh, group: list, wanted: np.ndarray) -> Block:
     return Block(data, channel, log_time, offset, size)
 
 
-@njit(cache=True, inline='always')
-def _f32(b, i, tmp):
-    tmp[0] = np.uint32(_u32(b, i))
-    return np.float64(tmp.view(np.float32)[0])
+def _gather(b: np.ndarray, at: np.ndarray, size: int) -> np.ndarray:
+    """The ``size`` bytes from each offset of ``at`` (n, size), offsets clipped to the data:
+    rows whose layout checks fail read garbage that is never used."""
+    idx = np.minimum(at.astype(np.int64)[:, None] + np.arange(size), max(b.shape[0] - 1, 0))
+    return b[idx] if b.shape[0] else np.zeros((at.shape[0], size), dtype=np.uint8)
 
 
-@njit(cache=True, inline='always')
-def _f64(b, i, tmp):
-    tmp[0] = np.uint64(_u64(b, i))
-    return tmp.view(np.float64)[0]
+def _u32s(b: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """The little-endian uint32 at each offset of ``at``, as int64."""
+    return np.ascontiguousarray(_gather(b, at, 4)).view('<u4')[:, 0].astype(np.int64)
 
 
-@njit(cache=True, inline='always')
-def _stamp(b, o, m):
-    """The header stamp (ns) of the little-endian CDR message of m bytes at o; negative if it is
-    not that layout (too short, not CDR little endian) or stamped before 1970: such messages
-    are left to the one-message parsers."""
-    if m < 16 or b[o + 1] != 1:
-        return -1
-    sec = _u32(b, o + 4)
-    if sec >= 2 ** 31:
-        sec -= 2 ** 32
-    return sec * 1_000_000_000 + _u32(b, o + 8)
+def _f32s(b: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """The little-endian float32 at each offset of ``at``, as float64 (exact)."""
+    with np.errstate(invalid='ignore'):         # a signalling NaN's bits, quieted as the compiled parser did
+        return np.ascontiguousarray(_gather(b, at, 4)).view('<f4')[:, 0].astype(np.float64)
 
 
-@njit(cache=True)
-def parse_ranges(b, offset, length, topic):
+def _f64s(b: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """The little-endian float64 at each offset of ``at``."""
+    return np.ascontiguousarray(_gather(b, at, 8)).view('<f8')[:, 0].copy()
+
+
+def _stamps(b: np.ndarray, o: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """The header stamp (ns) of the little-endian CDR message of m bytes at o, per row; negative
+    if it is not that layout (too short, not CDR little endian) or stamped before 1970: such
+    messages are left to the one-message parsers."""
+    ok = m >= 16
+    ok &= _gather(b, o + 1, 1)[:, 0] == 1
+    sec = _u32s(b, o + 4)
+    sec = np.where(sec >= 2 ** 31, sec - 2 ** 32, sec)
+    return np.where(ok, sec * 1_000_000_000 + _u32s(b, o + 8), -1)
+
+
+def _same_frames(b: np.ndarray, a: np.ndarray, c: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """Per pair, are the ``length`` bytes at a and at c equal?"""
+    same = np.ones(a.shape[0], dtype=bool)
+    for j in range(int(length.max()) if length.shape[0] else 0):
+        live = np.flatnonzero(same & (j < length))
+        same[live] = b[a[live] + j] == b[c[live] + j]
+    return same
+
+
+def _frame_runs(b: np.ndarray, ok: np.ndarray, topic: np.ndarray, f_start: np.ndarray, f_len: np.ndarray
+                ) -> np.ndarray:
+    """frame_of: for each good row, the first row of its run of rows with equal frame_id bytes
+    among the good rows of its topic (-1 for the others)."""
+    n = ok.shape[0]
+    frame_of = np.full(n, -1, dtype=np.int64)
+    rows = np.flatnonzero(ok)
+    if not rows.shape[0]:
+        return frame_of
+    rows = rows[np.argsort(topic[rows], kind='stable')]      # by topic, in order within each
+    first = np.ones(rows.shape[0], dtype=bool)
+    first[1:] = topic[rows[1:]] != topic[rows[:-1]]
+    prev = np.concatenate([rows[:1], rows[:-1]])
+    same = ~first & (f_len[rows] == f_len[prev])
+    pairs = np.flatnonzero(same)
+    same[pairs] = _same_frames(b, f_start[rows[pairs]], f_start[prev[pairs]], f_len[rows[pairs]])
+    group = np.cumsum(first) - 1             # a topic's first row always starts a run
+    key = np.maximum.accumulate(group * (n + 1) + np.where(same, 0, rows + 1))
+    frame_of[rows] = key - group * (n + 1) - 1
+    return frame_of
+
+
+def parse_ranges(b: np.ndarray, offset: np.ndarray, length: np.ndarray, topic: np.ndarray
+                 ) -> tuple[np.ndarray, ...]:
     """Every row's sensor_msgs/Range fields, as cdr.parse_range reads them: (ok, stamp ns,
     frame_of: the row whose frame_id bytes this row's equal (the first of a run on its topic),
     frame start, frame length, fov, min_range, max_range, range). ``topic``: a small int per
-    row (frames are compared with the topic's previous row)."""
-    n = offset.shape[0]
-    ok = np.zeros(n, dtype=np.bool_)
-    stamp = np.zeros(n, dtype=np.int64)
-    frame_of = np.full(n, -1, dtype=np.int64)
-    f_start = np.zeros(n, dtype=np.int64)
-    f_len = np.zeros(n, dtype=np.int64)
-    vals = np.full((n, 4), np.nan)
-    tmp = np.zeros(1, dtype=np.uint32)
-    last = np.full(topic.max() + 1 if n else 1, -1, dtype=np.int64)
-    for i in range(n):
-        o = offset[i]
-        m = length[i]
-        ns = _stamp(b, o, m)
-        if ns < 0:
-            continue
-        k = _u32(b, o + 12)
-        end = 16 + k
-        if k == 0 or end + 1 > m:
-            continue
-        tail = 4 + ((end + 1 - 4 + 3) & ~3)
-        if tail + 20 > m:
-            continue
-        ok[i] = True
-        stamp[i] = ns
-        f_start[i] = o + 16
-        f_len[i] = k - 1
-        for j in range(4):
-            vals[i, j] = _f32(b, o + tail + 4 * j, tmp)
-        p = last[topic[i]]
-        same = p >= 0 and f_len[p] == k - 1
-        if same:
-            for j in range(k - 1):
-                if b[f_start[p] + j] != b[o + 16 + j]:
-                    same = False
-                    break
-        frame_of[i] = frame_of[p] if same else i
-        last[topic[i]] = i
-    return ok, stamp, frame_of, f_start, f_len, vals
+    row (frames are compared with the topic's previous row). Vectorised: nothing to compile."""
+    o = offset.astype(np.int64)
+    m = length.astype(np.int64)
+    ns = _stamps(b, o, m)
+    k = _u32s(b, o + 12)
+    end = 16 + k
+    tail = 4 + ((end + 1 - 4 + 3) & ~3)
+    ok = (ns >= 0) & (k != 0) & (end + 1 <= m) & (tail + 20 <= m)
+    stamp = np.where(ok, ns, 0)
+    f_start = np.where(ok, o + 16, 0)
+    f_len = np.where(ok, k - 1, 0)
+    vals = np.full((o.shape[0], 4), np.nan)
+    for j in range(4):
+        vals[:, j] = np.where(ok, _f32s(b, o + tail + 4 * j), np.nan)
+    return ok, stamp, _frame_runs(b, ok, topic, f_start, f_len), f_start, f_len, vals
 
 
-@njit(cache=True)
-def parse_poses(b, offset, length, child_frame):
+def parse_poses(b: np.ndarray, offset: np.ndarray, length: np.ndarray, child_frame: bool
+                ) -> tuple[np.ndarray, ...]:
     """Every row's (ok, stamp ns, [x, y, qx, qy, qz, qw]) of a nav_msgs/Odometry
-    (``child_frame``) or PoseWithCovarianceStamped, as cdr.parse_pose reads them."""
-    n = offset.shape[0]
-    ok = np.zeros(n, dtype=np.bool_)
-    stamp = np.zeros(n, dtype=np.int64)
-    vals = np.full((n, 6), np.nan)
-    tmp = np.zeros(1, dtype=np.uint64)
-    for i in range(n):
-        o = offset[i]
-        m = length[i]
-        ns = _stamp(b, o, m)
-        if ns < 0:
-            continue
-        pos = 12 + _u32(b, o + 12)
-        if child_frame:
-            pos = (pos + 3) & ~3
-            if pos + 8 > m:
-                continue
-            pos += 4 + _u32(b, o + 4 + pos)
-        pos = (pos + 7) & ~7
-        if 4 + pos + 56 > m:
-            continue
-        ok[i] = True
-        stamp[i] = ns
-        base = o + 4 + pos
-        vals[i, 0] = _f64(b, base, tmp)
-        vals[i, 1] = _f64(b, base + 8, tmp)
-        for j in range(4):
-            vals[i, 2 + j] = _f64(b, base + 24 + 8 * j, tmp)
-    return ok, stamp, vals
+    (``child_frame``) or PoseWithCovarianceStamped, as cdr.parse_pose reads them. Vectorised."""
+    o = offset.astype(np.int64)
+    m = length.astype(np.int64)
+    ns = _stamps(b, o, m)
+    ok = ns >= 0
+    pos = 12 + _u32s(b, o + 12)
+    if child_frame:
+        pos = (pos + 3) & ~3
+        ok &= pos + 8 <= m
+        pos = pos + 4 + _u32s(b, o + 4 + pos)
+    pos = (pos + 7) & ~7
+    ok &= 4 + pos + 56 <= m
+    base = o + 4 + pos
+    vals = np.full((o.shape[0], 6), np.nan)
+    for j, at in enumerate((0, 8, 24, 32, 40, 48)):
+        vals[:, j] = np.where(ok, _f64s(b, base + at), np.nan)
+    return ok, np.where(ok, ns, 0), vals
