@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> Path:
     prob = window(live.grid.map(), live.geometry, g)            # the lab's part of the grown map
     seen = window(live.grid.seen(), live.geometry, g)
     scan = newest_scan(live.kept[-1])
-    outlines, kinds = cone_outlines(scan, model.fov_scale)
+    outlines, kinds = cone_outlines(scan, model)
     start, goal = world.pairs[0]
     plan = GridPlanner(np.where(seen, prob, 0.5), g.resolution, (g.origin_x, g.origin_y)).plan(
         tuple(start), tuple(goal))

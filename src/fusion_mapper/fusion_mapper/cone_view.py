@@ -6,6 +6,8 @@ import numpy as np
 
 from sonar_fusion_common.readings import Kind, Readings
 
+from .sensor_model import SonarModel
+
 ARC_POINTS = 9          # points on a cone's far arc
 
 
@@ -16,15 +18,15 @@ def newest_scan(readings: Readings) -> Readings:
     return readings.subset(np.flatnonzero(readings.scan == readings.scan[-1]))
 
 
-def cone_outlines(readings: Readings, fov_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """Closed outlines (n, ARC_POINTS + 2, 2) of each reading's model cone: apex, the arc at its
+def cone_outlines(readings: Readings, model: SonarModel) -> tuple[np.ndarray, np.ndarray]:
+    """Closed outlines (n, ARC_POINTS + 2, 2) of each reading's cone in ``model``: apex, the arc at its
     range (max_range for no echo), apex again; and each reading's Kind. Readings without a
     finite reach (invalid, too close) get an outline of zero length at the sensor."""
     n = len(readings)
     kinds = readings.kinds()
     reach = np.where(kinds == Kind.ECHO, readings.range, readings.max_range)
     reach = np.where(np.isfinite(reach) & ((kinds == Kind.ECHO) | (kinds == Kind.NO_ECHO)), reach, 0.0)
-    half = readings.fov / 2.0 * fov_scale
+    half = model.half_cone(readings.fov)
     angles = readings.yaw[:, None] + half[:, None] * np.linspace(-1.0, 1.0, ARC_POINTS)[None, :]
     out = np.empty((n, ARC_POINTS + 2, 2))
     out[:, 0, 0], out[:, 0, 1] = readings.x, readings.y

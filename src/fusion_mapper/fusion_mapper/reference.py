@@ -86,7 +86,7 @@ def reference_fuse(rule: str, geometry: GridGeometry, readings: Readings, model:
             r = float(readings.range[j]) if echo else float(readings.max_range[j])
             beams[j] = beam_cells(geometry, model, float(readings.x[j]), float(readings.y[j]),
                                   float(readings.yaw[j]), r, echo,
-                                  float(readings.fov[j]) / 2.0 * model.fov_scale)
+                                  model.half_cone(float(readings.fov[j])))
         marked: dict[tuple[int, int], set[int]] = {}
         if neighbour_safe and len(members) > 1:
             for j, cells in beams.items():

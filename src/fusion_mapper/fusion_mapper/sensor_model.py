@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 from numba import njit
@@ -29,6 +30,7 @@ from sonar_fusion_common.ring import POLAROID_FOV
 
 PROFILES = ('cusp', 'parabolic')
 AXIS_FOV_SCALE = 0.3       # the model's cone for axis echoes (SonarModel.for_echo_model)
+FloatOrArray = TypeVar('FloatOrArray', float, np.ndarray)
 
 
 @dataclass(frozen=True)
@@ -74,6 +76,11 @@ class SonarModel:
         if echo_model == 'axis':
             return cls(clear_on_max_reading=False, fov_scale=AXIS_FOV_SCALE)
         return cls()
+
+    def half_cone(self, fov: FloatOrArray) -> FloatOrArray:
+        """The half-angle of the model's cone for sensors of field of view ``fov`` (rad): the
+        cone the model spreads a reading over is ``fov_scale`` of the field of view."""
+        return fov / 2.0 * self.fov_scale
 
     @property
     def profile_id(self) -> int:
@@ -134,6 +141,6 @@ def evidence(model: SonarModel, rho: np.ndarray, t: np.ndarray, r: np.ndarray | 
     shape = rho.shape
     echo = np.isfinite(r) & (r < max_range)
     r_eff = np.where(echo, r, max_range if model.clear_on_max_reading else 0.0)
-    m_o, m_e = _evidence_many(rho.ravel(), t.ravel(), r_eff.ravel(), echo.ravel(), fov.ravel() / 2.0 * model.fov_scale,
+    m_o, m_e = _evidence_many(rho.ravel(), t.ravel(), r_eff.ravel(), echo.ravel(), model.half_cone(fov.ravel()),
                               model.k_e, model.k_o, model.delta_r, model.profile_id, model.rho_v)
     return m_o.reshape(shape), m_e.reshape(shape)

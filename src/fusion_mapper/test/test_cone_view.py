@@ -6,13 +6,14 @@ import math
 import numpy as np
 
 from fusion_mapper.cone_view import ARC_POINTS, beam_segments, cone_outlines, newest_scan
+from fusion_mapper.sensor_model import SonarModel
 from sonar_fusion_common.readings import Kind, Readings
 
 
 def test_cone_outlines_follow_the_model_cone():
     r = Readings.build([1.0, 1.0, 1.0, 1.0], [2.0, 2.0, 2.0, 2.0], [0.0, math.pi / 2, 1.0, 1.0],
                        [3.0, math.inf, math.nan, 0.05], 0.5, 0.15, 5.0, [0, 0, 0, 0])
-    outlines, kinds = cone_outlines(r, fov_scale=0.3)
+    outlines, kinds = cone_outlines(r, SonarModel(fov_scale=0.3))
     assert outlines.shape == (4, ARC_POINTS + 2, 2)
     assert kinds.tolist() == [Kind.ECHO, Kind.NO_ECHO, Kind.INVALID, Kind.TOO_CLOSE]
     assert np.allclose(outlines[:, 0], [1.0, 2.0]) and np.allclose(outlines[:, -1], [1.0, 2.0])

@@ -463,7 +463,7 @@ class FusionMapperNode(Node):
                 m.points = [Point(x=float(x), y=float(y)) for x, y in segments.reshape(-1, 2).tolist()]
                 markers.markers.append(m)
                 continue
-            outlines, kinds = cone_outlines(scan, self.live.model.fov_scale)
+            outlines, kinds = cone_outlines(scan, self.live.model)
             for k, (outline, kind) in enumerate(zip(outlines, kinds.tolist(), strict=True)):
                 echo = kind == Kind.ECHO
                 m = Marker(header=Header(frame_id=frame, stamp=stamp), ns=ns, id=k, type=Marker.LINE_STRIP,
