@@ -20,15 +20,9 @@ import time
 import numpy as np
 from numba import get_num_threads, njit, prange, set_num_threads
 
+from fusion_mapper.evidence import SMALL_ATAN_LIMIT, cell_list_evidence
 from fusion_mapper.grids import fuse_together, make_grid
-from fusion_mapper.kernel import (
-    SMALL_ATAN_LIMIT,
-    SPAN_LIMIT,
-    cell_list_evidence,
-    columns,
-    line_bounds,
-    line_coefficients,
-)
+from fusion_mapper.raster import SPAN_LIMIT, columns, line_bounds, line_coefficients
 from fusion_mapper.reference import reference_fuse
 from fusion_mapper.rules import RULES
 from fusion_mapper.sensor_model import SonarModel
@@ -171,7 +165,7 @@ def update_list(readings: Readings, world, model: SonarModel):
     r = np.where(echo[use], sel.range, sel.max_range)
     yaw = (sel.yaw + np.pi) % (2.0 * np.pi) - np.pi
     args = (sel.x, sel.y, np.ascontiguousarray(yaw), np.ascontiguousarray(r), np.ascontiguousarray(echo[use]),
-            np.ascontiguousarray(sel.fov / 2.0 * model.fov_scale), ax, ay, float(g.resolution), col0, row0,
+            np.ascontiguousarray(model.half_cone(sel.fov)), ax, ay, float(g.resolution), col0, row0,
             g.height, g.width, float(model.k_e), float(model.k_o), float(model.delta_r), model.profile_id,
             model.rho_v)
     empty_i, empty_f = np.zeros(0, dtype=np.int64), np.zeros(0)

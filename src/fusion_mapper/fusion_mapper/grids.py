@@ -31,9 +31,10 @@ from sonar_fusion_common.extent import lattice, offset_in
 from sonar_fusion_common.geometry import GridGeometry
 from sonar_fusion_common.readings import Kind, Readings
 
-from .kernel import BAYES, DEMPSTER_SHAFER, FUZZY_DOMBI, FUZZY_MAX, fuse_kernel
-from .rules import RULES, fuzzy_map, sigmoid
+from .kernel import Batch, Lattice, Marks, Model, fuse_kernel
+from .rules import RULES, ds_map, fuzzy_map, sigmoid
 from .sensor_model import SonarModel
+from .updates import BAYES, DEMPSTER_SHAFER, FUZZY_DOMBI, FUZZY_MAX
 
 LAYERS = (2, 2, 2, 6)
 MAX_GRID_LAMBDA = 64.0
@@ -202,15 +203,16 @@ def _fuse(grids: list[FusionGrid], readings: Readings, model: SonarModel | None,
         ax, ay, col0, row0 = lattice(g)
         layers = np.cumsum([0] + [x._state.shape[0] for x in grids]).astype(np.int64)
         state = grid._flat_state() if len(grids) == 1 else np.concatenate([x._flat_state() for x in grids])
-        fuse_kernel(state, layers, grid.count, np.array([x._RULE_ID for x in grids], dtype=np.int64),
-                    np.array([x.lam for x in grids], dtype=np.float64), sel.x, sel.y,
-                    np.ascontiguousarray(yaw), np.ascontiguousarray(r), np.ascontiguousarray(echo[use]),
-                    np.ascontiguousarray(sel.fov / 2.0 * m.fov_scale), np.ascontiguousarray(scan),
-                    ax, ay, float(g.resolution), col0, row0,
-                    float(m.k_e), float(m.k_o), float(m.delta_r), m.profile_id, m.rho_v,
-                    bool(grid.neighbour_safe if neighbour_safe is None else neighbour_safe), grid._scan_base,
-                    grid._mark_scan, grid._mark_owner,
-                    grid._bands(stats.fused))
+        fuse_kernel(state, layers, grid.count, Marks(grid._mark_scan.reshape(-1), grid._mark_owner.reshape(-1)),
+                    Lattice(float(ax), float(ay), float(g.resolution), int(col0), int(row0), g.height, g.width),
+                    Batch(sel.x, sel.y, np.ascontiguousarray(yaw), np.ascontiguousarray(r),
+                          np.ascontiguousarray(echo[use]), np.ascontiguousarray(m.half_cone(sel.fov)),
+                          np.ascontiguousarray(scan)),
+                    Model(np.array([x._RULE_ID for x in grids], dtype=np.int64),
+                          np.array([x.lam for x in grids], dtype=np.float64), float(m.k_e), float(m.k_o),
+                          float(m.delta_r), m.profile_id, m.rho_v),
+                    neighbour_safe=bool(grid.neighbour_safe if neighbour_safe is None else neighbour_safe),
+                    scan_base=grid._scan_base, bands=grid._bands(stats.fused))
         if len(grids) > 1:               # the rules' layers back into their grids
             for other, lo, hi in zip(grids, layers[:-1], layers[1:], strict=True):
                 other._flat_state()[...] = state[lo:hi]
@@ -325,7 +327,7 @@ class DempsterShaferGrid(FusionGrid):
 
     def map(self) -> np.ndarray:
         m_o, m_e, _ = self.masses()
-        return (1.0 + m_o - m_e) / 2.0
+        return ds_map(m_o, m_e)
 
 
 GRID_CLASSES = {'fuzzy_max': FuzzyMaxGrid, 'fuzzy_dombi': FuzzyDombiGrid, 'bayes': BayesGrid,
@@ -343,15 +345,22 @@ def make_grid(rule: str, geometry: GridGeometry, model: SonarModel | None = None
     return GRID_CLASSES[rule](geometry, model, neighbour_safe)
 
 
-def warm_up() -> float:
-    """Compile (or load from numba's on-disk cache) the fusion kernel; returns the seconds taken.
+def warm_up(*rules: str, together: bool = False) -> float:
+    """Compile (or load from numba's on-disk cache) the kernel of each of ``rules`` (default: bayes)
+    and, with ``together``, of several rules fused at once (:func:`fuse_together`, as table1
+    fuses); returns the seconds taken.
 
-    Nodes call it before they subscribe, so no reading waits while the kernel compiles (about
-    10 s with an empty cache); ``scripts/setup_env.sh`` calls it to fill the cache at install."""
+    Each rule's kernel compiles on its own, the first time a grid of it fuses (about 10 s with an
+    empty cache): the mapper warms its own rule before it subscribes, so no reading waits
+    meanwhile; ``python -m fusion_mapper.warm`` fills the cache with every rule (README, "Speed")."""
     import time
     t0 = time.perf_counter()
-    grid = make_grid('bayes', GridGeometry(width=8, height=8, resolution=0.1))
-    # one scan of two echoes (the neighbour-safe path) and a no-echo reading
-    grid.fuse(Readings.build([0.2, 0.2, 0.4], [0.2, 0.2, 0.4], [0.0, 0.5, 1.0], [0.3, 0.3, np.inf], 0.5, 0.05, 1.0,
-                             [0, 0, 1]))
+    geometry = GridGeometry(width=8, height=8, resolution=0.1)
+    # one scan of two echoes (the neighbour-safe passes) and a no-echo reading
+    batch = Readings.build([0.2, 0.2, 0.4], [0.2, 0.2, 0.4], [0.0, 0.5, 1.0], [0.3, 0.3, np.inf], 0.5, 0.05, 1.0,
+                           [0, 0, 1])
+    for rule in rules or ('bayes',):
+        make_grid(rule, geometry).fuse(batch)
+    if together:
+        fuse_together([make_grid(rule, geometry) for rule in RULES], batch)
     return time.perf_counter() - t0

@@ -1,13 +1,13 @@
-"""The compiled fusion kernel: every reading's cone rasterised into a list of cells, the sensor
-model evaluated over the list, the rule's update applied cell by cell (numba, cached on disk).
+"""The fusion kernel: every reading's cone rasterised into a list of cells, the sensor model
+evaluated over the list, the rule's update applied cell by cell (numba, cached on disk).
 
 Work per reading, in order:
 
-1. the cone's bounding rows; for each row the columns the cone can cover (a superset: cells
-   are tested exactly afterwards), appended to a list of cells;
-2. m_O, m_E of every listed cell (:func:`cell_evidence` of :mod:`.sensor_model`, in loops the
-   compiler vectorises: long lists, whatever the cone's direction or width);
-3. the rule's update of each listed cell (:mod:`.grids` explains the state each rule keeps).
+1. the cone's box and, line by line, the cells it can cover (:mod:`.raster`), appended to a list;
+2. m_O, m_E of every listed cell (:mod:`.evidence`, in loops the compiler vectorises: for narrow
+   cones as each line is listed, 16 cells at a time);
+3. the rule's update of each listed cell (:mod:`.updates`; :mod:`.grids` explains the state each
+   rule keeps), after the neighbour-safe passes' work on the list (:mod:`.neighbours`).
 
 A list holds at most ``CELLS`` cells; a longer cone is done in pieces (each cell is in one).
 No fast-math: every operation is IEEE, so a cell's value depends only on its reading and its
@@ -17,423 +17,209 @@ Threads: the grid is cut into bands of rows of about equal work (from the beams'
 thread; each band sees every reading in the same order, so every cell gets the same updates in
 the same order as in a serial run (the result is bitwise independent of the thread count).
 
-Neighbour-safe scans (readings with one scan id): first each echo's occupied band
-[r - dr, r + dr] is marked, cell by cell, with the reading that marked it (-1 when two did);
-then every reading of the scan is fused, with no emptiness where another reading marked. Both
-passes are left out for a beam whose occupied band (or cone) cannot share a cell with another
-beam of its scan: their boxes apart, or convex hulls of the cones apart (a ring of radial sonars
-whose cones do not overlap needs no pass at all).
+Compiling: each rule has an entry point of its own (a band of one rule's grid), its rule id a
+compile-time constant that picks the rule's update (:func:`~.updates.rule_update`), so a grid
+compiles its own rule alone, the first time it fuses; the geometry and the neighbour-safe
+decisions are entry points of their own, called from Python; nothing is numba-parallel (the parts
+run on Python threads in nogil code). Each compiles in seconds and caches on its own (README,
+"Speed").
 """
 from __future__ import annotations
 
-import math
-from collections import namedtuple
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from functools import partial
+from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
-from sonar_fusion_common.beam_bounds import edge_bounds
+from .evidence import LANES, SMALL_ATAN_LIMIT, cell_list_evidence, lane_evidence
+from .neighbours import FUSE, FUSE_SAFE, MARK, mark_cells, neighbour_needs, new_hulls, protect_cells
+from .raster import beam_geometry, columns, lane_offsets, line_coefficients, new_geometry, spans
+from .updates import BAYES, DEMPSTER_SHAFER, EVERY_RULE, FUZZY_DOMBI, FUZZY_MAX, rule_update
 
-from .sensor_model import cell_evidence
-
-FUZZY_MAX, FUZZY_DOMBI, BAYES, DEMPSTER_SHAFER = range(4)
 CELLS = 1024                    # cells listed at once (per thread)
-LANES = 16                      # cells of a line listed (and evaluated) at once
-_EPS = 2.0 ** -53               # 1 - _EPS is the largest double below 1
-_LOGIT_MAX = 36.7368005696771   # logit(1 - 2^-53)
-_TINY = 1e-300
-_FOLD = 1e-30                   # a pending product below this is folded into its sum of logarithms
-_RATIO_MAX = math.exp(_LOGIT_MAX)
-_RATIO_MIN = 1.0 / _RATIO_MAX
-SMALL_ATAN_LIMIT = math.radians(20.0)  # cones up to 40 degrees: the off-axis angle from a series
-SPAN_LIMIT = math.radians(80.0)     # cones up to 160 degrees get per-row spans, wider ones whole rows
-_SPAN_MARGIN = 1e-3                 # cells added each side of a span: far beyond its rounding error
-_BOX_MARGIN = 1e-3                  # the same for a beam's box (its corners from sums of angles)
-FUSE, MARK, FUSE_SAFE = range(3)    # what a pass over a beam does
-# a chunk is surely free when its squared distances are below ((1 - _FREE_MARGIN)(r - delta_r))^2, with
-# r - delta_r > 1e-3 r: so far inside r - delta_r (over 1e5 rounding errors of r) that rho < r - delta_r and
-# |rho - r| > delta_r hold in doubles too
-_FREE_MARGIN = 1e-7
 
-# What the passes share, grouped (numba passes named tuples by value; fields are read at compile time)
-# state: the (layers, cells) of every rule fused at once, rule q's layers offsets[q]:offsets[q + 1]; count, and
-# scratch counts for the rules after the first
-Grid = namedtuple('Grid', ['state', 'offsets', 'count', 'scratch', 'ox', 'oy', 'res', 'col0', 'row0', 'cols'])
-Beams = namedtuple('Beams', ['sx', 'sy', 'r', 'echo', 'half_fov', 'geom', 'boxes'])      # one row per reading
-Model = namedtuple('Model', ['rules', 'lams', 'k_e', 'k_o', 'dr', 'profile', 'rho_v'])     # the rules and eq. 2
-Marks = namedtuple('Marks', ['scan', 'owner'])             # neighbour-safe marks: scan id and reading per cell
-Lists = namedtuple('Lists', ['cell', 'dx', 'dy', 'm_o', 'm_e', 't'])   # the listed cells (scratch, per band)
-Cone = namedtuple('Cone', ['c', 's', 'hf', 'tan_hf', 'wide', 'reach2', 'inner2', 'r', 'echo'])  # one beam's pass
+
+class Lattice(NamedTuple):
+    """Where the grid's cells are: cell (row, col) has its centre at ((col0 + col + 0.5) res + ox,
+    (row0 + row + 0.5) res + oy), with global lattice indices (a grown grid computes bitwise what
+    a pre-sized one does); rows x cols cells."""
+
+    ox: float
+    oy: float
+    res: float
+    col0: int
+    row0: int
+    rows: int
+    cols: int
+
+
+class Batch(NamedTuple):
+    """The readings to fuse, one row per beam: sensor pose (x, y, yaw in [-pi, pi)), range ``r``
+    (max_range for a no-echo beam), ``echo``, the model's half-angle, scan id (from 0, in order)."""
+
+    x: np.ndarray
+    y: np.ndarray
+    yaw: np.ndarray
+    r: np.ndarray
+    echo: np.ndarray
+    half_fov: np.ndarray
+    scan: np.ndarray
+
+
+class Model(NamedTuple):
+    """The rules fused at once (ids of :mod:`.updates`, their Dombi lambdas) and eq. 2's constants."""
+
+    rules: np.ndarray
+    lams: np.ndarray
+    k_e: float
+    k_o: float
+    dr: float
+    profile: int
+    rho_v: float
+
+
+class Marks(NamedTuple):
+    """The neighbour-safe marks of every cell: the scan id that marked it, and the reading."""
+
+    scan: np.ndarray
+    owner: np.ndarray
+
+
+class Grid(NamedTuple):
+    """The rules' states (layers, cells; rule q's layers offsets[q]:offsets[q + 1]), the flat
+    counts, scratch counts for the rules after the first, and the lattice."""
+
+    state: np.ndarray
+    offsets: np.ndarray
+    counts: np.ndarray
+    scratch: np.ndarray
+    lattice: Lattice
+
+
+class Beams(NamedTuple):
+    """The batch with its geometry (:func:`~.raster.beam_geometry`) and its beams'
+    neighbour-safe passes (:func:`~.neighbours.neighbour_needs`)."""
+
+    batch: Batch
+    geom: np.ndarray
+    boxes: np.ndarray
+    needs: np.ndarray
+
+
+class Lists(NamedTuple):
+    """The listed cells (scratch, one set per band): flat index, offsets from the sensor,
+    evidence, and scratch for the evaluation and the updates."""
+
+    cell: np.ndarray
+    dx: np.ndarray
+    dy: np.ndarray
+    m_o: np.ndarray
+    m_e: np.ndarray
+    t: np.ndarray
+
+
+class Cone(NamedTuple):
+    """One pass's beam: axis (c, s), half-angle, its tangent for the series, wide (atan2), the
+    squared reach and inner radius, range, echo, inverses, and the square-root-free limits."""
+
+    c: float
+    s: float
+    hf: float
+    tan_hf: float
+    wide: bool
+    reach2: float
+    inner2: float
+    r: float
+    echo: bool
+    inv_hf: float
+    inv_dr: float
+    limit2: float
+    free2: float
+
+
+class Walk(NamedTuple):
+    """How a pass walks a beam's box: by rows (u along a line is x, v across is y) or by columns
+    (u is y, v is x); the line coefficients, the axis in (u, v), the lines first..last, the
+    offset across of line 0, the first cell's global index + 0.5 and the count along a line,
+    the offset along, the flat index step along a line, and the box's first row and column."""
+
+    by_rows: bool
+    p: tuple
+    cu: float
+    su: float
+    first: int
+    last: int
+    v_first: float
+    v_offset: float
+    g_start: float
+    width: int
+    offset: float
+    step: np.uint64
+    r0: int
+    c0: int
 
 
 @njit(cache=True, inline='always')
-def _index_range(lo, hi, origin, inv_res, first, size):
-    """Local indices (k0, k1) of the cells (global first + k, centres origin + (index + 0.5) res)
-    whose centres may lie in [lo, hi]: widened by _BOX_MARGIN cells, clipped to the grid in
-    floating point first (no integer overflow), k1 < k0 when none."""
-    f0 = min(max((lo - origin) * inv_res - 0.5 - _BOX_MARGIN, first - 1.0), first + float(size))
-    f1 = min(max((hi - origin) * inv_res - 0.5 + _BOX_MARGIN, first - 1.0), first + float(size))
-    return max(int(math.ceil(f0)) - first, 0), min(int(math.floor(f1)) - first, size - 1)
+def _cone(geom, j, rj, ej, hf, dr, mode):
+    """Beam j's :class:`Cone` for a pass (MARK lists only its occupied band: an inner radius)."""
+    reach = rj + dr if ej else rj
+    inner = rj - dr if mode == MARK and rj - dr > 0.0 else 0.0
+    return Cone(geom[j, 0], geom[j, 1], hf, geom[j, 2], hf > SMALL_ATAN_LIMIT, reach * reach, inner * inner, rj, ej,
+                1.0 / hf, 1.0 / dr, geom[j, 4], geom[j, 5])
 
 
 @njit(cache=True, inline='always')
-def _edge_directions(c, s, ch, sh):
-    """(cos, sin) of yaw - hf and of yaw + hf from those of the yaw (c, s) and of hf (ch, sh)."""
-    return c * ch + s * sh, s * ch - c * sh, c * ch - s * sh, s * ch + c * sh
-
-
-@njit(cache=True, inline='always')
-def _cone_boxes(ox, oy, inv_res, col0, row0, rows, cols, sx, sy, yaw, c, s, ch, sh, half_fov, inner, reach, boxes, j):
-    """Local (r0, r1, c0, c1) of the cells whose centres may lie in the whole beam into
-    boxes[j, 0:4] and, when ``inner`` >= 0, of its part
-    beyond ``inner`` into boxes[j, 4:8], from the cosine and sine of the yaw (c, s) and of the half-angle
-    (ch, sh): the edges' directions by sums of angles (no trigonometric call; the margins cover
-    their rounding), the box itself by :func:`~sonar_fusion_common.beam_bounds.edge_bounds`."""
-    ca0, sa0, ca1, sa1 = _edge_directions(c, s, ch, sh)
-    a0 = yaw - half_fov
-    a1 = yaw + half_fov
-    for part in range(2):
-        r_in = 0.0 if part == 0 else inner
-        if r_in < 0.0:
-            break
-        xmin, xmax, ymin, ymax = edge_bounds(sx, sy, ca0, sa0, ca1, sa1, a0, a1, r_in, reach)
-        b = 4 * part
-        boxes[j, b], boxes[j, b + 1] = _index_range(ymin, ymax, oy, inv_res, row0, rows)
-        boxes[j, b + 2], boxes[j, b + 3] = _index_range(xmin, xmax, ox, inv_res, col0, cols)
-
-
-@njit(cache=True, inline='always')
-def small_atan(z):
-    """atan(z) for |z| <= tan(20 deg): Taylor series to z^23, Estrin's scheme (error < 1e-12 rad)."""
-    x = z * z
-    x2 = x * x
-    x4 = x2 * x2
-    x8 = x4 * x4
-    b0 = (1.0 - x * (1.0 / 3.0)) + x2 * (1.0 / 5.0 - x * (1.0 / 7.0))
-    b1 = (1.0 / 9.0 - x * (1.0 / 11.0)) + x2 * (1.0 / 13.0 - x * (1.0 / 15.0))
-    b2 = (1.0 / 17.0 - x * (1.0 / 19.0)) + x2 * (1.0 / 21.0 - x * (1.0 / 23.0))
-    return z * (b0 + x4 * b1 + x8 * b2)
-
-
-@njit(cache=True, inline='always')
-def _model(t, rho2, in_cone, inv_hf, reach2, inner2, r, echo, k_e, k_o, dr, inv_dr, profile):
-    """(m_O, m_E) of a cell at angle t off the axis and squared distance rho2 (0 outside the beam)."""
-    inside = in_cone & (rho2 <= reach2) & (rho2 >= inner2)
-    m_o, m_e = cell_evidence(t, math.sqrt(rho2), r, echo, inv_hf, k_e, k_o, dr, inv_dr, profile)
-    return (m_o if inside else 0.0), (m_e if inside else 0.0)
-
-
-@njit(cache=True, inline='always')
-def _free_model(t, rho2, in_cone, inv_hf, reach2, inner2, k_e, k_o, limit2):
-    """:func:`_model`, bitwise, without the square root, where it reduces to g_O = 0 and g_E = 1
-    up to rho2 <= limit2: a no-echo beam (rho < r is rho2 <= sqrt_below(r)), or an echo's cell
-    known to lie nearer than r - delta_r by a margin (see _FREE_MARGIN; limit2 = inf)."""
-    inside = in_cone & (rho2 <= reach2) & (rho2 >= inner2)
-    q = t * inv_hf
-    h = 1.0 - q * q
-    g_e = 1.0 if rho2 <= limit2 else 0.0
-    return (k_o * h * 0.0 if inside else 0.0), (k_e * h * g_e if inside else 0.0)
-
-
-@njit(cache=True, inline='always')
-def sqrt_below(r):
-    """The largest double x with sqrt(x) < r (IEEE sqrt is monotonic: sqrt(x) < r exactly when
-    x <= it), -1 when there is none (r <= 0)."""
-    if not r > 0.0:
-        return -1.0
-    x = r * r
-    while x > 0.0 and math.sqrt(x) >= r:
-        x = np.nextafter(x, -math.inf)
-    while math.sqrt(np.nextafter(x, math.inf)) < r:
-        x = np.nextafter(x, math.inf)
-    return x
-
-
-@njit(cache=True)
-def cell_list_evidence(m_o, m_e, t, n, dx, dy, c, s, hf, tan_hf, wide, reach2, inner2, r, echo,
-                       k_e, k_o, dr, profile, rho_v):
-    """m_O, m_E (into m_o, m_e; t is scratch) of the n listed cells at offsets (dx[k], dy[k])
-    from the sensor, 0 outside the beam, for a beam along (c, s).
-
-    The model is sensor_model.cell_evidence; the off-axis angle comes from a short series (cones up to
-    40 degrees) or, for wider cones, from atan2 in a loop of its own (a call: not vectorised).
-    """
-    inv_dr = 1.0 / dr
-    inv_hf = 1.0 / hf
-    if wide:
-        for k in range(n):
-            t[k] = math.atan2(dy[k] * c - dx[k] * s, dx[k] * c + dy[k] * s)
-        for k in range(n):
-            x = dx[k]
-            y = dy[k]
-            m_o[k], m_e[k] = _model(t[k], x * x + y * y, abs(t[k]) <= hf, inv_hf, reach2, inner2, r, echo,
-                                    k_e, k_o, dr, inv_dr, profile)
+def _walk(lattice, geom, j, bx, by, r0, r1, c0, c1):
+    """How beam j's box rows r0..r1, columns c0..c1 is walked (:class:`Walk`; bx, by: the grid's
+    anchor minus the sensor): along its longer side, row by row or column by column (the same
+    cells with the same numbers, fewer and longer lines)."""
+    c, s = geom[j, 0], geom[j, 1]
+    by_rows = r1 - r0 <= c1 - c0
+    if by_rows:
+        cu, su, first, last, v_first, v_offset = c, s, r0, r1, lattice.row0 + 0.5, by
+        g_start, width, offset, step = lattice.col0 + c0 + 0.5, c1 - c0 + 1, bx, 1
     else:
-        for k in range(n):
-            x = dx[k]
-            y = dy[k]
-            along = x * c + y * s
-            across = y * c - x * s
-            z = across / along if along > 0.0 else 0.0
-            tk = small_atan(min(max(z, -tan_hf), tan_hf))
-            in_cone = (along > 0.0) & (abs(across) <= along * tan_hf)
-            m_o[k], m_e[k] = _model(tk, x * x + y * y, in_cone, inv_hf, reach2, inner2, r, echo,
-                                    k_e, k_o, dr, inv_dr, profile)
-    if rho_v > 0.0:
-        for k in range(n):
-            att = 0.5 * (1.0 + math.tanh(2.0 * (rho_v - math.sqrt(dx[k] * dx[k] + dy[k] * dy[k]))))
-            m_o[k] *= att
-            m_e[k] *= att
+        cu, su, first, last, v_first, v_offset = s, c, c0, c1, lattice.col0 + 0.5, bx
+        g_start, width, offset, step = lattice.row0 + r0 + 0.5, r1 - r0 + 1, by, lattice.cols
+    return Walk(by_rows, line_coefficients(cu, su, geom[j, 3]), cu, su, first, last, v_first, v_offset, g_start,
+                width, offset, np.uint64(step), r0, c0)
 
 
-@njit(cache=True)
-def list_update(state, count, rule, lam, n, cell, m_o, m_e, t):
-    """Combine the evidence of the n listed cells (flat indices ``cell``) into the rule's state
-    (layers of flat cells) and count the cells that got any (t is scratch)."""
-    if rule == FUZZY_MAX:
-        for k in range(n):
-            i = cell[k]
-            state[0, i] = max(state[0, i], m_e[k])
-            state[1, i] = max(state[1, i], m_o[k])
-            count[i] += 1 if (m_o[k] > 0.0) | (m_e[k] > 0.0) else 0
-    elif rule == FUZZY_DOMBI:
-        for layer in range(2):
-            total = state[layer]
-            m = m_e if layer == 0 else m_o
-            for k in range(n):
-                if m[k] > 0.0:
-                    ratio = m[k] / (1.0 - m[k]) if m[k] < 1.0 else math.inf
-                    if lam == 4.0:
-                        sq = ratio * ratio
-                        total[cell[k]] += sq * sq
-                    elif lam == 2.0:
-                        total[cell[k]] += ratio * ratio
-                    elif lam == 1.0:
-                        total[cell[k]] += ratio
-                    else:
-                        total[cell[k]] += math.pow(ratio, lam)
-        for k in range(n):
-            count[cell[k]] += 1 if (m_o[k] > 0.0) | (m_e[k] > 0.0) else 0
-    elif rule == BAYES:
-        # state[0]: log-odds L plus a pending product Q of odds ratios: L + log Q is the cell's log-odds.
-        # Multiplying saves a logarithm per update; Q is folded into L before it could overflow.
-        for k in range(n):
-            # odds of eq. 11's P = (1 + m_O - m_E)/2: (1 + d)/(1 - d), d = m_O - m_E
-            d = m_o[k] - m_e[k]
-            t[k] = min(max((1.0 + d) / max(1.0 - d, _TINY), _RATIO_MIN), _RATIO_MAX)
-        for k in range(n):
-            if m_o[k] == 0.0 and m_e[k] == 0.0:
-                continue
-            i = cell[k]
-            q = state[1, i] * t[k]
-            if q > 1e100 or q < 1e-100:
-                state[0, i] += math.log(q)
-                q = 1.0
-            state[1, i] = q
-            count[i] += 1 if (m_o[k] > 0.0) | (m_e[k] > 0.0) else 0
-    else:
-        # state[0:3]: log commonalities a, b, c (of 1 - m_E', 1 - m_O', m_I') plus pending products
-        # state[3:6] of the factors, as for bayes: a product is folded into its sum (one logarithm)
-        # before it could underflow, instead of a log1p per factor
-        for k in range(n):
-            mo = m_o[k]
-            me = m_e[k]
-            if mo == 0.0 and me == 0.0:
-                continue
-            i = cell[k]
-            fa = 1.0 - min(me, 1.0 - _EPS)
-            if mo > 0.0:
-                fb = 1.0 - min(mo, 1.0 - _EPS)
-                ign = mo + me
-                # m_I' <= min(1 - m_E', 1 - m_O') holds exactly; keep it in floats too
-                fc = min(1.0 - ign, fa, fb) if ign < 1.0 else 0.0
-                q = state[4, i] * fb
-                if q < _FOLD:
-                    state[1, i] += math.log(q)
-                    q = 1.0
-                state[4, i] = q
-            else:
-                fc = fa                # m_I' = 1 - m_E' when m_O' = 0
-            q = state[3, i] * fa
-            if q < _FOLD:
-                state[0, i] += math.log(q)
-                q = 1.0
-            state[3, i] = q
-            q = state[5, i] * fc
-            if q < _FOLD:
-                state[2, i] += math.log(q) if q > 0.0 else -math.inf
-                q = 1.0
-            state[5, i] = q
-            count[i] += 1 if (mo > 0.0) | (me > 0.0) else 0
-
-
-@njit(cache=True)
-def _apply(state, offsets, count, scratch, mark_scan, mark_owner, cell, dx, dy, m_o, m_e, t, model, cone, n, j,
+@njit(cache=True, nogil=True)
+def _apply(rule, state, offsets, count, scratch, mark_scan, mark_owner, cell, dx, dy, m_o, m_e, t, model, cone, n, j,
            mode, scan_id, evaluated):
     """Evidence of the n listed cells (unless ``evaluated``: m_o, m_e hold it), then the pass's
     work for beam j: mark the occupied ones (MARK), or update the state (FUSE; FUSE_SAFE with no
-    emptiness where another reading of the scan marked). The arrays come one by one (unpacking
-    them from named tuples in this hot call cost up to a third of the run)."""
+    emptiness where another reading of the scan marked) with the rule's update
+    (:func:`~.updates.rule_update`; ``rule`` a compile-time constant). The arrays come one by one
+    (unpacking them from named tuples in this hot call cost up to a third of the run)."""
     if not evaluated:
-        cell_list_evidence(m_o, m_e, t, n, dx, dy, cone.c, cone.s, cone.hf, cone.tan_hf, cone.wide,
-                           cone.reach2, cone.inner2, cone.r, cone.echo, model.k_e, model.k_o, model.dr,
-                           model.profile, model.rho_v)
+        cell_list_evidence(m_o, m_e, t, n, dx, dy, cone.c, cone.s, cone.hf, cone.tan_hf, cone.wide, cone.reach2,
+                           cone.inner2, cone.r, cone.echo, model.k_e, model.k_o, model.dr, model.profile, model.rho_v)
     if mode == MARK:
-        for k in range(n):
-            if m_o[k] > 0.0:
-                i = cell[k]
-                if mark_scan[i] != scan_id:
-                    mark_scan[i] = scan_id
-                    mark_owner[i] = j
-                elif mark_owner[i] != j:
-                    mark_owner[i] = -1
+        mark_cells(mark_scan, mark_owner, cell, m_o, n, j, scan_id)
         return
     if mode == FUSE_SAFE:
-        for k in range(n):
-            i = cell[k]
-            if mark_scan[i] == scan_id and mark_owner[i] != j:
-                m_e[k] = 0.0
-    rules = model.rules
-    if rules.shape[0] == 1:
-        list_update(state, count, rules[0], model.lams[0], n, cell, m_o, m_e, t)
-        return
-    for q in range(rules.shape[0]):    # every rule fused at once takes the same list (counted once)
-        list_update(state[offsets[q]:offsets[q + 1]], count if q == 0 else scratch, rules[q], model.lams[q], n, cell,
-                    m_o, m_e, t)
+        protect_cells(mark_scan, mark_owner, cell, m_e, n, j, scan_id)
+    rule_update(rule, state, offsets, count, scratch, model.rules, model.lams, n, cell, m_o, m_e, t)
 
 
-@njit(cache=True, inline='always')
-def line_coefficients(c, s, t):
-    """Per-beam constants of :func:`line_bounds` for a cone along (c, s) of half-angle atan(t):
-    the ratios that turn a line's offset into its bounds (NaN where a denominator is 0)."""
-    k1 = s + t * c
-    k2 = s - t * c
-    return (-s / c if c != 0.0 else math.nan, (c - t * s) / k1 if k1 != 0.0 else math.nan,
-            (c + t * s) / k2 if k2 != 0.0 else math.nan)
-
-
-@njit(cache=True, inline='always')
-def line_bounds(v, c, s, t, p, reach2):
-    """The offsets u along a line at offset v across it (u: x, v: y for a row) that a cone along
-    (c, s) of half-angle atan(t) and squared reach reach2 can cover: along = u c + v s > 0,
-    |across| <= along t, u^2 + v^2 <= reach2; ``p``: line_coefficients(c, s, t). Returns
-    (lo, hi), lo > hi when none; t < 0: no angular limit (cones wider than 160 degrees). A
-    column is the same with (c, s) swapped. The bounds are only used widened (columns()), so
-    products with the ratios serve as well as the quotients."""
-    half2 = reach2 - v * v
-    if half2 < 0.0:
-        return 1.0, -1.0
-    half = math.sqrt(half2)
-    lo = -half
-    hi = half
-    if t < 0.0:
-        return lo, hi
-    # along > 0:  u c > -v s
-    if c > 0.0:
-        lo = max(lo, v * p[0])
-    elif c < 0.0:
-        hi = min(hi, v * p[0])
-    elif v * s <= 0.0:
-        return 1.0, -1.0
-    # across - along t <= 0:  u (s + t c) >= v (c - t s)
-    k = s + t * c
-    if k > 0.0:
-        lo = max(lo, v * p[1])
-    elif k < 0.0:
-        hi = min(hi, v * p[1])
-    elif v * (c - t * s) > 0.0:
-        return 1.0, -1.0
-    # -across - along t <= 0:  u (s - t c) <= v (c + t s)
-    k = s - t * c
-    if k > 0.0:
-        hi = min(hi, v * p[2])
-    elif k < 0.0:
-        lo = max(lo, v * p[2])
-    elif v * (c + t * s) < 0.0:
-        return 1.0, -1.0
-    return lo, hi
-
-
-@njit(cache=True, inline='always')
-def columns(lo, hi, bx, gx, inv_res, n):
-    """Local indices (k0, k1) of the cells whose centres' offsets u = (gx + k) / inv_res + bx lie in
-    [lo, hi], widened by _SPAN_MARGIN cells each side (they cover the product's rounding) and
-    clipped to [0, n - 1]; k1 < k0 when none."""
-    if lo > hi:
-        return 0, -1
-    f0 = min(max((lo - bx) * inv_res - gx - _SPAN_MARGIN, -1.0), float(n))
-    f1 = min(max((hi - bx) * inv_res - gx + _SPAN_MARGIN, -1.0), float(n))
-    return max(int(math.ceil(f0)), 0), min(int(math.floor(f1)), n - 1)
-
-
-@njit(cache=True, inline='always')
-def _spans(v, c, s, t, p, reach2, inner2):
-    """The one or two (lo, hi) pieces of a line in the cone; the second, with an inner radius
-    (MARK passes), is what lies beyond the chord nearer than it."""
-    lo, hi = line_bounds(v, c, s, t, p, reach2)
-    if inner2 > v * v and lo <= hi:
-        cut = math.sqrt(inner2 - v * v)
-        return lo, min(hi, -cut), max(lo, cut), hi
-    return lo, hi, 1.0, -1.0
-
-
-@njit(cache=True, inline='always')
-def _direct_lanes(free, m_o, m_e, cell, at, base, step, g0, res, offset, v, by_rows, c, s, tan_hf, inv_hf, reach2,
-                  inner2, r, echo, k_e, k_o, dr, inv_dr, profile, limit2):
-    """Evidence and flat index of LANES cells of a line from list position ``at`` on (a loop of
-    constant length, vectorised whole; cells past the line's end are written, not counted), with
-    the whole model or, when ``free``, its square-root-free form (:func:`_free_model` up to limit2)."""
-    for q in range(np.uint64(LANES)):
-        u = (g0 + q) * res + offset
-        x = u if by_rows else v
-        y = v if by_rows else u
-        along = x * c + y * s
-        across = y * c - x * s
-        z = across / along if along > 0.0 else 0.0
-        tq = small_atan(min(max(z, -tan_hf), tan_hf))
-        in_cone = (along > 0.0) & (abs(across) <= along * tan_hf)
-        rho2 = x * x + y * y
-        if free:
-            m_o[at + q], m_e[at + q] = _free_model(tq, rho2, in_cone, inv_hf, reach2, inner2, k_e, k_o, limit2)
-        else:
-            m_o[at + q], m_e[at + q] = _model(tq, rho2, in_cone, inv_hf, reach2, inner2, r, echo, k_e, k_o, dr,
-                                              inv_dr, profile)
-        cell[at + q] = base + q * step
-
-
-@njit(cache=True)
-def _beam(grid, beams, model, marks, lists, j, mode, scan_id, row_lo, row_hi):
+@njit(cache=True, nogil=True)
+def _beam(rule, grid, beams, model, marks, lists, j, mode, scan_id, row_lo, row_hi):
     """One pass (FUSE, MARK or FUSE_SAFE) over the cells of beam j in rows [row_lo, row_hi).
 
-    A cell belongs to the beam when its centre is within the cone (|t| <= fov/2) and within
-    r + delta_r of the sensor (max_range for a no-echo beam); MARK needs only the occupied band
-    [r - delta_r, r + delta_r], so its lines are listed without the part nearer than r - delta_r.
-    The cone's box is walked along its longer side: row by row, or column by column for a box
-    taller than it is wide (the same cells with the same numbers, fewer and longer lines).
-    ``geom[j]``: cos and sin of the yaw, tan of the half-angle (for the series, and for the
-    spans); ``boxes[j]``: the beam's box and its occupied band's (see :func:`fuse_kernel`).
-    A listed cell's offsets from the sensor are (global index + 0.5) res + anchor - sensor in
-    each axis, so a grown grid computes bitwise what a pre-sized one does.
+    A cell belongs to the beam when its centre is within the cone (|t| <= the half-angle) and
+    within r + delta_r of the sensor (max_range for a no-echo beam); MARK needs only the occupied
+    band [r - delta_r, r + delta_r], so its lines are listed without the part nearer than
+    r - delta_r (its box is the band's). A listed cell's offsets from the sensor are
+    (global index + 0.5) res + anchor - sensor in each axis.
     """
-    geom, boxes = beams.geom, beams.boxes
-    ox, oy, res, col0, row0, cols = grid.ox, grid.oy, grid.res, grid.col0, grid.row0, grid.cols
-    k_e, k_o, dr, profile, rho_v = model.k_e, model.k_o, model.dr, model.profile, model.rho_v
-    cell, dx_list, dy_list, m_o, m_e, t_list = lists.cell, lists.dx, lists.dy, lists.m_o, lists.m_e, lists.t
-    state, offsets, count, scratch = grid.state, grid.offsets, grid.count, grid.scratch
-    mark_scan, mark_owner = marks.scan, marks.owner
-    if mode == MARK and not beams.echo[j]:
+    batch, geom, boxes = beams.batch, beams.geom, beams.boxes
+    if mode == MARK and not batch.echo[j]:
         return
-    rj = beams.r[j]
-    ej = beams.echo[j]
-    reach = rj + dr if ej else rj
-    inner = rj - dr if mode == MARK and rj - dr > 0.0 else 0.0
-    inner2 = inner * inner
-    hf = beams.half_fov[j]
-    c = geom[j, 0]
-    s = geom[j, 1]
-    tan_hf = geom[j, 2]
-    t_span = geom[j, 3]
-    wide = hf > SMALL_ATAN_LIMIT
     b = 4 if mode == MARK else 0
     r0 = max(boxes[j, b], row_lo)
     r1 = min(boxes[j, b + 1], row_hi - 1)
@@ -441,212 +227,110 @@ def _beam(grid, beams, model, marks, lists, j, mode, scan_id, row_lo, row_hi):
     c1 = boxes[j, b + 3]
     if r1 < r0 or c1 < c0:
         return
-    bx = ox - beams.sx[j]
-    by = oy - beams.sy[j]
+    state, offsets, count, scratch, lattice = grid
+    cell, dx, dy, m_o, m_e, t = lists
+    res, cols = lattice.res, lattice.cols
     inv_res = 1.0 / res
-    inv_dr = 1.0 / dr
-    inv_hf = 1.0 / hf
-    direct = not wide and rho_v <= 0.0     # evidence computed as the cells are listed (else over the list)
-    limit2 = sqrt_below(rj) if not ej else math.inf    # the free form's rho < r (no echo), or no limit
-    near = (1.0 - _FREE_MARGIN) * (rj - dr)
-    free2 = near * near if ej and rj - dr > 1e-3 * rj else -1.0
-    reach2 = reach * reach
-    cone = Cone(c, s, hf, tan_hf, wide, reach2, inner2, rj, ej)
-    by_rows = r1 - r0 <= c1 - c0
-    if by_rows:                      # lines are rows: u along them is x, v across is y
-        p = line_coefficients(c, s, t_span)
-        cu, su = c, s
-        first, last = r0, r1
-        v_first, v_offset = row0 + 0.5, by
-        g_start, width, offset = col0 + c0 + 0.5, c1 - c0 + 1, bx
-        step = np.uint64(1)
-    else:                            # columns: u is y, v is x
-        p = line_coefficients(s, c, t_span)
-        cu, su = s, c
-        first, last = c0, c1
-        v_first, v_offset = col0 + 0.5, bx
-        g_start, width, offset = row0 + r0 + 0.5, r1 - r0 + 1, by
-        step = np.uint64(cols)
-    n = 0
-    for line in range(first, last + 1):
-        v = (v_first + line) * res + v_offset          # the line's offset across (exact index sums)
-        lo, hi, lo2, hi2 = _spans(v, cu, su, t_span, p, reach2, inner2)
+    t_span = geom[j, 3]
+    cone = _cone(geom, j, batch.r[j], batch.echo[j], batch.half_fov[j], model.dr, mode)
+    walk = _walk(lattice, geom, j, lattice.ox - batch.x[j], lattice.oy - batch.y[j], r0, r1, c0, c1)
+    direct = not cone.wide and model.rho_v <= 0.0     # evidence computed as the cells are listed (else over the list)
+    k_e, k_o, dr, profile = model.k_e, model.k_o, model.dr, model.profile
+    n = np.int64(0)                  # not a literal: one compiled _apply
+    for line in range(walk.first, walk.last + 1):
+        v = (walk.v_first + line) * res + walk.v_offset          # the line's offset across (exact index sums)
+        lo, hi, lo2, hi2 = spans(v, walk.cu, walk.su, t_span, walk.p, cone.reach2, cone.inner2)
         for part in range(2):
-            if part == 0:
-                k0, k1 = columns(lo, hi, offset, g_start, inv_res, width)
-            elif lo2 <= hi2:
-                k0, k1 = columns(lo2, hi2, offset, g_start, inv_res, width)
-            else:
+            if part == 1 and not lo2 <= hi2:
                 break
+            k0, k1 = columns(lo if part == 0 else lo2, hi if part == 0 else hi2, walk.offset, walk.g_start, inv_res,
+                             walk.width)
             while k0 <= k1:
                 if n > CELLS - LANES:
-                    _apply(state, offsets, count, scratch, mark_scan, mark_owner, cell, dx_list, dy_list, m_o, m_e,
-                           t_list, model, cone, n, j, mode, scan_id, direct)
-                    n = 0
+                    _apply(rule, state, offsets, count, scratch, marks.scan, marks.owner, cell, dx, dy, m_o, m_e, t,
+                           model, cone, n, j, mode, scan_id, direct)
+                    n = np.int64(0)
                 # LANES cells from k0 on, whatever the line's length (a loop of constant length, vectorised
-                # whole); the cells past its end are written but not counted: the next line overwrites them
-                take = min(k1 - k0 + 1, LANES)
-                g0 = g_start + k0
+                # whole; the cells past its end are written but not counted: the next one overwrites them);
                 # unsigned indices: no negative-index wrap-around, so the loops vectorise (stores in a row)
+                g0 = walk.g_start + k0
                 at = np.uint64(n)
-                base = np.uint64(line * cols + c0 + k0 if by_rows else (r0 + k0) * cols + line)
+                base = np.uint64(line * cols + walk.c0 + k0 if walk.by_rows else (walk.r0 + k0) * cols + line)
                 if direct:
-                    # no square root for a no-echo beam, nor for a chunk surely free (rho2 at its ends, a
-                    # convex function's maximum, below free2); the whole model elsewhere
-                    u_a = g0 * res + offset
-                    u_b = (g0 + (LANES - 1)) * res + offset
-                    free = not ej or max(u_a * u_a, u_b * u_b) + v * v <= free2
-                    _direct_lanes(free, m_o, m_e, cell, at, base, step, g0, res, offset, v, by_rows, c, s, tan_hf,
-                                  inv_hf, reach2, inner2, rj, ej, k_e, k_o, dr, inv_dr, profile, limit2)
+                    lane_evidence(m_o, m_e, cell, at, base, walk.step, g0, res, walk.offset, v, walk.by_rows, cone,
+                                  k_e, k_o, dr, profile)
                 else:
-                    for q in range(np.uint64(LANES)):
-                        u = (g0 + q) * res + offset
-                        dx_list[at + q] = u if by_rows else v
-                        dy_list[at + q] = v if by_rows else u
-                        cell[at + q] = base + q * step
+                    lane_offsets(dx, dy, cell, at, base, walk.step, g0, res, walk.offset, v, walk.by_rows)
+                take = min(k1 - k0 + 1, LANES)
                 n += take
                 k0 += take
     if n:
-        _apply(state, offsets, count, scratch, mark_scan, mark_owner, cell, dx_list, dy_list, m_o, m_e, t_list, model,
-               cone, n, j, mode, scan_id, direct)
+        _apply(rule, state, offsets, count, scratch, marks.scan, marks.owner, cell, dx, dy, m_o, m_e, t, model, cone,
+               n, j, mode, scan_id, direct)
 
 
-@njit(cache=True)
-def _fuse_band(grid, beams, model, marks, scan, neighbour_safe, scan_base, row_lo, row_hi, needs):
-    """Fuse every reading, in order, into the cells of rows [row_lo, row_hi) (a band passes over
-    the beams whose box misses it at once; ``needs``: which neighbour-safe passes each beam needs)."""
-    n = beams.sx.shape[0]
-    boxes = beams.boxes
-    lists = Lists(np.zeros(CELLS + LANES, dtype=np.int64), np.zeros(CELLS + LANES), np.zeros(CELLS + LANES),
-                  np.zeros(CELLS + LANES), np.zeros(CELLS + LANES), np.zeros(CELLS + LANES))
+@njit(cache=True, nogil=True, inline='always')
+def _fuse_band(rule, grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi):
+    """Fuse every reading, in order, into the cells of rows [row_lo, row_hi) with the rule's
+    update (``rule`` a compile-time constant; a band passes over the beams whose box misses it at
+    once); ``lists``: the band's scratch (:func:`new_lists`); ``safe``: neighbour-safe scans."""
+    scan, echo_boxes, needs = beams.batch.scan, beams.boxes, beams.needs
+    n = scan.shape[0]
+    mark = np.int64(MARK)        # a run-time value: one compiled pass for every mode
     i = 0
     while i < n:
         end = i + 1
         while end < n and scan[end] == scan[i]:
             end += 1
         scan_id = scan_base + scan[i]
-        if neighbour_safe and end - i > 1:
+        if safe and end - i > 1:
             for j in range(i, end):
-                if needs[j, 0] and boxes[j, 5] >= row_lo and boxes[j, 4] < row_hi:
-                    _beam(grid, beams, model, marks, lists, j, MARK, scan_id, row_lo, row_hi)
+                if needs[j, 0] and echo_boxes[j, 5] >= row_lo and echo_boxes[j, 4] < row_hi:
+                    _beam(rule, grid, beams, model, marks, lists, j, mark, scan_id, row_lo, row_hi)
         for j in range(i, end):
-            if boxes[j, 1] < row_lo or boxes[j, 0] >= row_hi:
+            if echo_boxes[j, 1] < row_lo or echo_boxes[j, 0] >= row_hi:
                 continue
-            mode = FUSE_SAFE if neighbour_safe and needs[j, 1] else FUSE
-            _beam(grid, beams, model, marks, lists, j, mode, scan_id, row_lo, row_hi)
+            mode = FUSE_SAFE if safe and needs[j, 1] else FUSE
+            _beam(rule, grid, beams, model, marks, lists, j, mode, scan_id, row_lo, row_hi)
         i = end
 
 
-@njit(cache=True)
-def _overlap(boxes, j, a, k, b):
-    """Do boxes (r0, r1, c0, c1) boxes[j, a:a + 4] and boxes[k, b:b + 4] share a cell?"""
-    return boxes[j, a] <= boxes[k, b + 1] and boxes[k, b] <= boxes[j, a + 1] and \
-        boxes[j, a + 2] <= boxes[k, b + 3] and boxes[k, b + 2] <= boxes[j, a + 3]
+# One entry point per rule (and one for several rules together): each compiles and caches alone.
+@njit(cache=True, nogil=True)
+def fuzzy_max_band(grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi):
+    """:func:`_fuse_band` with fuzzy_max's update (eq. 5)."""
+    _fuse_band(FUZZY_MAX, grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi)
 
 
-_HULL_LIMIT = math.radians(60.0)    # cones up to 120 degrees get a polygon hull; wider ones their box alone
-_HULL_MARGIN = 1e-6                 # metres a hull is widened by: far beyond the rounding of a cell's tests
+@njit(cache=True, nogil=True)
+def fuzzy_dombi_band(grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi):
+    """:func:`_fuse_band` with fuzzy_dombi's update (eq. 6)."""
+    _fuse_band(FUZZY_DOMBI, grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi)
 
 
-@njit(cache=True, inline='always')
-def _hull(sx, sy, c, s, hf, inner, outer, hulls, j, h):
-    """Into hulls[j, h]: a convex pentagon (points 0:5) holding the part of a cone (apex (sx, sy),
-    axis (c, s), half-angle hf <= _HULL_LIMIT) between radii inner and outer (the edges' points at
-    both radii and the meeting point of the outer arc's end tangents; the inner points coincide at
-    the apex when inner = 0), then its edges' unit normals (5:10; zero for the apex's zero edge)."""
-    ch = math.cos(hf)
-    c0, s0, c1, s1 = _edge_directions(c, s, ch, math.sin(hf))
-    tip = outer / ch
-    poly = hulls[j, h]
-    poly[0, 0], poly[0, 1] = sx + inner * c0, sy + inner * s0
-    poly[1, 0], poly[1, 1] = sx + outer * c0, sy + outer * s0
-    poly[2, 0], poly[2, 1] = sx + tip * c, sy + tip * s
-    poly[3, 0], poly[3, 1] = sx + outer * c1, sy + outer * s1
-    poly[4, 0], poly[4, 1] = sx + inner * c1, sy + inner * s1
-    for e in range(5):
-        nx = poly[(e + 1) % 5, 1] - poly[e, 1]
-        ny = poly[e, 0] - poly[(e + 1) % 5, 0]
-        norm = math.sqrt(nx * nx + ny * ny)
-        poly[5 + e, 0] = nx / norm if norm > 1e-12 else 0.0
-        poly[5 + e, 1] = ny / norm if norm > 1e-12 else 0.0
+@njit(cache=True, nogil=True)
+def bayes_band(grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi):
+    """:func:`_fuse_band` with bayes' update (eq. 11-12)."""
+    _fuse_band(BAYES, grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi)
 
 
-@njit(cache=True, inline='always')
-def _apart(p, q):
-    """Do the convex pentagons of :func:`_hull` lie more than _HULL_MARGIN apart along one of
-    their edges' normals (separating axes)?"""
-    for a in range(2):
-        axes = p if a == 0 else q
-        for e in range(5, 10):
-            nx = axes[e, 0]
-            ny = axes[e, 1]
-            p_lo = p_hi = p[0, 0] * nx + p[0, 1] * ny
-            q_lo = q_hi = q[0, 0] * nx + q[0, 1] * ny
-            for k in range(1, 5):
-                u = p[k, 0] * nx + p[k, 1] * ny
-                w = q[k, 0] * nx + q[k, 1] * ny
-                p_lo, p_hi = min(p_lo, u), max(p_hi, u)
-                q_lo, q_hi = min(q_lo, w), max(q_hi, w)
-            if p_hi + _HULL_MARGIN < q_lo or q_hi + _HULL_MARGIN < p_lo:
-                return True
-    return False
+@njit(cache=True, nogil=True)
+def dempster_shafer_band(grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi):
+    """:func:`_fuse_band` with Dempster-Shafer's update (eq. 16-17)."""
+    _fuse_band(DEMPSTER_SHAFER, grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi)
 
 
-@njit(cache=True, parallel=True)
-def _hulls(sx, sy, geom, half_fov, r, echo, dr):
-    """Every beam's two hulls (:func:`_hull`): [j, 0] its occupied band (echoes), [j, 1] its cone."""
-    n = sx.shape[0]
-    hulls = np.zeros((n, 2, 10, 2))
-    for j in prange(n):
-        if half_fov[j] <= _HULL_LIMIT:
-            reach = r[j] + dr if echo[j] else r[j]
-            if echo[j]:
-                _hull(sx[j], sy[j], geom[j, 0], geom[j, 1], half_fov[j], max(r[j] - dr, 0.0), reach, hulls, j, 0)
-            _hull(sx[j], sy[j], geom[j, 0], geom[j, 1], half_fov[j], 0.0, reach, hulls, j, 1)
-    return hulls
+@njit(cache=True, nogil=True)
+def every_rule_band(grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi):
+    """:func:`_fuse_band` with each of the model's rules updating from the same list."""
+    _fuse_band(EVERY_RULE, grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi)
 
 
-@njit(cache=True, inline='always')
-def _reaches(boxes, hulls, half_fov, j, k):
-    """Can echo j's occupied band [r - dr, r + dr] share a cell with beam k's cone? Their boxes
-    first, then, for cones up to _HULL_LIMIT, their hulls (no cell's centre lies in both when the
-    hulls are apart, so leaving the passes out changes nothing)."""
-    if not _overlap(boxes, j, 4, k, 0):
-        return False
-    if half_fov[j] > _HULL_LIMIT or half_fov[k] > _HULL_LIMIT:
-        return True
-    return not _apart(hulls[j, 0], hulls[k, 1])
+BANDS = {FUZZY_MAX: fuzzy_max_band, FUZZY_DOMBI: fuzzy_dombi_band, BAYES: bayes_band,
+         DEMPSTER_SHAFER: dempster_shafer_band}
 
 
-@njit(cache=True, parallel=True)
-def _neighbour_needs(boxes, echo, scan, hulls, half_fov, needs):
-    """needs[j] = (mark, safe): whether beam j's marks can reach another beam of its scan, and
-    whether another beam's marks can reach beam j (:func:`_reaches`). ``boxes[j]``: the beam's
-    box, then its occupied band's box (the cells a MARK pass visits). A pass is left out only where
-    no cell could differ; scans of more than 64 readings get both passes everywhere."""
-    n = scan.shape[0]
-    starts = np.flatnonzero(np.diff(scan)) + 1
-    edges = np.empty(starts.shape[0] + 2, dtype=np.int64)
-    edges[0] = 0
-    edges[1:-1] = starts
-    edges[-1] = n
-    for g in prange(edges.shape[0] - 1):
-        i, end = edges[g], edges[g + 1]
-        for j in range(i, end):
-            if end - i > 64:
-                needs[j, 0] = echo[j]
-                needs[j, 1] = True
-                continue
-            if not echo[j]:
-                continue
-            for k in range(i, end):
-                if k != j and _reaches(boxes, hulls, half_fov, j, k):
-                    needs[j, 0] = True
-                    needs[k, 1] = True
-
-
-@njit(cache=True)
-def _band_edges(boxes, rows, bands):
+def band_edges(boxes: np.ndarray, rows: int, bands: int) -> np.ndarray:
     """Row edges of ``bands`` bands of about equal work: each beam's box spreads its area over
     its rows (a band's time is close to the cells its rows list), cut at equal shares of the total.
     Any edges give bitwise the same result; these only balance the threads (no work: even rows)."""
@@ -654,103 +338,96 @@ def _band_edges(boxes, rows, bands):
     edges[bands] = rows
     if bands == 1:
         return edges
-    diff = np.zeros(rows + 1)
-    for j in range(boxes.shape[0]):
-        r0, r1, c0, c1 = boxes[j, 0], boxes[j, 1], boxes[j, 2], boxes[j, 3]
-        if r1 >= r0 and c1 >= c0:
-            w = float(c1 - c0 + 1) + 8.0       # the columns listed per row, plus a row's own cost
-            diff[r0] += w
-            diff[r1 + 1] -= w
-    total = 0.0
-    work = np.empty(rows)
-    level = 0.0
-    for i in range(rows):
-        level += diff[i]
-        work[i] = level
-        total += level
+    r0, r1, c0, c1 = boxes[:, 0], boxes[:, 1], boxes[:, 2], boxes[:, 3]
+    listed = (r0 >= 0) & (r1 >= r0) & (c1 >= c0)         # a box of cells of the grid
+    width = (c1 - c0 + 1)[listed] + 8.0         # the columns listed per row, plus a row's own cost
+    level = np.bincount(r0[listed], width, rows + 1) - np.bincount(r1[listed] + 1, width, rows + 1)
+    work = np.cumsum(level[:rows])
+    total = float(work.sum())
     if total <= 0.0:
-        for k in range(1, bands):
-            edges[k] = rows * k // bands
+        edges[1:bands] = rows * np.arange(1, bands) // bands
         return edges
-    b = 1
-    acc = 0.0
-    for i in range(rows):
-        acc += work[i]
-        while b < bands and acc >= total * b / bands:
-            edges[b] = i + 1
-            b += 1
-    for k in range(b, bands):
-        edges[k] = rows
+    done = np.cumsum(work)
+    edges[1:bands] = np.minimum(np.searchsorted(done, total * np.arange(1, bands) / bands) + 1, rows)
     return edges
 
 
-@njit(cache=True, parallel=True)
-def beam_geometry(sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0, rows, cols, dr):
-    """Per beam: ``geom`` (cos and sin of the yaw, tan of the half-angle for the series and for the
-    spans) and ``boxes`` (local r0, r1, c0, c1 of the beam's box, then of its occupied band's)."""
-    n = sx.shape[0]
-    geom = np.empty((n, 4))                             # cos yaw, sin yaw, tan for the series, for the spans
-    boxes = np.full((n, 8), -1, dtype=np.int64)       # beam box, band box (r0, r1, c0, c1)
-    inv_res = 1.0 / res
-    # the half-angle's functions, computed once for the batch's first (usually the only) half-angle
-    hf_first = half_fov[0] if n else 0.0
-    first = np.array([math.tan(min(hf_first, SMALL_ATAN_LIMIT)), math.tan(hf_first), math.cos(hf_first),
-                      math.sin(hf_first)])
-    for j in prange(n):
-        hf = half_fov[j]
-        same = hf == hf_first
-        tan_hf = first[0] if same else math.tan(min(hf, SMALL_ATAN_LIMIT))
-        c = math.cos(syaw[j])
-        s = math.sin(syaw[j])
-        geom[j, 0] = c
-        geom[j, 1] = s
-        geom[j, 2] = tan_hf
-        geom[j, 3] = tan_hf if hf <= SMALL_ATAN_LIMIT else \
-            ((first[1] if same else math.tan(hf)) if hf < SPAN_LIMIT else -1.0)
-        reach = r[j] + dr if echo[j] else r[j]
-        inner = (r[j] - dr if r[j] - dr > 0.0 else 0.0) if echo[j] else -1.0
-        _cone_boxes(ox, oy, inv_res, col0, row0, rows, cols, sx[j], sy[j], syaw[j], c, s,
-                    first[2] if same else math.cos(hf), first[3] if same else math.sin(hf), hf, inner, reach, boxes, j)
-    return geom, boxes
+def new_lists() -> Lists:
+    """Scratch lists of one band (CELLS cells, plus a chunk of LANES past the end)."""
+    size = CELLS + LANES
+    return Lists(np.zeros(size, dtype=np.int64), np.zeros(size), np.zeros(size), np.zeros(size), np.zeros(size),
+                 np.zeros(size))
 
 
-@njit(cache=True)
-def _passes(sx, sy, geom, boxes, r, echo, half_fov, scan, dr, neighbour_safe):
-    """needs (n, 2): the neighbour-safe passes (mark, safe) each beam gets (none when off)."""
-    needs = np.zeros((sx.shape[0], 2), dtype=np.bool_)
-    if neighbour_safe:
-        _neighbour_needs(boxes, echo, scan, _hulls(sx, sy, geom, half_fov, r, echo, dr), half_fov, needs)
-    return needs
+_pool: ThreadPoolExecutor | None = None
 
 
-@njit(cache=True)
-def passes_needed(sx, sy, syaw, r, echo, half_fov, scan, ox, oy, res, col0, row0, rows, cols, dr):
-    """Which neighbour-safe passes each beam of a batch gets, (n, 2): (mark, safe), as fuse_kernel
-    decides them (:func:`_neighbour_needs`; for tests and diagnostics)."""
-    geom, boxes = beam_geometry(sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0, rows, cols, dr)
-    return _passes(sx, sy, geom, boxes, r, echo, half_fov, scan, dr, True)
+def _in_threads(calls: list[Callable[[], None]]) -> None:
+    """Run ``calls``, the first in this thread, the others at once on a pool of threads (the
+    compiled parts are nogil)."""
+    global _pool
+    others = len(calls) - 1
+    if others > 0 and (_pool is None or _pool._max_workers < others):
+        _pool = ThreadPoolExecutor(others, thread_name_prefix='fusion')
+    futures = [_pool.submit(call) for call in calls[1:]] if _pool is not None and others > 0 else []
+    calls[0]()
+    for future in futures:
+        future.result()
 
 
-@njit(cache=True, parallel=True)
-def fuse_kernel(state, offsets, count, rules, lams, sx, sy, syaw, r, echo, half_fov, scan, ox, oy, res, col0, row0,
-                k_e, k_o, dr, profile, rho_v, neighbour_safe, scan_base, mark_scan, mark_owner, bands):
-    """Fuse readings (sensor poses, ranges, echo flags, model half-angles, scan ids) into the
-    states of one or more rules (``state``: their (layers, rows * cols), rule q's layers
-    offsets[q]:offsets[q + 1]; ``rules``, ``lams``: their rule ids and Dombi lambdas), their count
-    (rows, cols) and neighbour-safe marks,
-    split into ``bands`` bands of rows (one per thread). The rules share every cone's listing and
-    evidence; each gets the updates a single-rule run gives it, in the same order."""
+def _runs(edges: np.ndarray) -> list[tuple[int, int]]:
+    """The ranges [edges[k], edges[k + 1]) as ints."""
+    return [(int(edges[k]), int(edges[k + 1])) for k in range(len(edges) - 1)]
+
+
+def _beam_edges(scan: np.ndarray, parts: int) -> np.ndarray:
+    """Edges of ``parts`` runs of about equal numbers of beams, each cut at a new scan."""
+    n = scan.shape[0]
+    edges = np.arange(parts + 1, dtype=np.int64) * n // parts
+    for k in range(1, parts):
+        while 0 < edges[k] < n and scan[edges[k]] == scan[edges[k] - 1]:
+            edges[k] += 1
+    return np.maximum.accumulate(edges)
+
+
+def _geometry(batch: Batch, lattice: Lattice, dr: float, safe: bool, parts: int
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(geom, boxes, needs) of a batch (:func:`~.raster.beam_geometry`, and with ``safe``
+    :func:`~.neighbours.neighbour_needs`), in ``parts`` runs of whole scans at once."""
+    geom, boxes = new_geometry(batch, dr)
+    needs = np.zeros((batch.x.shape[0], 2), dtype=np.bool_)
+    runs = _runs(_beam_edges(batch.scan, parts))
+    _in_threads([partial(beam_geometry, batch, lattice, dr, geom, boxes, lo, hi) for lo, hi in runs])
+    if safe:
+        _in_threads([partial(neighbour_needs, batch, geom, boxes, dr, needs, new_hulls(), lo, hi) for lo, hi in runs])
+    return geom, boxes, needs
+
+
+def _scans_share(scan: np.ndarray) -> bool:
+    """Does some scan of the batch hold more than one reading (consecutive equal ids)?"""
+    return bool(scan.shape[0] > 1 and (scan[1:] == scan[:-1]).any())
+
+
+def fuse_kernel(state: np.ndarray, offsets: np.ndarray, count: np.ndarray, marks: Marks, lattice: Lattice,
+                batch: Batch, model: Model, *, neighbour_safe: bool, scan_base: int, bands: int) -> None:
+    """Fuse ``batch`` into the states of one or more rules (``state``: their (layers, rows * cols),
+    rule q's layers offsets[q]:offsets[q + 1]; ``model.rules``, ``model.lams``: their rule ids
+    and Dombi lambdas), their count (rows, cols) and neighbour-safe marks (flat), on ``bands``
+    threads (bands of rows for the fusion). The rules share every cone's listing and evidence;
+    each gets the updates a single-rule run gives it, in the same order."""
+    safe = neighbour_safe and _scans_share(batch.scan)
+    geom, boxes, needs = _geometry(batch, lattice, model.dr, safe, bands)
     rows, cols = count.shape
-    count_flat = count.reshape(rows * cols)
-    scratch = np.zeros(rows * cols if rules.shape[0] > 1 else 1, dtype=count.dtype)   # the later rules' counts
-    scan_flat = mark_scan.reshape(rows * cols)
-    owner_flat = mark_owner.reshape(rows * cols)
-    geom, boxes = beam_geometry(sx, sy, syaw, r, echo, half_fov, ox, oy, res, col0, row0, rows, cols, dr)
-    needs = _passes(sx, sy, geom, boxes, r, echo, half_fov, scan, dr, neighbour_safe)
-    grid = Grid(state, offsets, count_flat, scratch, ox, oy, res, col0, row0, cols)
-    beams = Beams(sx, sy, r, echo, half_fov, geom, boxes)
-    model = Model(rules, lams, k_e, k_o, dr, profile, rho_v)
-    marks = Marks(scan_flat, owner_flat)
-    edges = _band_edges(boxes, rows, bands)
-    for b in prange(bands):
-        _fuse_band(grid, beams, model, marks, scan, neighbour_safe, scan_base, edges[b], edges[b + 1], needs)
+    scratch = np.zeros(rows * cols if model.rules.shape[0] > 1 else 1, dtype=count.dtype)   # the later rules' counts
+    grid = Grid(state, offsets, count.reshape(rows * cols), scratch, lattice)
+    band = BANDS[int(model.rules[0])] if model.rules.shape[0] == 1 else every_rule_band
+    beams = Beams(batch, geom, boxes, needs)
+    _in_threads([partial(band, grid, beams, model, marks, new_lists(), safe, int(scan_base), lo, hi)
+                 for lo, hi in _runs(band_edges(boxes, rows, bands))])
+
+
+def passes_needed(batch: Batch, lattice: Lattice, dr: float) -> np.ndarray:
+    """Which neighbour-safe passes each beam of a batch gets, (n, 2): (mark, safe), as
+    :func:`fuse_kernel` decides them (:func:`~.neighbours.neighbour_needs`; for tests and
+    diagnostics)."""
+    return _geometry(batch, lattice, dr, True, 1)[2]

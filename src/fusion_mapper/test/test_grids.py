@@ -252,37 +252,35 @@ def test_bands_share_the_work_not_the_rows():
     """Threads get bands of about equal work: with every beam in the top tenth of the grid the
     cut between two bands falls inside that tenth (an even split of the rows would leave one
     thread idle); the edges always run from 0 to the last row, in order, whatever the beams."""
-    from fusion_mapper.kernel import _band_edges
+    from fusion_mapper.kernel import band_edges
 
     def boxes(spans):
         b = np.full((len(spans), 8), -1, dtype=np.int64)
         b[:, :4] = np.array(spans, dtype=np.int64).reshape(-1, 4)
         return b
     top = boxes([(0, 9, 0, 99)] * 50)
-    edges = _band_edges(top, 100, 2)
+    edges = band_edges(top, 100, 2)
     assert edges[0] == 0 and edges[2] == 100 and 1 <= edges[1] <= 10
     even = boxes([(r, r, 0, 9) for r in range(100)])
-    assert abs(_band_edges(even, 100, 2)[1] - 50) <= 1
-    assert list(_band_edges(even, 100, 4)) == [0, 25, 50, 75, 100]
+    assert abs(band_edges(even, 100, 2)[1] - 50) <= 1
+    assert list(band_edges(even, 100, 4)) == [0, 25, 50, 75, 100]
     for spans in ([(-1, -1, -1, -1)], [(5, 5, 0, 0)], [(0, 99, 0, 0)] * 3):
         for bands in (1, 2, 3, 7):
-            e = _band_edges(boxes(spans), 100, bands)
+            e = band_edges(boxes(spans), 100, bands)
             assert e[0] == 0 and e[-1] == 100 and len(e) == bands + 1 and np.all(np.diff(e) >= 0)
-    assert list(_band_edges(boxes([]), 100, 2)) == [0, 50, 100]        # no work: rows shared evenly
+    assert list(band_edges(boxes([]), 100, 2)) == [0, 50, 100]        # no work: rows shared evenly
 
 
 def test_sqrt_below_is_the_exact_limit():
     """sqrt(x) < r exactly when x <= sqrt_below(r): the no-echo beams' square-root-free test."""
-    from fusion_mapper.kernel import sqrt_below
+    from fusion_mapper.evidence import sqrt_below
     rng = np.random.default_rng(4)
     rs = np.concatenate([rng.uniform(0.0, 20.0, 2000), 10.0 ** rng.uniform(-300, 300, 500),
                          [0.5, 1.0, 1.3, 2.5, 5e-324, 1e300, np.finfo(float).max, math.inf]])
-    for r in rs:
-        x = sqrt_below(r)
+    for r, x in zip(rs, sqrt_below(rs), strict=True):
         above = math.nextafter(x, math.inf)          # inf past the largest double: sqrt(inf) >= any r
         assert math.sqrt(x) < r and math.sqrt(above) >= r, r
-    for r in (0.0, -1.0, math.nan):
-        assert sqrt_below(r) == -1.0
+    assert sqrt_below(np.array([0.0, -1.0, math.nan])).tolist() == [-1.0] * 3
 
 
 def _model_at_centres(g: GridGeometry, model: SonarModel, x: float, y: float, yaw: float, r: float, echo: bool,
@@ -290,7 +288,7 @@ def _model_at_centres(g: GridGeometry, model: SonarModel, x: float, y: float, ya
     """(m_O, m_E) of one beam at every cell centre of ``g`` (flat), the model evaluated with its
     square root (cell_list_evidence) from the offsets the kernel computes; ``yaw`` as the grid
     wraps it, ``r`` the echo or the no-echo beam's range, ``inner`` the nearest distance counted."""
-    from fusion_mapper.kernel import SMALL_ATAN_LIMIT, cell_list_evidence
+    from fusion_mapper.evidence import SMALL_ATAN_LIMIT, cell_list_evidence
     from sonar_fusion_common.extent import lattice
     ox, oy, col0, row0 = lattice(g)
     cols, rows = np.meshgrid(np.arange(g.width), np.arange(g.height))
@@ -359,7 +357,7 @@ def test_neighbour_passes_are_kept_wherever_a_cell_could_need_them(sensors, fov_
     apart, 30 degree cones) needs none although their boxes overlap; a ring of 24 needs most, and
     so do wide cones (100 degrees: the arctangent path and a wide hull; 170: boxes alone). The
     same far from the origin (UTM-sized coordinates)."""
-    from fusion_mapper.kernel import passes_needed
+    from fusion_mapper.kernel import Batch, Lattice, passes_needed
     from sonar_fusion_common.extent import lattice
     g = GridGeometry(width=96, height=96, resolution=0.1, origin_x=at[0] - 4.8, origin_y=at[1] - 4.8)
     ox, oy, col0, row0 = lattice(g)
@@ -369,8 +367,8 @@ def test_neighbour_passes_are_kept_wherever_a_cell_could_need_them(sensors, fov_
     r = np.where(echo, readings.range, readings.max_range)
     yaw = (readings.yaw + np.pi) % (2.0 * np.pi) - np.pi
     hf = readings.fov / 2.0
-    needs = passes_needed(readings.x, readings.y, yaw, r, echo, hf, readings.scan, ox, oy, g.resolution, col0, row0,
-                          g.height, g.width, model.delta_r)
+    needs = passes_needed(Batch(readings.x, readings.y, yaw, r, echo, hf, readings.scan),
+                          Lattice(ox, oy, g.resolution, col0, row0, g.height, g.width), model.delta_r)
 
     def evidence(j, inner):
         return _model_at_centres(g, model, readings.x[j], readings.y[j], yaw[j], r[j], echo[j], hf[j], inner)
