@@ -49,11 +49,20 @@ done
 source scripts/ros_env.sh --no-workspace
 (cd ros2_ws && colcon --log-base log build --symlink-install >build.log 2>&1) || { cat ros2_ws/build.log >&2; exit 1; }
 rm -f ros2_ws/build.log
-# fill numba's on-disk cache of the installed workspace, so that the nodes' first start is warm
-(set +u; source ros2_ws/install/setup.bash; python -c "
-from fusion_mapper.grids import warm_up
-import numpy as np
+# fill numba's cache (the user's, $XDG_CACHE_HOME/sonar_fusion/numba: never the source or install tree) with
+# what the demo and the tests compile: every rule's kernel alone and together, the bag reader, the simulator's
+# ray tracing (axis and cone echoes, the laser) and the planner; quick when it is warm already
+(set +u; source ros2_ws/install/setup.bash; python -m fusion_mapper.warm >/dev/null && python -c "
+from astar_planner.astar import GridPlanner
+from fusion_mapper.sensor_model import SonarModel, evidence
 from sonar_fusion_common.world import load_world
+from sonar_sim.laser import Laser, laser_rng, measure_laser
 from sonar_sim.simulate import simulate
-warm_up(); simulate(load_world('lab'), num_points=2, seed=0); simulate(load_world('lab'), num_points=2, seed=0, echo_model='cone')
+world = load_world('lab')
+scans = simulate(world, num_points=2, seed=0)
+simulate(world, num_points=2, seed=0, echo_model='cone')
+measure_laser(world, Laser(), scans.poses, laser_rng(0))
+evidence(SonarModel(), [1.0], [0.0], [2.0])
+g = world.geometry
+GridPlanner(world.occupied.astype(float), g.resolution, (g.origin_x, g.origin_y)).plan(*map(tuple, world.pairs[0]))
 ") || { echo "[setup] warming the compiled kernels failed" >&2; exit 1; }

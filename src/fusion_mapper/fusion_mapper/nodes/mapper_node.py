@@ -185,7 +185,7 @@ class FusionMapperNode(Node):
         self._change_started = 0.0
         self.add_on_set_parameters_callback(self._check_parameters)
         # compile the kernel before subscribing: no reading waits (or overflows a queue) meanwhile
-        compile_s = warm_up()
+        compile_s = warm_up(self.live.rule)
         self._range_subs: dict = {}
         self.gaps = GapCounter()                 # best effort: estimate what never arrived
         self._best_effort: set[str] = set()      # topics subscribed best effort
