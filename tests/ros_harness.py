@@ -20,6 +20,11 @@ from rclpy.node import Node
 
 ROOT = Path(__file__).resolve().parents[1]
 INSTALL = ROOT / 'ros2_ws' / 'install'
+# how long a node may take to log its ready line: a mapper with an empty numba cache compiles its
+# rule's kernel first (about 15 s idle, several times that on a loaded 2-core machine); waited for as
+# an event, so a warm start costs no more than it takes
+START_TIMEOUT = 300.0
+READY_LINES = {'fusion_mapper_node': 'ready (kernel loaded'}
 _domains = itertools.count()
 
 
@@ -62,6 +67,16 @@ class RosProcesses:
                                 start_new_session=True, cwd=self.home)
         self.procs.append((proc, log))
         return proc
+
+    def wait_ready(self, client: Client, timeout: float = START_TIMEOUT) -> None:
+        """Spin ``client`` until every node started so far that has a ready line (READY_LINES) has
+        logged it, or has exited (the test's own checks then say why)."""
+        for proc, log in self.procs:
+            line = READY_LINES.get(log.name.rsplit('-', 1)[0])
+            if line is not None:
+                client.spin_until(lambda proc=proc, log=log, line=line: line in log.read_text() or
+                                  proc.poll() is not None, timeout,
+                                  lambda log=log: f'{log.name} to be ready\n' + self.logs())
 
     def logs(self) -> str:
         """Everything the processes printed (for failure messages)."""

@@ -34,6 +34,7 @@ def test_live_replay_of_a_bundled_bag_equals_bag_to_map(ros):
     counters: dict = {}
     client.node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: counters.update(
         {kv.key: kv.value for s in m.status if s.hardware_id == 'fusion_mapper' for kv in s.values}), 10)
+    procs.wait_ready(client)
     client.spin_until(lambda: client.node.count_subscribers('/sonar/range_7') > 0, 60, 'the mapper')
     topics = ','.join(['/odom'] + [f'/sonar/range_{i}' for i in range(8)])
     procs.start('sonar_sim', 'bag_player', '--bag', str(bag), '--rate', '8', '--wait-for', topics, '--linger', '300')
@@ -64,7 +65,7 @@ def test_bag_player_at_rate_4_into_a_mapper_with_its_defaults_loses_nothing(ros)
     procs, client = ros
     counters = mapper_counters(client)
     procs.start('fusion_mapper', 'fusion_mapper_node')
-    client.spin_until(lambda: 'ready' in procs.logs(), 60, lambda: 'the mapper to start\n' + procs.logs())
+    procs.wait_ready(client)
     topics = ','.join(['/odom'] + [f'/sonar/range_{i}' for i in range(8)])
     procs.start('sonar_sim', 'bag_player', '--bag', str(ROOT / 'bags' / 'lab'), '--rate', '4', '--wait-for', topics)
     client.spin_until(lambda: counters.get('handled') == str(4500 * 8), 120,

@@ -30,6 +30,7 @@ def test_plain_ros2_run_of_the_three_nodes_gives_the_launch_files_map(ros):
     procs.start('fusion_mapper', 'fusion_mapper_node')
     procs.start('astar_planner', 'astar_planner_node')
     counters = mapper_counters(client)
+    procs.wait_ready(client)
     client.spin_until(lambda: counters.get('handled') == str(POINTS * 8), 120,
                       lambda: f'{POINTS * 8} handled readings (last counters {counters})\n' + procs.logs())
     # the launch file's map: cone echoes (the simulator's default) under a real sonar's model (the

@@ -46,6 +46,7 @@ def test_sixteen_sonar_driver_on_best_effort_with_a_cloud_and_an_unknown_frame(r
                 counters.update({kv.key: kv.value for kv in status.values})
                 reports[0] += 1
     client.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
+    procs.wait_ready(client)
     client.spin_until(lambda: all(p.get_subscription_count() for p in [*pubs, stray, odom, cloud]), 30,
                       lambda: 'the mapper to subscribe\n' + procs.logs())
     # sensor_qos auto (the default) took the drivers' best-effort offer

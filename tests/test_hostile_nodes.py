@@ -158,6 +158,7 @@ def test_best_effort_losses_are_estimated_from_the_stamp_cadence(ros):
     pubs = [client.node.create_publisher(Range, f'sonar/range_{i}', qos) for i in range(8)]
     odom = client.node.create_publisher(Odometry, 'odom', qos)
     counters = mapper_counters(client)
+    procs.wait_ready(client)
     client.spin_until(lambda: all(p.get_subscription_count() for p in [*pubs, odom]), 60, 'the mapper')
     ring = make_ring()
 
@@ -212,7 +213,7 @@ def test_a_publisher_the_input_qos_cannot_match_is_named_in_a_warning(ros):
     from sonar_fusion_common.ros_messages import sensor_qos
     procs, client = ros
     procs.start('fusion_mapper', 'fusion_mapper_node', params={'sensor_qos': 'reliable'})
-    client.spin_until(lambda: 'ready' in procs.logs(), 60, lambda: 'the mapper to start\n' + procs.logs())
+    procs.wait_ready(client)
     client.node.create_publisher(Range, 'sonar/range_3', sensor_qos(False))
     client.spin_until(lambda: 'does not match' in procs.logs(), 30,
                       lambda: 'the incompatible-QoS warning\n' + procs.logs())

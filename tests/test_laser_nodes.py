@@ -28,6 +28,7 @@ def test_a_laser_bag_replayed_live_equals_bag_to_map(ros, tmp_path):
         'sensor_qos': 'reliable', 'use_sim_time': True, 'publish_rate': 5.0, 'scan_topics': ['/scan'],
         'beam_stride': 2})
     counters = mapper_counters(client)
+    procs.wait_ready(client)
     client.spin_until(lambda: client.node.count_subscribers('/scan') > 0, 60, 'the mapper')
     topics = ','.join(['/odom', '/scan'] + [f'/sonar/range_{i}' for i in range(8)])
     procs.start('sonar_sim', 'bag_player', '--bag', str(bag), '--rate', '4', '--wait-for', topics, '--linger', '300')
@@ -58,6 +59,7 @@ def test_the_simulator_publishes_scans_the_mapper_fuses_and_an_unknown_scanner_i
                                                         'rate': 50.0})
     done: list[UInt64] = []
     client.node.create_subscription(UInt64, '/sonar_sim_node/done', done.append, MAP_QOS)
+    procs.wait_ready(client)
     client.spin_until(lambda: done and len(got) == 40, 60, lambda: 'the simulated scans\n' + procs.logs())
     scan = got[0]
     assert scan.header.frame_id == 'laser_link' and len(scan.ranges) == 751

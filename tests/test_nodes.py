@@ -6,7 +6,7 @@ import pytest
 from nav_msgs.msg import OccupancyGrid, Odometry
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from ros_harness import mapper_counters
+from ros_harness import START_TIMEOUT, mapper_counters
 from sensor_msgs.msg import Range
 from std_msgs.msg import UInt64
 from std_srvs.srv import Trigger
@@ -30,11 +30,13 @@ def offline_map(rule: str, points: int = POINTS, seed: int = SEED) -> np.ndarray
     return wire_occupancy(world, simulate(world, num_points=points, seed=seed, noise=Noise()), rule, SonarModel())
 
 
-def start_pair(procs, rule='bayes', points=POINTS, **mapper_params):
+def start_pair(procs, client, rule='bayes', points=POINTS, **mapper_params):
+    """The simulator and a mapper, the mapper ready (a cold numba cache compiles for a while)."""
     procs.start('sonar_sim', 'sonar_sim_node',
                 params={'num_points': points, 'seed': SEED, 'rate': 200.0, 'echo_model': 'axis'})
     procs.start('fusion_mapper', 'fusion_mapper_node',
                 params={'fusion_rule': rule, 'sensor_qos': 'reliable', 'publish_rate': 5.0, **mapper_params})
+    procs.wait_ready(client)
 
 
 def lab_window(msg: OccupancyGrid) -> np.ndarray:
@@ -80,7 +82,7 @@ def test_simulator_topics_types_and_frames(ros):
 
 def test_mapper_map_equals_offline_core_and_reaches_late_subscribers(ros, tmp_path):
     procs, client = ros
-    start_pair(procs, 'bayes', save_dir=str(tmp_path / 'saved'))
+    start_pair(procs, client, 'bayes', save_dir=str(tmp_path / 'saved'))
     counters = fused_count(client)
     client.spin_until(lambda: counters.get('handled') == str(POINTS * 8), 90,
                       lambda: f'{POINTS * 8} fused readings (last counters {counters})\n' + procs.logs())
@@ -113,7 +115,7 @@ def set_param(client, name: str, value) -> tuple[bool, str]:
 
 def test_rule_switch_at_run_time(ros):
     procs, client = ros
-    start_pair(procs, 'bayes')
+    start_pair(procs, client, 'bayes')
     counters = fused_count(client)
     client.spin_until(lambda: counters.get('handled') == str(POINTS * 8), 90,
                       lambda: 'all readings fused\n' + procs.logs())
@@ -128,7 +130,8 @@ def test_rule_switch_at_run_time(ros):
     ign: list[OccupancyGrid] = []
     client.node.create_subscription(OccupancyGrid, 'map', maps.append, MAP_QOS)
     client.node.create_subscription(OccupancyGrid, 'map_ignorance', ign.append, MAP_QOS)
-    client.spin_until(lambda: maps and np.array_equal(lab_window(maps[-1]), expected), 30,
+    # the new rule's kernel may compile first (a cold cache): as long as a start may take
+    client.spin_until(lambda: maps and np.array_equal(lab_window(maps[-1]), expected), START_TIMEOUT,
                       'the re-fused dempster_shafer map')
     client.spin_until(lambda: ign, 10, 'map_ignorance')
     assert counters['rule'] in ('bayes', 'dempster_shafer')

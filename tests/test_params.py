@@ -51,6 +51,7 @@ def dump(client, name: str) -> dict:
 def test_a_dump_is_complete_and_round_trips_through_a_params_file(ros, tmp_path, package, name):
     procs, client = ros
     procs.start(package, name)
+    procs.wait_ready(client)
     first = dump(client, name)
     unset = sorted(n for n, (t, _) in first.items() if t == ParameterType.PARAMETER_NOT_SET)
     assert not unset, f'{name}: parameters without a value (missing from a dump): {unset}'
@@ -70,6 +71,7 @@ def test_a_dump_is_complete_and_round_trips_through_a_params_file(ros, tmp_path,
     procs.stop()
     procs.procs.clear()
     procs.start(package, name, ros_args=('--params-file', str(path)))
+    procs.wait_ready(client)
     assert dump(client, name) == first
 
 

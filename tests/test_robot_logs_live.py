@@ -21,6 +21,7 @@ counters_of = mapper_counters
 
 
 def play(procs, client, log, topics):
+    procs.wait_ready(client)
     client.spin_until(lambda: all(client.node.count_subscribers(t) for t in topics), 60, 'the mapper')
     procs.start('sonar_sim', 'bag_player', '--bag', str(log.path), '--rate', '10', '--wait-for', ','.join(topics),
                 '--linger', '300')

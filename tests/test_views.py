@@ -20,6 +20,7 @@ def test_the_mapper_publishes_the_newest_scans_cones(ros):
 
     def cones():
         return [m for a in got for m in a.markers if m.ns == 'sonar' and m.type == Marker.LINE_STRIP]
+    procs.wait_ready(client)
     client.spin_until(lambda: len(cones()) >= 8, 60, lambda: 'eight sonar cones\n' + procs.logs())
     array = next(a for a in got if sum(m.type == Marker.LINE_STRIP for m in a.markers) == 8)
     assert array.markers[0].action == Marker.DELETEALL            # the previous scan's cones go
@@ -41,6 +42,7 @@ def test_cones_can_be_switched_off(ros):
     procs, client = ros
     procs.start('fusion_mapper', 'fusion_mapper_node', params={'publish_cones': False},
                 ros_args=('-r', '__node:=quiet'))
+    procs.wait_ready(client)
     client.spin_until(lambda: client.node.get_publishers_info_by_topic('/map'), 60, 'the mapper')
     assert not client.node.get_publishers_info_by_topic('/quiet/cones')
 
@@ -76,6 +78,7 @@ def test_the_rviz_and_foxglove_configs_name_what_the_nodes_publish(ros):
 
     def graph() -> dict[str, set[str]]:
         return {t: set(ty) for t, ty in client.node.get_topic_names_and_types()}
+    procs.wait_ready(client)
     client.spin_until(lambda: all(t in graph() and ty in graph()[t] for t, ty in displays.items()), 60,
                       lambda: f'topics {displays} in the graph {graph()}')
 
