@@ -10,7 +10,7 @@ hit, occupied with the full k_O wherever in it the point lies. Within one scan (
 OctoMap inserts a scan: a cell several beams pass gets one update, the largest m_O and m_E any
 of them gives it, and a cell where some beam of the scan ends (its hit) gets no emptiness from
 the others (the beams that graze a wall on their way through a doorway cannot erase it). Then the
-rule's update (:func:`fusion_mapper.kernel.list_update`) applies each cell's evidence once.
+rule's update (:func:`fusion_mapper.updates.update_by_id`) applies each cell's evidence once.
 """
 from __future__ import annotations
 
@@ -19,8 +19,8 @@ import math
 import numpy as np
 from numba import njit
 
-from .kernel import list_update
 from .sensor_model import cell_evidence
+from .updates import update_by_id
 
 _STEP_LIMIT = 1 << 22        # cells one ray may step through (a guard; a 400 m ray at 0.1 m is 8,000)
 _HALF_DIAGONAL = 0.7071067811865476 + 1e-12
@@ -127,5 +127,5 @@ def fuse_rays(state, count, rule, lam, sx, sy, yaw, r, echo, scan, ox, oy, res, 
         for j in range(k):
             if hit[j]:                    # a beam of this scan ended here: no emptiness from the others
                 m_e[j] = 0.0
-        list_update(state, flat_count, rule, lam, k, cell, m_o, m_e, np.empty(k))
+        update_by_id(rule, state, flat_count, lam, k, cell, m_o, m_e, np.empty(k))
         start = end

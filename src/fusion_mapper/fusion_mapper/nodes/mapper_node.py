@@ -74,7 +74,7 @@ class FusionMapperNode(Node):
         self._change_started = 0.0
         self.add_on_set_parameters_callback(self._check_parameters)
         # compile the kernel before subscribing: no reading waits (or overflows a queue) meanwhile
-        compile_s = warm_up() + (warm_up_rays(p['fusion_rule']) if topics(p['scan_topics']) else 0.0)
+        compile_s = warm_up(p['fusion_rule']) + (warm_up_rays(p['fusion_rule']) if topics(p['scan_topics']) else 0.0)
         self.inputs = self._subscribe_inputs(tf_kind)
         self._adopt_timer = self.create_timer(0.1, self._adopt, clock=self._steady) if self.inputs.waiting else None
         self.map_pub = self.create_publisher(OccupancyGrid, 'map', MAP_QOS)
@@ -213,7 +213,7 @@ class FusionMapperNode(Node):
         self._cones_shown.update({laser: id(r) for laser, r in latest.items()})
         frame = self.p['map_frame'] or self.intake.pose_frame or 'odom'
         assert self.cones_pub is not None  # _publish calls this only with publish_cones
-        self.cones_pub.publish(cone_markers(latest, self.live.model.fov_scale, frame, self.get_clock().now().to_msg()))
+        self.cones_pub.publish(cone_markers(latest, self.live.model, frame, self.get_clock().now().to_msg()))
 
     def _diagnostics(self) -> None:
         status = DiagnosticStatus(name=f'{self.get_fully_qualified_name()}: fusion', hardware_id='fusion_mapper')

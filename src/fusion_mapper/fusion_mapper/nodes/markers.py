@@ -11,6 +11,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from sonar_fusion_common.readings import Kind, Readings
 
 from ..cone_view import beam_segments, cone_outlines, newest_scan
+from ..sensor_model import SonarModel
 
 MAX_BEAMS_SHOWN = 2048      # laser beams drawn at most (every n-th of a larger scan)
 
@@ -24,7 +25,7 @@ def _marker(frame: str, stamp: Time, ns: str, mid: int, kind: int, color: ColorR
     return m
 
 
-def cone_markers(latest: dict[bool, Readings], fov_scale: float, frame: str, stamp: Time) -> MarkerArray:
+def cone_markers(latest: dict[bool, Readings], model: SonarModel, frame: str, stamp: Time) -> MarkerArray:
     """LINE_STRIP per sonar cone (green echo, grey no echo) and one LINE_LIST of laser beams of the
     newest scan of each batch in ``latest`` (laser: True), replacing the previous ones."""
     markers = MarkerArray()
@@ -39,7 +40,7 @@ def cone_markers(latest: dict[bool, Readings], fov_scale: float, frame: str, sta
             markers.markers.append(_marker(frame, stamp, ns, 0, Marker.LINE_LIST,
                                            ColorRGBA(r=1.0, g=0.3, b=0.1, a=0.6), 0.01, shown))
             continue
-        outlines, kinds = cone_outlines(scan, fov_scale)
+        outlines, kinds = cone_outlines(scan, model)
         for k, (outline, kind) in enumerate(zip(outlines, kinds.tolist(), strict=True)):
             echo = kind == Kind.ECHO
             color = ColorRGBA(r=0.1 if echo else 0.6, g=0.9 if echo else 0.6, b=0.2 if echo else 0.6, a=0.9)
