@@ -2,7 +2,9 @@
 (m_O, m_E) from :func:`~.sensor_model.cell_evidence`, in loops the compiler vectorises.
 
 Narrow cones (half-angle up to SMALL_ATAN_LIMIT) take the angle from a short series and test the
-cone with two products (:func:`narrow_angle`, the one copy of that test); wider ones call atan2.
+cone with two products (:func:`narrow_angle`, the one copy of that test), as each line is listed
+(:func:`lane_evidence`); wider ones call atan2, over the whole list, as the far-range attenuation
+does (:func:`cell_list_evidence`, compiled only into kernels that may meet them: :func:`evaluate_list`).
 Where the model needs no square root it takes none (:func:`free_model_at`, :func:`sqrt_below`):
 bitwise the same numbers. No fast-math: every operation is IEEE.
 """
@@ -11,7 +13,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.core.errors import TypingError
+from numba.extending import overload
 
 from .sensor_model import cell_evidence
 
@@ -149,3 +153,26 @@ def lane_evidence(m_o, m_e, cell, at, base, step, g0, res, offset, v, by_rows, c
             m_o[at + q], m_e[at + q] = model_at(tq, rho2, in_cone, cone.inv_hf, cone.reach2, cone.inner2, cone.r,
                                                 cone.echo, k_e, k_o, dr, cone.inv_dr, profile)
         cell[at + q] = base + q * step
+
+
+def evaluate_list(any_cone, m_o, m_e, t, n, dx, dy, cone, k_e, k_o, dr, profile, rho_v):
+    """:func:`cell_list_evidence` of the n listed cells for ``cone`` (kernel.Cone) when
+    ``any_cone``, a compile-time constant; nothing (not even compiled) for kernels that only meet
+    narrow cones without attenuation. Compiled code only."""
+    raise NotImplementedError('evaluate_list is called from compiled code')
+
+
+@overload(evaluate_list, prefer_literal=True, inline='always')
+def _evaluate_list(any_cone, m_o, m_e, t, n, dx, dy, cone, k_e, k_o, dr, profile, rho_v):
+    """The evaluation :func:`evaluate_list` names, chosen when its caller compiles."""
+    if not isinstance(any_cone, types.BooleanLiteral):
+        raise TypingError('evaluate_list needs any_cone as a compile-time constant')
+    if not any_cone.literal_value:
+        def nothing(any_cone, m_o, m_e, t, n, dx, dy, cone, k_e, k_o, dr, profile, rho_v):
+            pass
+        return nothing
+
+    def evaluate(any_cone, m_o, m_e, t, n, dx, dy, cone, k_e, k_o, dr, profile, rho_v):
+        cell_list_evidence(m_o, m_e, t, n, dx, dy, cone.c, cone.s, cone.hf, cone.tan_hf, cone.wide, cone.reach2,
+                           cone.inner2, cone.r, cone.echo, k_e, k_o, dr, profile, rho_v)
+    return evaluate

@@ -17,12 +17,15 @@ Threads: the grid is cut into bands of rows of about equal work (from the beams'
 thread; each band sees every reading in the same order, so every cell gets the same updates in
 the same order as in a serial run (the result is bitwise independent of the thread count).
 
-Compiling: each rule has an entry point of its own (a band of one rule's grid), its rule id a
+Compiling: each rule has entry points of its own (a band of one rule's grid), its rule id a
 compile-time constant that picks the rule's update (:func:`~.updates.rule_update`), so a grid
-compiles its own rule alone, the first time it fuses; the geometry and the neighbour-safe
-decisions are entry points of their own, called from Python; nothing is numba-parallel (the parts
-run on Python threads in nogil code). Each compiles in seconds and caches on its own (README,
-"Speed").
+compiles its own rule alone, the first time it fuses; a second one per rule for any cone (wide
+cones and attenuation: their evaluation over the list, :func:`~.evidence.evaluate_list`) compiles
+only if such a batch comes. The geometry and the neighbour-safe decisions are entry points of their
+own, called from Python; nothing is numba-parallel (the parts run on Python threads in nogil code).
+Each compiles in seconds and caches on its own (README, "Speed"); the parts specialised by a
+compile-time constant are not cached alone (numba's cache is not safe for two processes saving
+two signatures of one function at once), only the entry points that hold them.
 """
 from __future__ import annotations
 
@@ -34,7 +37,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from .evidence import LANES, SMALL_ATAN_LIMIT, cell_list_evidence, lane_evidence
+from .evidence import LANES, SMALL_ATAN_LIMIT, evaluate_list, lane_evidence
 from .neighbours import FUSE, FUSE_SAFE, MARK, mark_cells, neighbour_needs, new_hulls, protect_cells
 from .raster import beam_geometry, columns, lane_offsets, line_coefficients, new_geometry, spans
 from .updates import BAYES, DEMPSTER_SHAFER, EVERY_RULE, FUZZY_DOMBI, FUZZY_MAX, rule_update
@@ -188,17 +191,18 @@ def _walk(lattice, geom, j, bx, by, r0, r1, c0, c1):
                 width, offset, np.uint64(step), r0, c0)
 
 
-@njit(cache=True, nogil=True)
-def _apply(rule, state, offsets, count, scratch, mark_scan, mark_owner, cell, dx, dy, m_o, m_e, t, model, cone, n, j,
-           mode, scan_id, evaluated):
-    """Evidence of the n listed cells (unless ``evaluated``: m_o, m_e hold it), then the pass's
-    work for beam j: mark the occupied ones (MARK), or update the state (FUSE; FUSE_SAFE with no
-    emptiness where another reading of the scan marked) with the rule's update
-    (:func:`~.updates.rule_update`; ``rule`` a compile-time constant). The arrays come one by one
-    (unpacking them from named tuples in this hot call cost up to a third of the run)."""
+@njit(nogil=True)
+def _apply(rule, any_cone, state, offsets, count, scratch, mark_scan, mark_owner, cell, dx, dy, m_o, m_e, t, model,
+           cone, n, j, mode, scan_id, evaluated):
+    """Evidence of the n listed cells (unless ``evaluated``: m_o, m_e hold it; only ``any_cone``
+    kernels list cells unevaluated), then the pass's work for beam j: mark the occupied ones (MARK),
+    or update the state (FUSE; FUSE_SAFE with no emptiness where another reading of the scan
+    marked) with the rule's update (:func:`~.updates.rule_update`). ``rule``, ``any_cone``:
+    compile-time constants (so not cached on their own: a band holds them). The arrays come one
+    by one (unpacking them from named tuples in this hot call cost up to a third of the run)."""
     if not evaluated:
-        cell_list_evidence(m_o, m_e, t, n, dx, dy, cone.c, cone.s, cone.hf, cone.tan_hf, cone.wide, cone.reach2,
-                           cone.inner2, cone.r, cone.echo, model.k_e, model.k_o, model.dr, model.profile, model.rho_v)
+        evaluate_list(any_cone, m_o, m_e, t, n, dx, dy, cone, model.k_e, model.k_o, model.dr, model.profile,
+                      model.rho_v)
     if mode == MARK:
         mark_cells(mark_scan, mark_owner, cell, m_o, n, j, scan_id)
         return
@@ -207,8 +211,8 @@ def _apply(rule, state, offsets, count, scratch, mark_scan, mark_owner, cell, dx
     rule_update(rule, state, offsets, count, scratch, model.rules, model.lams, n, cell, m_o, m_e, t)
 
 
-@njit(cache=True, nogil=True)
-def _beam(rule, grid, beams, model, marks, lists, j, mode, scan_id, row_lo, row_hi):
+@njit(nogil=True)
+def _beam(rule, any_cone, grid, beams, model, marks, lists, j, mode, scan_id, row_lo, row_hi):
     """One pass (FUSE, MARK or FUSE_SAFE) over the cells of beam j in rows [row_lo, row_hi).
 
     A cell belongs to the beam when its centre is within the cone (|t| <= the half-angle) and
@@ -247,8 +251,8 @@ def _beam(rule, grid, beams, model, marks, lists, j, mode, scan_id, row_lo, row_
                              walk.width)
             while k0 <= k1:
                 if n > CELLS - LANES:
-                    _apply(rule, state, offsets, count, scratch, marks.scan, marks.owner, cell, dx, dy, m_o, m_e, t,
-                           model, cone, n, j, mode, scan_id, direct)
+                    _apply(rule, any_cone, state, offsets, count, scratch, marks.scan, marks.owner, cell, dx, dy, m_o,
+                           m_e, t, model, cone, n, j, mode, scan_id, direct)
                     n = np.int64(0)
                 # LANES cells from k0 on, whatever the line's length (a loop of constant length, vectorised
                 # whole; the cells past its end are written but not counted: the next one overwrites them);
@@ -265,15 +269,16 @@ def _beam(rule, grid, beams, model, marks, lists, j, mode, scan_id, row_lo, row_
                 n += take
                 k0 += take
     if n:
-        _apply(rule, state, offsets, count, scratch, marks.scan, marks.owner, cell, dx, dy, m_o, m_e, t, model, cone,
-               n, j, mode, scan_id, direct)
+        _apply(rule, any_cone, state, offsets, count, scratch, marks.scan, marks.owner, cell, dx, dy, m_o, m_e, t,
+               model, cone, n, j, mode, scan_id, direct)
 
 
-@njit(cache=True, nogil=True, inline='always')
-def _fuse_band(rule, grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi):
+@njit(nogil=True, inline='always')
+def _fuse_band(rule, any_cone, grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi):
     """Fuse every reading, in order, into the cells of rows [row_lo, row_hi) with the rule's
-    update (``rule`` a compile-time constant; a band passes over the beams whose box misses it at
-    once); ``lists``: the band's scratch (:func:`new_lists`); ``safe``: neighbour-safe scans."""
+    update (a band passes over the beams whose box misses it at once); ``rule``, ``any_cone``:
+    compile-time constants (:func:`_apply`); ``lists``: the band's scratch (:func:`new_lists`);
+    ``safe``: neighbour-safe scans."""
     scan, echo_boxes, needs = beams.batch.scan, beams.boxes, beams.needs
     n = scan.shape[0]
     mark = np.int64(MARK)        # a run-time value: one compiled pass for every mode
@@ -286,48 +291,83 @@ def _fuse_band(rule, grid, beams, model, marks, lists, safe, scan_base, row_lo, 
         if safe and end - i > 1:
             for j in range(i, end):
                 if needs[j, 0] and echo_boxes[j, 5] >= row_lo and echo_boxes[j, 4] < row_hi:
-                    _beam(rule, grid, beams, model, marks, lists, j, mark, scan_id, row_lo, row_hi)
+                    _beam(rule, any_cone, grid, beams, model, marks, lists, j, mark, scan_id, row_lo, row_hi)
         for j in range(i, end):
             if echo_boxes[j, 1] < row_lo or echo_boxes[j, 0] >= row_hi:
                 continue
             mode = FUSE_SAFE if safe and needs[j, 1] else FUSE
-            _beam(rule, grid, beams, model, marks, lists, j, mode, scan_id, row_lo, row_hi)
+            _beam(rule, any_cone, grid, beams, model, marks, lists, j, mode, scan_id, row_lo, row_hi)
         i = end
 
 
-# One entry point per rule (and one for several rules together): each compiles and caches alone.
+# Two entry points per rule (and two for several rules together), each compiled and cached alone:
+# <rule>_band for narrow cones without attenuation (sonar rings, lasers: the evidence computed as the
+# cells are listed), <rule>_band_any for any cone (wide cones and attenuation evaluated over the list).
 @njit(cache=True, nogil=True)
 def fuzzy_max_band(grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi):
     """:func:`_fuse_band` with fuzzy_max's update (eq. 5)."""
-    _fuse_band(FUZZY_MAX, grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi)
+    _fuse_band(FUZZY_MAX, False, grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi)
+
+
+@njit(cache=True, nogil=True)
+def fuzzy_max_band_any(grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi):
+    """:func:`_fuse_band` with fuzzy_max's update (eq. 5), any cone."""
+    _fuse_band(FUZZY_MAX, True, grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi)
 
 
 @njit(cache=True, nogil=True)
 def fuzzy_dombi_band(grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi):
     """:func:`_fuse_band` with fuzzy_dombi's update (eq. 6)."""
-    _fuse_band(FUZZY_DOMBI, grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi)
+    _fuse_band(FUZZY_DOMBI, False, grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi)
+
+
+@njit(cache=True, nogil=True)
+def fuzzy_dombi_band_any(grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi):
+    """:func:`_fuse_band` with fuzzy_dombi's update (eq. 6), any cone."""
+    _fuse_band(FUZZY_DOMBI, True, grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi)
 
 
 @njit(cache=True, nogil=True)
 def bayes_band(grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi):
     """:func:`_fuse_band` with bayes' update (eq. 11-12)."""
-    _fuse_band(BAYES, grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi)
+    _fuse_band(BAYES, False, grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi)
+
+
+@njit(cache=True, nogil=True)
+def bayes_band_any(grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi):
+    """:func:`_fuse_band` with bayes' update (eq. 11-12), any cone."""
+    _fuse_band(BAYES, True, grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi)
 
 
 @njit(cache=True, nogil=True)
 def dempster_shafer_band(grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi):
     """:func:`_fuse_band` with Dempster-Shafer's update (eq. 16-17)."""
-    _fuse_band(DEMPSTER_SHAFER, grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi)
+    _fuse_band(DEMPSTER_SHAFER, False, grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi)
+
+
+@njit(cache=True, nogil=True)
+def dempster_shafer_band_any(grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi):
+    """:func:`_fuse_band` with Dempster-Shafer's update (eq. 16-17), any cone."""
+    _fuse_band(DEMPSTER_SHAFER, True, grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi)
 
 
 @njit(cache=True, nogil=True)
 def every_rule_band(grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi):
     """:func:`_fuse_band` with each of the model's rules updating from the same list."""
-    _fuse_band(EVERY_RULE, grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi)
+    _fuse_band(EVERY_RULE, False, grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi)
 
 
-BANDS = {FUZZY_MAX: fuzzy_max_band, FUZZY_DOMBI: fuzzy_dombi_band, BAYES: bayes_band,
-         DEMPSTER_SHAFER: dempster_shafer_band}
+@njit(cache=True, nogil=True)
+def every_rule_band_any(grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi):
+    """:func:`_fuse_band` with each of the model's rules updating from the same list, any cone."""
+    _fuse_band(EVERY_RULE, True, grid, beams, model, marks, lists, safe, scan_base, row_lo, row_hi)
+
+
+BANDS = {(FUZZY_MAX, False): fuzzy_max_band, (FUZZY_MAX, True): fuzzy_max_band_any,
+         (FUZZY_DOMBI, False): fuzzy_dombi_band, (FUZZY_DOMBI, True): fuzzy_dombi_band_any,
+         (BAYES, False): bayes_band, (BAYES, True): bayes_band_any,
+         (DEMPSTER_SHAFER, False): dempster_shafer_band, (DEMPSTER_SHAFER, True): dempster_shafer_band_any,
+         (EVERY_RULE, False): every_rule_band, (EVERY_RULE, True): every_rule_band_any}
 
 
 def band_edges(boxes: np.ndarray, rows: int, bands: int) -> np.ndarray:
@@ -420,7 +460,8 @@ def fuse_kernel(state: np.ndarray, offsets: np.ndarray, count: np.ndarray, marks
     rows, cols = count.shape
     scratch = np.zeros(rows * cols if model.rules.shape[0] > 1 else 1, dtype=count.dtype)   # the later rules' counts
     grid = Grid(state, offsets, count.reshape(rows * cols), scratch, lattice)
-    band = BANDS[int(model.rules[0])] if model.rules.shape[0] == 1 else every_rule_band
+    any_cone = model.rho_v > 0.0 or bool((batch.half_fov > SMALL_ATAN_LIMIT).any())
+    band = BANDS[int(model.rules[0]) if model.rules.shape[0] == 1 else EVERY_RULE, any_cone]
     beams = Beams(batch, geom, boxes, needs)
     _in_threads([partial(band, grid, beams, model, marks, new_lists(), safe, int(scan_base), lo, hi)
                  for lo, hi in _runs(band_edges(boxes, rows, bands))])

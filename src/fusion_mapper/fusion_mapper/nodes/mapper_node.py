@@ -14,6 +14,7 @@ every reading kept so far with the new rule (nothing is lost). The parameters ar
 """
 from __future__ import annotations
 
+import threading
 import time
 from pathlib import Path
 
@@ -73,8 +74,11 @@ class FusionMapperNode(Node):
         self._rule_target = (self.live.rule, p['dombi_lambda'])
         self._change_started = 0.0
         self.add_on_set_parameters_callback(self._check_parameters)
-        # compile the kernel before subscribing: no reading waits (or overflows a queue) meanwhile
-        compile_s = warm_up(p['fusion_rule']) + (warm_up_rays(p['fusion_rule']) if topics(p['scan_topics']) else 0.0)
+        # the rule's kernel loads (or, with a cold numba cache, compiles) in a thread of its own while
+        # the node subscribes: readings that come meanwhile wait in the intake and are fused once it is in
+        self._kernel_ready = threading.Event()
+        threading.Thread(target=self._load_kernel, args=(p['fusion_rule'], bool(topics(p['scan_topics']))),
+                         name='kernel-load', daemon=True).start()
         self.inputs = self._subscribe_inputs(tf_kind)
         self._adopt_timer = self.create_timer(0.1, self._adopt, clock=self._steady) if self.inputs.waiting else None
         self.map_pub = self.create_publisher(OccupancyGrid, 'map', MAP_QOS)
@@ -93,7 +97,7 @@ class FusionMapperNode(Node):
         self._checkpointed = self.live.version
         if p['checkpoint_period']:
             self.create_timer(p['checkpoint_period'], self._checkpoint, clock=self._steady)
-        self.get_logger().info(self._start_line(tf_kind is not None, compile_s) + resumed)
+        self.get_logger().info(self._start_line(tf_kind is not None) + resumed)
         self._geometry = self.live.geometry
 
     def _subscribe_inputs(self, tf_kind) -> Inputs:
@@ -117,7 +121,12 @@ class FusionMapperNode(Node):
         n = resume_at_start(self.live, self.checkpoint_path, self.get_logger(), load=load)
         return f'; resumed {n} fused readings from {self.checkpoint_path}' if n is not None else ''
 
-    def _start_line(self, tf: bool, compile_s: float) -> str:
+    def _load_kernel(self, rule: str, laser: bool) -> None:
+        seconds = warm_up(rule) + (warm_up_rays(rule) if laser else 0.0)
+        self._kernel_ready.set()
+        self.get_logger().info(f'ready (kernel loaded in {seconds:.1f} s): fusing')
+
+    def _start_line(self, tf: bool) -> str:
         p = self.p
         g = self.live.geometry
         clouds = len(topics(p['pointcloud_topics'])) + len(topics(p['pointcloud2_topics']))
@@ -130,8 +139,8 @@ class FusionMapperNode(Node):
                 f'{"TF, the ring YAML as fallback" if tf else "the ring YAML (TF not in use)"}, poses from '
                 f'{pose_text}, footprint clearing '
                 f'{f"r = {footprint.radius:g} m" if footprint else "off"}, grid {g.width}x{g.height} at '
-                f'{g.resolution} m ({p["map_extent"]} extent), input QoS {p["sensor_qos"]}; ready (kernel loaded '
-                f'in {compile_s:.1f} s)')
+                f'{g.resolution} m ({p["map_extent"]} extent), input QoS {p["sensor_qos"]}; subscribed (readings wait '
+                f'until the kernel is loaded)')
 
     def _adopt(self) -> None:
         if self.inputs.adopt() and self._adopt_timer is not None:
@@ -165,6 +174,8 @@ class FusionMapperNode(Node):
 
     # -- outputs ------------------------------------------------------------------------------
     def _fuse(self) -> None:
+        if not self._kernel_ready.is_set():
+            return
         now = self._now_ns()
         if self.intake.held:
             self.intake.release(now)
