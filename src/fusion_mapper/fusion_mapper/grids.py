@@ -399,10 +399,11 @@ def make_grid(rule: str, geometry: GridGeometry, model: SonarModel | None = None
     return GRID_CLASSES[rule](geometry, model, neighbour_safe)
 
 
-def warm_up(*rules: str, together: bool = False) -> float:
+def warm_up(*rules: str, together: bool = False, any_cone: bool = False) -> float:
     """Compile (or load from numba's on-disk cache) the kernel of each of ``rules`` (default: bayes)
     and, with ``together``, of several rules fused at once (:func:`fuse_together`, as table1
-    fuses); returns the seconds taken.
+    fuses) and, with ``any_cone``, their kernels for wide cones and attenuation; returns the
+    seconds taken.
 
     Each rule's kernel compiles on its own, the first time a grid of it fuses (about 10 s with an
     empty cache): the mapper warms its own rule before it subscribes, so no reading waits
@@ -413,8 +414,11 @@ def warm_up(*rules: str, together: bool = False) -> float:
     # one scan of two echoes (the neighbour-safe passes) and a no-echo reading
     batch = Readings.build([0.2, 0.2, 0.4], [0.2, 0.2, 0.4], [0.0, 0.5, 1.0], [0.3, 0.3, np.inf], 0.5, 0.05, 1.0,
                            [0, 0, 1])
-    for rule in rules or ('bayes',):
-        make_grid(rule, geometry).fuse(batch)
-    if together:
-        fuse_together([make_grid(rule, geometry) for rule in RULES], batch)
+    wide = Readings.build([0.2, 0.2], [0.2, 0.2], [0.0, 1.5], [0.3, 0.4], np.radians(100.0), 0.05, 1.0, [0, 0])
+    batches = (batch, wide) if any_cone else (batch,)
+    for b in batches:
+        for rule in rules or ('bayes',):
+            make_grid(rule, geometry).fuse(b)
+        if together:
+            fuse_together([make_grid(rule, geometry) for rule in RULES], b)
     return time.perf_counter() - t0

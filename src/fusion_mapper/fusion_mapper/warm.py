@@ -1,5 +1,6 @@
 """Fill numba's cache with what the mapper and bag_to_map compile: every rule's kernel alone and
-fused together, the neighbour-safe passes, and the bag reader's record walk.
+fused together, for narrow and for wide cones, the neighbour-safe passes, the laser's ray kernel
+and the bag reader's record walk.
 
     python3 -m fusion_mapper.warm [--rules bayes,dempster_shafer]
 
@@ -14,6 +15,7 @@ import os
 import time
 
 from .grids import warm_up
+from .laser import warm_up_rays
 from .mcap_bulk import warm_up as warm_bag_reader
 from .rules import RULES
 
@@ -22,8 +24,9 @@ def warm(rules: tuple[str, ...] = RULES, *, together: bool = True) -> float:
     """Compile (or load) the kernels of ``rules`` (and of them fused together) and the bag
     reader's record walk; returns the seconds taken."""
     t0 = time.perf_counter()
-    warm_up(*rules, together=together)
+    warm_up(*rules, together=together, any_cone=True)
     warm_bag_reader()
+    warm_up_rays(rules[0] if rules else 'bayes')     # one compiled ray kernel serves every rule
     return time.perf_counter() - t0
 
 
