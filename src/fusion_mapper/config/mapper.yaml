@@ -38,7 +38,7 @@
     laser_beam_width: 0.0         # rad; 0: a ray (each beam's cells, each scan's once); > 0: a cone that wide
     laser_max_range: 30.0         # m: laser beams cut here (an echo beyond clears to it); 0: the scan's range_max
     beam_stride: 1                # fuse every n-th beam of a scan
-    pose_timeout: 2.0             # s a reading waits for a pose at or after its stamp
+    pose_timeout: 5.0             # s a reading waits for a pose at or after its stamp
     max_kept_readings: 2000000    # readings kept to re-fuse on a rule change
     checkpoint_period: 0.0        # s between checkpoints into save_dir (0: none)
     resume: false                 # reload save_dir/<map_name>.checkpoint.npz at start

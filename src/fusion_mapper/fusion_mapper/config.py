@@ -90,9 +90,10 @@ SPEC = (
           'auto (each input topic subscribed once a publisher of it is seen: reliable, KEEP_ALL, where every '
           'publisher offers reliable, else best effort, as ros2 bag record does) | best_effort (matches any '
           'driver) | reliable (KEEP_ALL: loses nothing, matches reliable publishers only)', choices=QOS_MODES),
-    Param('pose_timeout', 2.0,
+    Param('pose_timeout', 5.0,
           'how long a reading waits for a pose at or after its stamp, or a sensor for its TF mount (s of '
-          'steady time; more than the pose period)', lo=0.0, hi=600.0),
+          'steady time; more than the pose period, and more than the 3 s a reliable DDS stream may take to '
+          'repair a lost message)', lo=0.0, hi=600.0),
     Param('max_kept_readings', 2_000_000,
           'fused readings kept to re-fuse on a rule change (the oldest are given up beyond it: memory stays '
           'bounded on long runs; 0 keeps none)', lo=0, hi=2**40),
