@@ -30,6 +30,7 @@ from sonar_fusion_common.beam_bounds import annulus_bounds
 from sonar_fusion_common.extent import lattice
 from sonar_fusion_common.readings import Readings
 from sonar_fusion_common.world import load_world
+from sonar_fusion_experiments.echo_models import model_for_echo
 from sonar_sim.simulate import simulate
 
 
@@ -208,7 +209,7 @@ def main() -> int:
     args = parser.parse_args()
     world = load_world('lab')
     readings = Readings.from_scans(simulate(world, num_points=4500, seed=1))
-    model = SonarModel.for_echo_model('axis') if args.cone == 'axis' else SonarModel()
+    model = model_for_echo('axis') if args.cone == 'axis' else SonarModel()
     sub = readings.subset(slice(0, args.subset))
     print(f'workload: {len(readings)} readings on {world.name} ({world.geometry.width}x{world.geometry.height}), '
           f'{args.cone} cone model')

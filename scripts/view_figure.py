@@ -21,10 +21,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 from astar_planner.astar import GridPlanner  # noqa: E402
 from fusion_mapper.bag_to_map import replay  # noqa: E402
 from fusion_mapper.cone_view import cone_outlines, newest_scan  # noqa: E402
-from fusion_mapper.sensor_model import SonarModel  # noqa: E402
 from sonar_fusion_common.extent import window  # noqa: E402
 from sonar_fusion_common.readings import Kind  # noqa: E402
 from sonar_fusion_common.world import load_world  # noqa: E402
+from sonar_fusion_experiments.echo_models import model_for_echo  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -34,7 +34,7 @@ def main(argv: list[str] | None = None) -> Path:
     parser.add_argument('--out', type=Path, default=ROOT / 'docs' / 'views.png')
     args = parser.parse_args(argv)
     world = load_world('lab')
-    model = SonarModel.for_echo_model('axis')
+    model = model_for_echo('axis')
     live = replay(ROOT / 'bags' / 'lab', model=model, keep_evidence=True)
     g = world.geometry
     prob = window(live.grid.map(), live.geometry, g)            # the lab's part of the grown map

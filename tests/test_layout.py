@@ -132,3 +132,34 @@ def test_package_xml_names_every_dependency_its_code_imports(package):
     imported = set().union(*(third_party_imports(p) for p in (own / package).rglob('*.py')))
     missing = {ROSDEP.get(name, name) for name in imported - PIP_ONLY - OPTIONAL} - depends
     assert not missing, f'{package}/package.xml lacks {sorted(missing)}'
+
+
+MAX_FUNCTION_LINES = 80
+MAX_MODULE_LINES = 500
+
+
+def too_long(paths: list[Path]) -> list[str]:
+    """Modules over MAX_MODULE_LINES lines and functions over MAX_FUNCTION_LINES (decorators not counted)."""
+    found = []
+    for path in paths:
+        text = path.read_text()
+        if len(text.splitlines()) > MAX_MODULE_LINES:
+            found.append(f'{path.name}: {len(text.splitlines())} lines')
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef) and \
+                    node.end_lineno is not None and node.end_lineno - node.lineno + 1 > MAX_FUNCTION_LINES:
+                found.append(f'{path.name}: {node.name}() {node.end_lineno - node.lineno + 1} lines')
+    return found
+
+
+def test_no_module_or_function_under_src_is_too_long():
+    code = [p for p in (ROOT / 'src').rglob('*.py') if 'test' not in p.relative_to(ROOT / 'src').parts]
+    assert len(code) > 50
+    assert not too_long(code), too_long(code)
+
+
+def test_the_length_check_can_fail(tmp_path):
+    body = '\n'.join(f'    x{i} = {i}' for i in range(MAX_FUNCTION_LINES))
+    (tmp_path / 'long.py').write_text(f'def long():\n{body}\n' + '\n' * MAX_MODULE_LINES)
+    assert too_long([tmp_path / 'long.py']) == [f'long.py: {MAX_MODULE_LINES + MAX_FUNCTION_LINES + 1} lines',
+                                                f'long.py: long() {MAX_FUNCTION_LINES + 1} lines']

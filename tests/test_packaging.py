@@ -56,9 +56,9 @@ def test_launch_file_follows_launch_ros_and_is_installed(workspace):
     args = [c for c in ast.walk(tree) if isinstance(c, ast.Call) and getattr(c.func, 'id', '') ==
             'DeclareLaunchArgument']
     assert 'fusion_rule' in {a.args[0].value for a in args}
-    # the rules and the axis echoes' model cone come from the mapper, not from copies
+    # the rules and the axis echoes' model cone come from their packages, not from copies
     imported = {(n.module, a.name) for n in tree.body if isinstance(n, ast.ImportFrom) for a in n.names}
-    assert {('fusion_mapper.rules', 'RULES'), ('fusion_mapper.sensor_model', 'AXIS_FOV_SCALE')} <= imported
+    assert {('fusion_mapper.rules', 'RULES'), ('sonar_fusion_experiments.echo_models', 'AXIS_FOV_SCALE')} <= imported
     for pkg, cfg in (('sonar_sim', 'sim.yaml'), ('fusion_mapper', 'mapper.yaml'), ('astar_planner', 'planner.yaml')):
         assert (INSTALL / pkg / 'share' / pkg / 'config' / cfg).exists()
     try:

@@ -29,7 +29,6 @@ from numba import njit
 from sonar_fusion_common.ring import POLAROID_FOV
 
 PROFILES = ('cusp', 'parabolic')
-AXIS_FOV_SCALE = 0.3       # the model's cone for axis echoes (SonarModel.for_echo_model)
 FloatOrArray = TypeVar('FloatOrArray', float, np.ndarray)
 
 
@@ -64,22 +63,6 @@ class SonarModel:
         if self.visibility_range is not None and not (np.isfinite(self.visibility_range)
                                                       and self.visibility_range > 0):
             raise ValueError(f'visibility_range must be > 0 metres or None, got {self.visibility_range}')
-
-    @classmethod
-    def for_echo_model(cls, echo_model: str) -> SonarModel:
-        """The defaults for simulated data of an echo model.
-
-        The paper's ``axis`` echoes are traced along the beam's axis (plus the bearing noise):
-        a reading says what lies on the axis, nothing of the rest of the cone. Spread over the
-        whole 30 degree cone, the free space of beams that pass beside a small obstacle erases
-        it, and planned paths cross it (README, "Safe paths"); the model's cone is therefore cut
-        to 0.3 of the field of view (9 degrees, +-2.25 sigma of the 2 degree bearing noise), and
-        a no-echo reading clears nothing (it too speaks only of the axis). A real sonar's echo,
-        and the ``cone`` model's, may come from anywhere in the cone: full cone, clearing on.
-        """
-        if echo_model == 'axis':
-            return cls(clear_on_max_reading=False, fov_scale=AXIS_FOV_SCALE)
-        return cls()
 
     def half_cone(self, fov: FloatOrArray) -> FloatOrArray:
         """The half-angle of the model's cone for sensors of field of view ``fov`` (rad): the

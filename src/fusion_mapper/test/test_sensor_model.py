@@ -37,10 +37,6 @@ def test_the_model_cone_is_fov_scale_of_the_field_of_view():
     # 8 deg is inside the sensor's cone but outside the model's: nothing
     assert evidence(m, 1.0, math.radians(8.0), 2.0, FOV) == (0.0, 0.0)
     assert evidence(SonarModel(k_e=0.6), 1.0, math.radians(8.0), 2.0, FOV)[1] > 0.0
-    # the axis echoes' defaults: cone cut, no clearing on silence; the cone echoes keep both
-    axis, cone = SonarModel.for_echo_model('axis'), SonarModel.for_echo_model('cone')
-    assert (axis.fov_scale, axis.clear_on_max_reading) == (0.3, False)
-    assert (cone.fov_scale, cone.clear_on_max_reading) == (1.0, True)
 
 
 def test_profiles_attenuation_and_no_echo():

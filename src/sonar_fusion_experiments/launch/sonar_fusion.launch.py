@@ -12,7 +12,7 @@ from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
 from fusion_mapper.rules import RULES
-from fusion_mapper.sensor_model import AXIS_FOV_SCALE
+from sonar_fusion_experiments.echo_models import AXIS_FOV_SCALE
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -38,7 +38,7 @@ def generate_launch_description() -> LaunchDescription:
              parameters=[config('fusion_mapper', 'mapper.yaml'), {
                  'fusion_rule': rule,
                  # a reading of the axis echo model says nothing about the cone's sides
-                 # (SonarModel.for_echo_model): no clearing on silence, the model's cone cut to 0.3
+                 # (sonar_fusion_experiments.echo_models): no clearing on silence, the model's cone cut to 0.3
                  'clear_on_max_reading': PythonExpression(["'", echo, "' != 'axis'"]),
                  'clear_footprint': PythonExpression(["'", echo, "' != 'axis'"]),
                  'fov_scale': PythonExpression([f"{AXIS_FOV_SCALE} if '", echo, "' == 'axis' else 1.0"])}]),

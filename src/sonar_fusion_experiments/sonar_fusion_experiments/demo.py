@@ -20,7 +20,8 @@ import time
 from pathlib import Path
 
 from fusion_mapper.rules import RULES
-from fusion_mapper.sensor_model import AXIS_FOV_SCALE
+
+from .echo_models import AXIS_FOV_SCALE
 
 
 def _install_dir() -> Path:

@@ -17,6 +17,7 @@ from sonar_fusion_common.world import World
 from sonar_sim.laser import Laser, laser_rng, measure_laser
 from sonar_sim.simulate import Noise, simulate
 
+from .echo_models import model_for_echo
 from .pipeline import fuse_readings
 
 SENSORS = ('sonar', 'laser', 'both')
@@ -41,7 +42,7 @@ def run(worlds: list[World], rules: tuple[str, ...], seeds: list[int], *, points
     if sensors not in SENSORS:
         raise ValueError(f'sensors must be one of {", ".join(SENSORS)}, got "{sensors}"')
     out: dict[str, dict[str, list[Cell]]] = {w.name: {r: [] for r in rules} for w in worlds}
-    model = model if model is not None else SonarModel.for_echo_model(echo_model)
+    model = model if model is not None else model_for_echo(echo_model)
     laser = laser if laser is not None else Laser()
     enabled = sys.stderr.isatty() if progress is None else progress
     with tqdm(total=len(worlds) * len(seeds) * len(rules), desc='table1', disable=not enabled, file=sys.stderr,

@@ -14,6 +14,8 @@ from sonar_fusion_common.readings import Readings
 from sonar_fusion_common.world import World
 from sonar_sim.simulate import Noise, Scans, simulate
 
+from .echo_models import model_for_echo
+
 
 @dataclass(frozen=True, eq=False)
 class RuleResult:
@@ -52,5 +54,5 @@ def simulate_and_fuse(world: World, *, num_points: int = 4500, seed: int = 0, no
                       dombi_lambda: float = DEFAULT_DOMBI_LAMBDA) -> tuple[Scans, dict[str, RuleResult]]:
     """Simulate ``num_points`` sensing instants in ``world`` and fuse them with each rule."""
     scans = simulate(world, num_points=num_points, seed=seed, noise=noise, echo_model=echo_model)
-    model = model if model is not None else SonarModel.for_echo_model(echo_model)
+    model = model if model is not None else model_for_echo(echo_model)
     return scans, fuse_readings(Readings.from_scans(scans), world, rules, model, dombi_lambda)

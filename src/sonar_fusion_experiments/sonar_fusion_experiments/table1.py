@@ -19,19 +19,19 @@ from pathlib import Path
 from astar_planner.astar import PlannerConfig
 from fusion_mapper.grids import DEFAULT_DOMBI_LAMBDA
 from fusion_mapper.rules import RULES
-from fusion_mapper.sensor_model import AXIS_FOV_SCALE, SonarModel
+from fusion_mapper.sensor_model import SonarModel
 from sonar_fusion_common.world import BUNDLED_WORLDS, load_world
 from sonar_sim.simulate import Noise
 
+from .echo_models import AXIS_FOV_SCALE, model_for_echo
 from .experiment import LASER_STRIDE, SENSORS, run
 from .figures import figures
 from .report import markdown
 from .statistics import summarise
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Command-line entry point (``ros2 run sonar_fusion_experiments table1``, ``ros2 run astar_planner
-    table1``, or ``table1`` in the venv)."""
+def _parser() -> argparse.ArgumentParser:
+    """The command line's options."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0].strip('`'))
     parser.add_argument('--out', type=Path, default=Path('out/table1'), help='output folder')
     parser.add_argument('--seeds', type=int, default=1, help='number of seeds (mean and 95%% interval)')
@@ -62,6 +62,29 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--laser-stride', type=int, default=LASER_STRIDE,
                         help='fuse every n-th of the 751 laser beams (the beam widens to n steps)')
     parser.add_argument('--no-figures', action='store_true')
+    return parser
+
+
+def _bag_source(parser: argparse.ArgumentParser, bag: str, worlds: list, seeds: list[int], model: SonarModel):
+    """readings_for(world, seed) of --bag: one bag per world, read once (the parser exits on a bad one)."""
+    from fusion_mapper.bag_replay import BagError
+    from fusion_mapper.bag_to_map import bag_readings
+    bags = bag.split(',')
+    if len(bags) != len(worlds) or len(seeds) != 1:
+        parser.error('--bag needs one bag per --world and a single seed')
+    try:
+        by_world = {w.name: bag_readings(b, model=model) for w, b in zip(worlds, bags, strict=True)}
+    except BagError as exc:
+        parser.exit(2, f'table1: {exc}\n')
+
+    def readings_for(world, seed, by_world=by_world):
+        return by_world[world.name]
+    return readings_for
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point (``ros2 run sonar_fusion_experiments table1``, or ``table1`` in the venv)."""
+    parser = _parser()
     args = parser.parse_args(argv)
     if args.seeds < 1 or args.points < 1 or args.laser_stride < 1:
         parser.error('--seeds, --points and --laser-stride must be >= 1')
@@ -81,27 +104,14 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f'world(s) {", ".join(missing)} have no start/goal pairs (<world>_pairs.yaml; make_pairs)')
     seeds = list(range(args.seed, args.seed + args.seeds))
     try:
-        model = replace(SonarModel.for_echo_model(args.echo_model), k_e=args.k_e, k_o=args.k_o,
+        model = replace(model_for_echo(args.echo_model), k_e=args.k_e, k_o=args.k_o,
                         delta_r=args.delta_r)
         if args.fov_scale is not None:
             model = replace(model, fov_scale=args.fov_scale)
         config = PlannerConfig(lethal_threshold=args.lethal, cost_weight=args.cost_weight)
     except ValueError as exc:
         parser.error(str(exc))
-    readings_for = None
-    if args.bag:
-        from fusion_mapper.bag_replay import BagError
-        from fusion_mapper.bag_to_map import bag_readings
-        bags = args.bag.split(',')
-        if len(bags) != len(worlds) or len(seeds) != 1:
-            parser.error('--bag needs one bag per --world and a single seed')
-        try:
-            by_world = {w.name: bag_readings(b, model=model) for w, b in zip(worlds, bags, strict=True)}
-        except BagError as exc:
-            parser.exit(2, f'table1: {exc}\n')
-
-        def readings_for(world, seed, by_world=by_world):
-            return by_world[world.name]
+    readings_for = _bag_source(parser, args.bag, worlds, seeds, model) if args.bag else None
     t0 = time.perf_counter()
     results = run(worlds, rules, seeds, points=args.points, noise=noise, echo_model=args.echo_model, model=model,
                   dombi_lambda=args.dombi_lambda, config=config, readings_for=readings_for, sensors=args.sensors,

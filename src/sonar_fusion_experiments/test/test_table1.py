@@ -73,3 +73,13 @@ def test_table1_per_sensor_set(tmp_path):
     assert json.loads((default / 'table1.json').read_text())['worlds'] == docs['sonar']['worlds']
     with pytest.raises(SystemExit):
         table1_main(['--out', str(tmp_path / 'x'), '--sensors', 'radar'])
+
+
+def test_the_echo_models_defaults():
+    """Axis echoes: the model's cone cut to 0.3, no clearing on silence; cone echoes keep both."""
+    from sonar_fusion_experiments.echo_models import model_for_echo
+    axis, cone = model_for_echo('axis'), model_for_echo('cone')
+    assert (axis.fov_scale, axis.clear_on_max_reading) == (0.3, False)
+    assert (cone.fov_scale, cone.clear_on_max_reading) == (1.0, True)
+    with pytest.raises(ValueError, match='echo_model'):
+        model_for_echo('beam')
