@@ -73,6 +73,15 @@ def test_imports_and_package_xml_follow_the_one_way_graph(package):
         assert 'sonar_fusion_common' in depends
 
 
+@pytest.mark.parametrize('package', OURS)
+def test_a_packages_tests_import_what_the_package_may(package):
+    """Tests live with the package they test: a mapper test that needs the simulator belongs to
+    the experiments (which may use every package)."""
+    tests = ROOT / 'src' / package / 'test'
+    bad = {p.name: imported_packages(p) - ALLOWED[package] - {package} for p in tests.rglob('*.py')}
+    assert not {k: v for k, v in bad.items() if v}
+
+
 BLOCK = """
 import importlib, importlib.abc, sys
 blocked = set(sys.argv[1].split(','))
