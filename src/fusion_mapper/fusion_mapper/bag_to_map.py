@@ -23,7 +23,7 @@ from typing import Any, NoReturn
 import numpy as np
 
 from sonar_fusion_common.geometry import GridGeometry, from_float32
-from sonar_fusion_common.mapio import save_map
+from sonar_fusion_common.mapio import probability_to_occupancy, save_map
 from sonar_fusion_common.readings import Readings
 from sonar_fusion_common.ring import load_ring
 
@@ -243,10 +243,14 @@ def bag_readings(bag: str | Path, **kwargs) -> Readings:
 def write_outputs(live: LiveMapper, out: Path) -> tuple[Path, Path]:
     """map_server YAML + PGM (trinary) and the evidence .npz (the readings' state layers, counts,
     footprint visits, map)."""
-    yaml_path = save_map(live.occupancy(), live.geometry, out.with_suffix('.yaml'))
+    grid = live.grid
+    grid.release_scratch()
+    probability = grid.map()              # once: on a campus map each whole-map array is 70 MB or more
+    occupancy = probability_to_occupancy(probability, ~grid.seen())
+    yaml_path = save_map(occupancy, live.geometry, out.with_suffix('.yaml'))
     npz = out.with_suffix('.npz')
-    np.savez_compressed(npz, state=live.grid.evidence_layers(), count=live.grid.count, visits=live.grid.visits,
-                        map=live.grid.map(), occupancy=live.occupancy(), rule=live.rule)
+    np.savez_compressed(npz, state=grid.evidence_layers(copy=False), count=grid.count, visits=grid.visits,
+                        map=probability, occupancy=occupancy, rule=live.rule)
     return yaml_path, npz
 
 

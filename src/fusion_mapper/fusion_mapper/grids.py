@@ -21,6 +21,7 @@ between two certainties.
 """
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 from typing import ClassVar
@@ -43,6 +44,8 @@ LAYERS = (2, 2, 2, 6)
 _VISIT_LOG_ODDS = math.log((1.0 - FOOTPRINT_M_E) / (1.0 + FOOTPRINT_M_E))
 _VISIT_LOG_FREE = math.log1p(-FOOTPRINT_M_E)
 MAX_GRID_LAMBDA = 64.0
+_MARK_LIMIT = 2**31 - 1  # scan ids in the marks stay below this
+MAP_ROWS = 128      # rows of a map computed at once: the temporaries stay small on a map of any size
 DEFAULT_DOMBI_LAMBDA = 4.0     # the best of a lambda sweep on the lab world (README)
 
 
@@ -94,20 +97,31 @@ class FusionGrid:
             self._state[layer] = 1.0
         self.count = np.zeros(self.geometry.shape, dtype=np.int32)
         self.visits = np.zeros(self.geometry.shape, dtype=np.int32)     # footprint visits (see .footprint)
-        self._mark_scan = np.full(self.geometry.shape, -1, dtype=np.int64)
-        self._mark_owner = np.zeros(self.geometry.shape, dtype=np.int64)
-        self._scan_base = 0
+        # per cell, the scan that last marked it occupied and the reading that did (-1: several): a
+        # scan's marks matter only within its batch, so 32 bits do (scan ids start again near 2^31)
+        self._new_marks()
         self.stats = FuseStats()
+
+    def _new_marks(self) -> None:
+        self._mark_scan = np.full(self.geometry.shape, -1, dtype=np.int32)
+        self._mark_owner = np.zeros(self.geometry.shape, dtype=np.int32)
+        self._scan_base = 0
 
     @property
     def lam(self) -> float:
         """The Dombi lambda (only meaningful for fuzzy_dombi)."""
         return 1.0
 
-    def evidence_layers(self) -> np.ndarray:
+    def evidence_layers(self, copy: bool = True) -> np.ndarray:
         """The readings' evidence per cell, as README "The state each rule keeps" describes it
-        (layer, row, col): what bag_to_map's .npz holds (footprint visits: :attr:`visits`)."""
-        return self._state.copy()
+        (layer, row, col): what bag_to_map's .npz holds (footprint visits: :attr:`visits`);
+        ``copy=False``: the grid's own array where it is one (to write, not to change)."""
+        return self._state.copy() if copy else self._state
+
+    def release_scratch(self) -> None:
+        """Let go of the per-batch marks (8 bytes a cell) until the next batch makes new ones:
+        for a grid that is done fusing and is about to be written out."""
+        self._mark_scan = self._mark_owner = None   # type: ignore[assignment]
 
     def fuse(self, readings: Readings, model: SonarModel | None = None,
              neighbour_safe: bool | None = None) -> FuseStats:
@@ -133,6 +147,7 @@ class FusionGrid:
             r = self._clamped_range(sel, e, model.delta_r)
             ax, ay, col0, row0 = lattice(self.geometry)
             scan = sel.scan - sel.scan[0]
+            self._ids_for(int(scan[-1]) + 1)
             g = self.geometry
             fuse_rays(self._flat_state(), self.count, self._RULE_ID, self.lam, sel.x, sel.y, sel.yaw,
                       np.ascontiguousarray(r), np.ascontiguousarray(e), np.ascontiguousarray(scan), ax, ay,
@@ -142,6 +157,15 @@ class FusionGrid:
             self._scan_base += int(scan[-1]) + 1
         self.stats.add(stats)
         return stats
+
+    def _ids_for(self, scans: int) -> None:
+        """Make room for ``scans`` new scan ids in the 32-bit marks: near the limit every mark is
+        forgotten and ids start at 0 again (exact: a mark speaks only of its own batch)."""
+        if self._mark_scan is None:
+            self._new_marks()
+        elif self._scan_base + scans >= _MARK_LIMIT:
+            self._mark_scan.fill(-1)
+            self._scan_base = 0
 
     def _flat_state(self) -> np.ndarray:
         return self._state.reshape(self._state.shape[0], -1)
@@ -176,14 +200,20 @@ class FusionGrid:
         if geometry.resolution != self.geometry.resolution or dr < 0 or dc < 0 or \
                 dr + h > geometry.height or dc + w > geometry.width or lattice(geometry)[:2] != (0.0, 0.0):
             raise ValueError(f'cannot grow grid {self.geometry} to {geometry}: not a lattice grid holding it')
-        old: tuple[np.ndarray, ...] = (self._state, self.count, self.visits, self._mark_scan, self._mark_owner)
-        scan_base, stats = self._scan_base, self.stats
+        # one array at a time, the old one let go before the next is made (peak: the grid and one
+        # layer of growth, not two grids); the marks speak only of a batch: new ones, not copies
         self.geometry = geometry
-        self.reset()
-        self._scan_base, self.stats = scan_base, stats
-        grown: tuple[np.ndarray, ...] = (self._state, self.count, self.visits, self._mark_scan, self._mark_owner)
-        for new, prev in zip(grown, old, strict=True):
+        self._mark_scan = self._mark_owner = None   # type: ignore[assignment]
+        for name in ('count', 'visits', '_state'):
+            prev = getattr(self, name)
+            new = np.full(prev.shape[:-2] + geometry.shape, self._INITIAL if name == '_state' else 0, prev.dtype)
+            if name == '_state':
+                for layer in self._ONES:
+                    new[layer] = 1.0
             new[..., dr:dr + h, dc:dc + w] = prev
+            del prev
+            setattr(self, name, new)
+        self._new_marks()
 
     def _bands(self, n_readings: int) -> int:
         """Threads for a batch: one for small batches (thread start-up would dominate)."""
@@ -207,8 +237,24 @@ class FusionGrid:
         return layer + self.visits * per_visit if self.visits.any() else layer
 
     def map(self) -> np.ndarray:
-        """The rule's map in [0, 1] (0 free, 1 occupied)."""
+        """The rule's map in [0, 1] (0 free, 1 occupied), computed MAP_ROWS rows at a time."""
+        return self._by_rows(lambda part: part._map())
+
+    def _map(self) -> np.ndarray:
         raise NotImplementedError
+
+    def _by_rows(self, compute, layers: int = 0) -> np.ndarray:
+        """``compute(part)`` of views of MAP_ROWS rows at a time, into one array (``layers`` > 0:
+        that many layers first): what a whole-grid expression gives, without its temporaries."""
+        rows = self.geometry.height
+        out = np.empty(((layers,) if layers else ()) + self.geometry.shape)
+        for r0 in range(0, rows, MAP_ROWS):
+            part = copy.copy(self)
+            rows_of = slice(r0, r0 + MAP_ROWS)
+            part._state = self._state[:, rows_of]
+            part.count, part.visits = self.count[rows_of], self.visits[rows_of]
+            out[..., r0:r0 + MAP_ROWS, :] = compute(part)
+        return out
 
 
 def fuse_together(grids: list[FusionGrid], readings: Readings) -> FuseStats:
@@ -245,6 +291,8 @@ def _fuse(grids: list[FusionGrid], readings: Readings, model: SonarModel | None,
         r = grid._clamped_range(sel, echo[use], m.delta_r)
         yaw = (sel.yaw + np.pi) % (2.0 * np.pi) - np.pi
         scan = sel.scan - sel.scan[0]
+        for other in grids:
+            other._ids_for(int(scan[-1]) + 1)
         ax, ay, col0, row0 = lattice(g)
         layers = np.cumsum([0] + [x._state.shape[0] for x in grids]).astype(np.int64)
         state = grid._flat_state() if len(grids) == 1 else np.concatenate([x._flat_state() for x in grids])
@@ -288,7 +336,7 @@ class FuzzyMaxGrid(FusionGrid):
         """Membership of every cell in the occupied set O."""
         return self._state[1]
 
-    def map(self) -> np.ndarray:
+    def _map(self) -> np.ndarray:
         return fuzzy_map(self.mu_o, self.mu_e)
 
 
@@ -339,7 +387,7 @@ class BayesGrid(FusionGrid):
         P = (1 - FOOTPRINT_M_E) / 2)."""
         return self._free(self._state[0] + np.log(self._state[1]), _VISIT_LOG_ODDS)
 
-    def map(self) -> np.ndarray:
+    def _map(self) -> np.ndarray:
         return sigmoid(self.log_odds)
 
 
@@ -356,11 +404,13 @@ class DempsterShaferGrid(FusionGrid):
         # a footprint visit (m_O' = 0, m_E' = FOOTPRINT_M_E) multiplies 1 - m_E' and m_I' = 1 - m_E'
         return self._free(a, _VISIT_LOG_FREE), b, self._free(c, _VISIT_LOG_FREE)
 
-    def evidence_layers(self) -> np.ndarray:
+    def evidence_layers(self, copy: bool = True) -> np.ndarray:
         """The readings' three log commonalities (the pending products folded in, not the
         kernel's six layers; footprint visits are a layer of their own)."""
-        with np.errstate(divide='ignore'):
-            return np.stack([self._state[k] + np.log(self._state[k + 3]) for k in range(3)])
+        def layers(part: FusionGrid) -> np.ndarray:
+            with np.errstate(divide='ignore'):
+                return np.stack([part._state[k] + np.log(part._state[k + 3]) for k in range(3)])
+        return self._by_rows(layers, layers=3)
 
     def masses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(m_O, m_E, m_I) of every cell; they are >= 0 and sum to 1."""
@@ -377,9 +427,9 @@ class DempsterShaferGrid(FusionGrid):
 
     def ignorance(self) -> np.ndarray:
         """m_I = 1 - m_O - m_E (eq. 3)."""
-        return self.masses()[2]
+        return self._by_rows(lambda part: part.masses()[2])
 
-    def map(self) -> np.ndarray:
+    def _map(self) -> np.ndarray:
         m_o, m_e, _ = self.masses()
         return ds_map(m_o, m_e)
 

@@ -201,3 +201,21 @@ def test_neighbour_passes_are_kept_wherever_a_cell_could_need_them(sensors, fov_
         assert not needs.any()
     else:
         assert truth[:, 0].mean() > 0.5 and needs[:, 0].mean() > 0.5
+
+
+@pytest.mark.parametrize('rule', ['bayes', 'dempster_shafer'])
+def test_scan_ids_start_again_below_the_32_bit_limit_without_changing_a_bit(rule):
+    """The marks hold 32-bit scan ids; a grid whose ids reach the limit forgets its marks and
+    starts at 0 again, and its maps stay bit for bit those of a grid that never got there."""
+    from fusion_mapper import grids
+    g = GridGeometry(width=40, height=40, resolution=0.1)
+    scans = [Readings.build([2.0, 2.0, 2.0], [2.0, 2.0, 2.0], [0.1 * k, 0.1 * k + 0.2, 0.1 * k + 0.4],
+                            [1.0, 1.2, 1.1], 0.5, 0.05, 3.0, [0, 0, 1]) for k in range(6)]
+    fresh, worn = make_grid(rule, g, MODEL), make_grid(rule, g, MODEL)
+    worn._scan_base = grids._MARK_LIMIT - 3
+    for batch in scans:
+        fresh.fuse(batch)
+        worn.fuse(batch)
+    assert worn._scan_base < 100            # it started again
+    assert np.array_equal(worn.map(), fresh.map()) and np.array_equal(worn.count, fresh.count)
+    assert worn._mark_scan.dtype == np.int32

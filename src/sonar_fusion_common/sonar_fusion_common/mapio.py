@@ -193,9 +193,19 @@ def _umask() -> int:
     return mask
 
 
+_ROWS_AT_ONCE = 128
+
+
 def probability_to_occupancy(prob: np.ndarray, unknown: np.ndarray | None = None) -> np.ndarray:
-    """Map probabilities in [0, 1] to OccupancyGrid values 0..100 (rounded), -1 where unknown."""
-    values = np.rint(np.clip(np.asarray(prob, dtype=np.float64), 0.0, 1.0) * 100.0).astype(np.int8)
+    """Map probabilities in [0, 1] to OccupancyGrid values 0..100 (rounded), -1 where unknown
+    (a block of rows at a time: no whole-map float temporaries)."""
+    prob = np.asarray(prob)
+    values = np.empty(prob.shape, dtype=np.int8)
+    flat_p = prob.reshape(-1, prob.shape[-1]) if prob.ndim > 1 else prob.reshape(1, -1)
+    flat_v = values.reshape(flat_p.shape)
+    for r0 in range(0, len(flat_p), _ROWS_AT_ONCE):
+        block = np.clip(flat_p[r0:r0 + _ROWS_AT_ONCE].astype(np.float64), 0.0, 1.0)
+        flat_v[r0:r0 + _ROWS_AT_ONCE] = np.rint(block * 100.0)
     if unknown is not None:
         values[np.asarray(unknown, dtype=bool)] = UNKNOWN
     return values
