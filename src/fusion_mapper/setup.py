@@ -24,6 +24,7 @@ setup(
         'console_scripts': [
             'fusion_mapper_node = fusion_mapper.nodes.mapper_node:main',
             'bag_to_map = fusion_mapper.bag_to_map:cli',
+            'merge_evidence = fusion_mapper.merge_evidence:cli',
         ],
     },
 )

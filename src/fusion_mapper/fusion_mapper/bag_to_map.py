@@ -20,10 +20,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, NoReturn
 
-import numpy as np
-
 from sonar_fusion_common.geometry import GridGeometry, from_float32
-from sonar_fusion_common.mapio import save_map
 from sonar_fusion_common.readings import Readings
 from sonar_fusion_common.ring import load_ring
 
@@ -33,6 +30,7 @@ from .bag_replay import GRID, BagError, BagStream, inspect_bag, messages
 from .cdr import parse_grid_info
 from .config import BY_NAME, OFFLINE, flag, settings, start_geometry, topics
 from .config import make_mapper as mapper_of
+from .evidence_io import grid_outputs
 from .intake import CLOUD, CLOUD2, ODOMETRY, POSE_COV, RANGE, SCAN, TF, TF_STATIC, Intake
 from .live import LiveMapper
 from .mcap_bulk import DamagedChunkError, blocks
@@ -242,12 +240,8 @@ def bag_readings(bag: str | Path, **kwargs) -> Readings:
 
 def write_outputs(live: LiveMapper, out: Path) -> tuple[Path, Path]:
     """map_server YAML + PGM (trinary) and the evidence .npz (the readings' state layers, counts,
-    footprint visits, map)."""
-    yaml_path = save_map(live.occupancy(), live.geometry, out.with_suffix('.yaml'))
-    npz = out.with_suffix('.npz')
-    np.savez_compressed(npz, state=live.grid.evidence_layers(), count=live.grid.count, visits=live.grid.visits,
-                        map=live.grid.map(), occupancy=live.occupancy(), rule=live.rule)
-    return yaml_path, npz
+    footprint visits, map, and the rule and geometry merge_evidence needs: :mod:`.evidence_io`)."""
+    return grid_outputs(live.grid, out)
 
 
 # -- the command line ------------------------------------------------------------------------
