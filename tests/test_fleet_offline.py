@@ -115,3 +115,59 @@ def test_what_does_not_merge_is_refused_in_one_line(recorded, tmp_path):
         assert res.returncode == 2 and '\n' not in line and line.startswith('merge_evidence: '), res.stderr
         assert all(w in line for w in words), (words, line)
         assert not (tmp_path / 'never.npz').exists()
+
+
+ROBOTS = ('--namespace', '/robot1', '--namespace', '/robot2')
+MOVED = (3.0, -2.0, 0.7)           # robot 2's odom frame in the map
+
+
+@pytest.mark.parametrize('rule', RULES)
+def test_bag_to_map_with_a_bag_per_robot_equals_the_one_bag_map(recorded, tmp_path, rule):
+    """Two namespaced bags made from one (whole scans each), the second with its odometry in an
+    odom frame of its own: one bag_to_map run fuses them into the one bag's map."""
+    whole = evidence(one_run(recorded, tmp_path / 'whole', rule, **EXACT))
+    plain = split_bag(recorded, tmp_path / 'plain', 2, namespaces=['/robot1', '/robot2'])
+    res = run('bag_to_map', '--bag', plain[0], '--bag', plain[1], *ROBOTS, '--rule', rule, '--clear-footprint', 'off',
+              '--out', tmp_path / 'plain')
+    assert res.returncode == 0, res.stderr
+    assert 'merged from 2 bags' in res.stdout and res.stdout.count('readings fused of 1200 (') == 2
+    assert_same_evidence(evidence(tmp_path / 'plain.npz'), whole)
+    moved = split_bag(recorded, tmp_path / 'moved', 2, namespaces=['/robot1', '/robot2'], transforms=[None, MOVED])
+    res = run('bag_to_map', '--bag', moved[0], '--bag', moved[1], *ROBOTS, '--map-from-odom', '0,0,0',
+              '--map-from-odom', ','.join(map(str, MOVED)), '--rule', rule, '--clear-footprint', 'off',
+              '--out', tmp_path / 'moved')
+    assert res.returncode == 0, res.stderr
+    # the poses come back to the map through the transform and its inverse: rounding of the poses,
+    # about 1e-16 m, moves P by up to 6e-14 (measured); the same cells, counted the same
+    assert_same_evidence(evidence(tmp_path / 'moved.npz'), whole, tolerance=1e-12)
+    # without the transform the second robot's readings land elsewhere
+    res = run('bag_to_map', '--bag', moved[0], '--bag', moved[1], *ROBOTS, '--rule', rule, '--clear-footprint', 'off',
+              '--out', tmp_path / 'lost')
+    assert res.returncode == 0, res.stderr
+    assert not np.array_equal(evidence(tmp_path / 'lost.npz')['count'], whole['count'])
+
+
+def test_several_bags_with_footprints_equal_merge_evidence_of_each(recorded, tmp_path):
+    """Footprint clearing on: each robot sweeps its own path, in one run as in separate runs."""
+    bags = split_bag(recorded, tmp_path / 'fleet', 2, interleaved=True, namespaces=['/robot1', '/robot2'])
+    res = run('bag_to_map', '--bag', bags[0], '--bag', bags[1], *ROBOTS, '--rule', 'fuzzy_dombi', '--out',
+              tmp_path / 'one')
+    assert res.returncode == 0, res.stderr
+    for bag, space in zip(bags, ('/robot1', '/robot2'), strict=True):
+        res = run('bag_to_map', '--bag', bag, '--odom-topic', f'{space}/odom', '--rule', 'fuzzy_dombi', '--out',
+                  tmp_path / bag.name)
+        assert res.returncode == 0, res.stderr
+    res = run('merge_evidence', tmp_path / 'robot0.npz', tmp_path / 'robot1.npz', '--out', tmp_path / 'merged')
+    assert res.returncode == 0, res.stderr
+    one, merged = evidence(tmp_path / 'one.npz'), evidence(tmp_path / 'merged.npz')
+    assert merged['visits'].sum() > 0
+    assert_same_evidence(one, merged)
+
+
+def test_robot_options_must_come_one_per_bag(recorded, tmp_path):
+    for extra in (('--namespace', '/robot1'), ('--map-from-odom', '1,2,3')):
+        res = run('bag_to_map', '--bag', recorded, '--bag', recorded, *extra, '--out', tmp_path / 'x')
+        assert res.returncode == 2 and 'give one per --bag (2 bags, 1 given)' in res.stderr, res.stderr
+    res = run('bag_to_map', '--bag', recorded, '--bag', recorded, '--namespace', '/robot1', '--namespace', '/robot2',
+              '--out', tmp_path / 'x')
+    assert res.returncode == 2 and 'no sensor_msgs/msg/Range topics' in res.stderr, res.stderr

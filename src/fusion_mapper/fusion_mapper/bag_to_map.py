@@ -18,7 +18,7 @@ import sys
 import time
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any, NamedTuple, NoReturn
 
 from sonar_fusion_common.geometry import GridGeometry, from_float32
 from sonar_fusion_common.readings import Readings
@@ -43,9 +43,18 @@ ALIASES = {'rule': 'fusion_rule', 'ring': 'sensor_ring', 'pose_topic': 'odom_top
 GRID_OPTIONS = ('width', 'height', 'resolution', 'origin_x', 'origin_y')
 
 
+class Robot(NamedTuple):
+    """One robot's bag in a fleet: its topics' namespace ('' none) and its odom frame's pose in the
+    map (None: its poses are map poses)."""
+
+    namespace: str = ''
+    map_from_odom: tuple[float, float, float] | None = None
+
+
 def replay(bag: str | Path, *, progress: bool = False, keep_evidence: bool = False, bulk: bool = True,
            model: SonarModel | None = None, laser_model: SonarModel | None = None,
-           geometry: GridGeometry | None = None, **options: Any) -> LiveMapper:
+           geometry: GridGeometry | None = None, namespace: str = '',
+           map_from_odom: tuple[float, float, float] | None = None, **options: Any) -> LiveMapper:
     """Fuse a bag; returns the LiveMapper holding the map and the counters. BagError on bad input.
 
     ``options`` are the mapper's offline settings by their parameter names (:data:`config.OFFLINE`,
@@ -54,8 +63,23 @@ def replay(bag: str | Path, *, progress: bool = False, keep_evidence: bool = Fal
     OccupancyGrid, else the spec's. ``model`` / ``laser_model`` replace the settings' sensor
     models. Memory stays flat whatever the bag's size unless ``keep_evidence`` keeps every
     reading. ``bulk``: read an MCAP file with an intact summary a chunk at a time (False: message
-    by message, as every other bag; same result).
+    by message, as every other bag; same result). A robot of a fleet: ``namespace`` (e.g.
+    ``/robot1``) prefixes its topics (the default Range topics are those under it; /tf and
+    /tf_static are read as recorded), and ``map_from_odom`` (x, y, yaw) is the pose of its odom
+    frame in the map, which its poses are composed with.
     """
+    given, s = _settings(options)
+    stream = inspect_bag(bag)
+    try:
+        return _replay(stream, s, given, progress, keep_evidence, bulk, model, laser_model, geometry,
+                       Robot(namespace, map_from_odom))
+    finally:
+        stream.close()
+
+
+def _settings(options: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(the options given, by their parameter names; the settings they make): ValueError for an
+    unknown option."""
     given = {ALIASES.get(k, k): v for k, v in options.items()}
     unknown = sorted(set(given) - set(OFFLINE))
     if unknown:
@@ -64,20 +88,28 @@ def replay(bag: str | Path, *, progress: bool = False, keep_evidence: bool = Fal
         given['pose_source'] = 'odometry'
     if given.get('fixed_pose') is not None and 'pose_source' not in given:
         given['pose_source'] = 'fixed'
-    s = settings({k: v for k, v in given.items() if v is not None})
+    return given, settings({k: v for k, v in given.items() if v is not None})
+
+
+def start_geometry_of(bag: str | Path, geometry: GridGeometry | None = None, **options: Any) -> GridGeometry:
+    """The grid :func:`replay` would start from for this bag and these options."""
+    given, s = _settings(options)
     stream = inspect_bag(bag)
     try:
-        return _replay(stream, s, given, progress, keep_evidence, bulk, model, laser_model, geometry)
+        return _start_geometry(stream, s, given, geometry)
     finally:
         stream.close()
 
 
-def _topics(stream: BagStream, s: Mapping[str, Any], given: Mapping[str, Any]) -> Topics:
-    """The bag's topics to read, checked against their types (BagError names what is wrong)."""
+def _topics(stream: BagStream, s: Mapping[str, Any], given: Mapping[str, Any], namespace: str = '') -> Topics:
+    """The bag's topics to read (under ``namespace``), checked against their types (BagError names
+    what is wrong)."""
     have = stream.topics
-    ranges = topics(given['range_topics']) if given.get('range_topics') is not None else \
-        sorted(t for t, ty in have.items() if ty == RANGE)
-    scans, clouds, clouds2 = (topics([_absolute(t) for t in s[name]]) for name in
+    space = _absolute(namespace).rstrip('/') if namespace else ''
+    ranges = [space + _absolute(t) for t in topics(given['range_topics'])] \
+        if given.get('range_topics') is not None else \
+        sorted(t for t, ty in have.items() if ty == RANGE and t.startswith(space + '/'))
+    scans, clouds, clouds2 = (topics([space + _absolute(t) if t else t for t in s[name]]) for name in
                               ('scan_topics', 'pointcloud_topics', 'pointcloud2_topics'))
     chosen = Topics([_absolute(t) for t in ranges], scans, clouds, clouds2)
     if not any((chosen.ranges, chosen.scans, chosen.clouds, chosen.clouds2)):
@@ -92,7 +124,7 @@ def _topics(stream: BagStream, s: Mapping[str, Any], given: Mapping[str, Any]) -
                 raise BagError(f'{stream.path}: topic {topic} is {have[topic]}, not {kind}')
     source = s['pose_source']
     if source in ('odometry', 'pose'):
-        pose_topic = _absolute(s['odom_topic'])
+        pose_topic = space + _absolute(s['odom_topic'])
         pose_type = have.get(pose_topic)
         if pose_type not in (ODOMETRY, POSE_COV):
             hint = ' (a stationary rig: --fixed-pose X,Y,YAW; poses from TF: --pose-source tf)' \
@@ -165,13 +197,14 @@ def _read_tf(stream: BagStream, intake: Intake) -> None:
 
 def _replay(stream: BagStream, s: Mapping[str, Any], given: Mapping[str, Any], progress: bool, keep_evidence: bool,
             bulk: bool, model: SonarModel | None, laser_model: SonarModel | None,
-            geometry: GridGeometry | None) -> LiveMapper:
+            geometry: GridGeometry | None, robot: Robot) -> LiveMapper:
     for w in stream.warnings:
         warn(w)
     shown = len(stream.warnings)
-    chosen = _topics(stream, s, given)
+    chosen = _topics(stream, s, given, robot.namespace)
     live = mapper_of(s, live=False, geometry=_start_geometry(stream, s, given, geometry),
                      ring=load_ring(s['sensor_ring']), model=model, laser=laser_model, keep_evidence=keep_evidence)
+    live.map_from_odom = robot.map_from_odom
     intake = Intake(live, pose_source=s['pose_source'], base_frame=s['base_frame'], tf_map_frame=s['tf_map_frame'],
                     use_tf=s['use_tf'], decode=decode, log=warn, report_unknown=False)
     _read_tf(stream, intake)
@@ -314,14 +347,44 @@ def _extent_geometry(extent: list[float], resolution: float | None) -> GridGeome
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """bag_to_map's command line: the bag, the output, the start extent and the spec's flags."""
+    """bag_to_map's command line: the bag(s), the output, the start extent and the spec's flags."""
     parser = argparse.ArgumentParser(prog='bag_to_map', description=__doc__.splitlines()[0].strip('`'))
-    parser.add_argument('--bag', required=True, help='rosbag2 directory, .mcap/.db3 file or ROS 1 .bag')
+    parser.add_argument('--bag', required=True, action='append',
+                        help='rosbag2 directory, .mcap/.db3 file or ROS 1 .bag; several --bag: one robot each, '
+                             'fused into one map')
+    parser.add_argument('--namespace', action='append', default=None, metavar='NS',
+                        help='with several --bag, one per bag in order: its topics\' prefix (e.g. /robot1; "" none)')
+    parser.add_argument('--map-from-odom', action='append', type=_numbers(3), default=None, metavar='X,Y,YAW',
+                        help='one per --bag in order: where that robot\'s odom frame lies in the map (its poses '
+                             'are odom poses; default 0,0,0)')
     parser.add_argument('--out', type=Path, required=True, help='output path without suffix (e.g. maps/lab_bayes)')
     parser.add_argument('--extent', type=_numbers(4), default=None, metavar='XMIN,YMIN,XMAX,YMAX',
                         help='the starting map in metres (default: the bag\'s map, else 0,0,20,15)')
     add_spec_flags(parser)
     return parser
+
+
+def _robots(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list[Robot]:
+    """One Robot per --bag from --namespace and --map-from-odom (exits if the counts differ)."""
+    n = len(args.bag)
+    for name, values in (('--namespace', args.namespace), ('--map-from-odom', args.map_from_odom)):
+        if values is not None and len(values) != n:
+            parser.exit(2, f'bag_to_map: {name}: give one per --bag ({n} bags, {len(values)} given)\n')
+    spaces = args.namespace or [''] * n
+    moves = args.map_from_odom or [None] * n
+    return [Robot(space, tuple(move) if move is not None else None)
+            for space, move in zip(spaces, moves, strict=True)]
+
+
+def _report(live: LiveMapper, label: str = '') -> None:
+    """The readings' line of a bag: fused, dropped and why."""
+    c = live.counters.summary()
+    dt = time.perf_counter() - IMPORTED          # the rate counts the imports too
+    dropped = ', '.join(f'{k[8:]} {v}' for k, v in c.items() if k.startswith('dropped_') and v) or 'none'
+    dead = f', {c["dead_points"]} dead cloud points' if c['dead_points'] else ''
+    print(f'{label}{c["fused"]} readings fused of {c["received"]} ({c["too_close"]} too close, '
+          f'{c["no_echo_ignored"]} no-echo ignored, {c["off_map"]} off the map{dead}; {c["received"] / dt:.0f} '
+          f'readings/s including start-up), dropped: {dropped}')
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -333,24 +396,28 @@ def main(argv: list[str] | None = None) -> int:
         reason = BY_NAME[name].refusal(value)
         if reason:
             parser.exit(2, f'bag_to_map: {flag(name)}: {reason}\n')
+    robots = _robots(parser, args)
     try:
         geometry = _extent_geometry(args.extent, args.resolution) if args.extent else None
-        live = replay(args.bag, geometry=geometry, progress=sys.stderr.isatty(), **options)
-        yaml_path, npz = write_outputs(live, args.out)
+        if robots == [Robot()]:
+            live = replay(args.bag[0], geometry=geometry, progress=sys.stderr.isatty(), **options)
+            lives, grid = [live], live.grid
+        else:
+            from .fleet_replay import replay_fleet
+            lives, grid = replay_fleet(args.bag, robots, geometry=geometry, progress=sys.stderr.isatty(), **options)
+        yaml_path, npz = grid_outputs(grid, args.out)
     except BagError as exc:
         parser.exit(2, f'bag_to_map: {exc}\n')
     except (ValueError, OSError) as exc:
         parser.exit(2, f'bag_to_map: {" ".join(str(exc).split())}\n')
-    c = live.counters.summary()
-    dt = time.perf_counter() - IMPORTED          # the rate counts the imports too
-    dropped = ', '.join(f'{k[8:]} {v}' for k, v in c.items() if k.startswith('dropped_') and v) or 'none'
-    dead = f', {c["dead_points"]} dead cloud points' if c['dead_points'] else ''
-    print(f'{c["fused"]} readings fused of {c["received"]} ({c["too_close"]} too close, {c["no_echo_ignored"]} '
-          f'no-echo ignored, {c["off_map"]} off the map{dead}; {c["received"] / dt:.0f} readings/s including '
-          f'start-up), dropped: {dropped}')
-    g = live.geometry
+    for i, live in enumerate(lives):
+        _report(live, f'{args.bag[i]}: ' if len(lives) > 1 else '')
+    g = grid.geometry
+    grew = sum(live.counters.grown for live in lives)
+    clipped = sum(live.counters.clipped for live in lives)
+    merged = f', merged from {len(lives)} bags' if len(lives) > 1 else ''
     print(f'map {g.width} x {g.height} cells at {g.resolution} m, origin ({g.origin_x:.6g}, {g.origin_y:.6g}), '
-          f'grew {c["grown"]} times, {c["clipped"]} readings clipped at its edge')
+          f'grew {grew} times, {clipped} readings clipped at its edge{merged}')
     print(f'wrote {yaml_path}, {npz}')
     return 0
 

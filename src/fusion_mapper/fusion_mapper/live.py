@@ -87,6 +87,9 @@ class LiveMapper:
         self.grid: FusionGrid = make_grid(rule, geometry, self.model, dombi_lambda=dombi_lambda,
                                           neighbour_safe=neighbour_safe)
         self.version = 0
+        # the pose of the robot's odom frame in the map (x, y, yaw): poses come in its odom frame (a
+        # robot of a fleet, started somewhere); None: they are map poses already
+        self.map_from_odom: tuple[float, float, float] | None = None
 
     @property
     def extent(self) -> str:
@@ -134,6 +137,20 @@ class LiveMapper:
         next pose are taken out again (``dropped_future_pose``, see :meth:`PoseBuffer.add`)."""
         if isinstance(self.poses, FixedPose):
             return False                    # a stationary rig: pose messages are not used
+        if self.map_from_odom is not None:
+            x, y, yaw = self._in_map(np.array([pose], dtype=np.float64))[0].tolist()
+            pose = (x, y, yaw)
+        return self._store_pose(stamp_ns, pose)
+
+    def _in_map(self, poses: np.ndarray) -> np.ndarray:
+        """Odom-frame poses (n, 3) in the map (:attr:`map_from_odom` composed with them)."""
+        if self.map_from_odom is None:
+            return poses
+        frame = np.broadcast_to(np.asarray(self.map_from_odom, dtype=np.float64), poses.shape)
+        return compose_pairs(frame, poses)
+
+    def _store_pose(self, stamp_ns: int, pose: tuple[float, float, float]) -> bool:
+        """:meth:`add_pose` of a pose in the map frame."""
         if not all(math.isfinite(v) for v in pose):
             self.counters.dropped['invalid_pose'] += 1
             return False
@@ -231,12 +248,15 @@ class LiveMapper:
 
     def add_poses(self, stamps: np.ndarray, poses: np.ndarray) -> None:
         """Store many poses (n, 3) in order, each exactly as :meth:`add_pose` would."""
+        if isinstance(self.poses, FixedPose):
+            return
+        poses = self._in_map(poses)
         if isinstance(self.poses, PoseBuffer) and self.poses.extend(stamps, poses):
             self.counters.poses += len(stamps)
             self._sweep(poses[:, 0], poses[:, 1])
             return
         for stamp, pose in zip(stamps.tolist(), poses.tolist(), strict=True):
-            self.add_pose(stamp, tuple(pose))
+            self._store_pose(stamp, tuple(pose))
 
     def process(self, now_ns: int, flush: bool = False, laser_budget: int | None = None) -> int:
         """Fuse every pending reading (and laser scan) whose pose is known; drop those that waited

@@ -219,3 +219,28 @@ def test_a_huge_scan_is_fused_in_pieces_and_a_budget_leaves_the_rest_for_later()
         calls.append(sliced.process(0, laser_budget=20_000))
     assert calls == [16384, 16384, 7232]
     np.testing.assert_array_equal(sliced.grid._state, whole.grid._state)
+
+
+def test_poses_in_the_robots_odom_frame_are_taken_to_the_map():
+    """map_from_odom (a robot of a fleet started elsewhere): one pose or many, each composed with
+    the odom frame's pose in the map, and the readings land where the map-frame poses put them."""
+    frame = (3.0, -1.0, math.pi / 2)
+    odom = np.array([[1.0, 2.0, 0.1], [2.0, 2.0, 0.2], [3.0, 2.5, -3.0]])
+    in_map = np.column_stack([3.0 - odom[:, 1], -1.0 + odom[:, 0], odom[:, 2] + math.pi / 2])
+    one, many, plain = mapper(), mapper(), mapper()
+    one.map_from_odom = many.map_from_odom = frame
+    for i, pose in enumerate(odom.tolist()):
+        assert one.add_pose(i * 10**8, tuple(pose))
+        plain.add_pose(i * 10**8, tuple(in_map[i]))
+    many.add_poses(np.arange(3) * 10**8, odom)
+    for live in (one, many):
+        _, got = live.poses.lookup_many(np.arange(3) * 10**8)
+        assert np.allclose(got, in_map, atol=1e-12, rtol=0)
+        live.add_range('/s0', 'sonar_0', 10**8, 2.0, FOV, 0.15, 10.0, 0)
+        live.process(10**9, flush=True)
+    plain.add_range('/s0', 'sonar_0', 10**8, 2.0, FOV, 0.15, 10.0, 0)
+    plain.process(10**9, flush=True)
+    assert plain.counters.fused['/s0'] == 1
+    for live in (one, many):
+        assert np.array_equal(live.grid.count, plain.grid.count)
+        assert np.abs(live.grid.map() - plain.grid.map()).max() < 1e-9
