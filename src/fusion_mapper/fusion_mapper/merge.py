@@ -169,7 +169,7 @@ def merge(items: Sequence[Evidence]) -> Evidence:
     for (dr, dc), e in zip(offsets, items, strict=True):
         h, w = e.geometry.shape
         rows, cols = slice(dr, dr + h), slice(dc, dc + w)
-        folded = fold(e.rule, e.state)
+        folded = e.state if _folded(e.rule, e.state) else fold(e.rule, e.state)
         target = state[:, rows, cols]
         if take_max:
             np.maximum(target, folded, out=target)
@@ -180,6 +180,13 @@ def merge(items: Sequence[Evidence]) -> Evidence:
         visits[rows, cols] += e.visits
     return Evidence(first.rule, geometry, state, _int32(count, 'count'), _int32(visits, 'visits'),
                     first.dombi_lambda, 'merged')
+
+
+def _folded(rule: str, state: np.ndarray) -> bool:
+    """True if a state's pending products are all 1 already (as :class:`Evidence` holds them)."""
+    rule_id = RULES.index(rule)
+    products = state[1] if rule_id == BAYES else state[3:] if rule_id == DEMPSTER_SHAFER else None
+    return products is None or bool((products == 1.0).all())
 
 
 def _sum_layers(rule: str) -> slice:

@@ -133,3 +133,26 @@ def test_what_cannot_merge_exactly_is_refused():
         assert isinstance(info.value, SonarFusionError) and 'grid 1' in str(info.value)
     with pytest.raises(MergeError, match='nothing to merge'):
         merge([])
+
+
+@pytest.mark.parametrize('rule', RULES)
+def test_laser_scans_split_between_grids_merge_to_the_one_grid_map(rule):
+    """Rays (each scan's cells updated once): whole scans per grid merge exactly too."""
+    from fusion_mapper.laser import fuse_beams, laser_model
+    rng = np.random.default_rng(3)
+    scans, beams = 40, 181
+    x = np.repeat(rng.uniform(-1.0, 3.0, scans), beams)
+    y = np.repeat(rng.uniform(-1.0, 3.0, scans), beams)
+    yaw = np.tile(np.linspace(-np.pi / 2, np.pi / 2, beams), scans) + np.repeat(rng.uniform(-3, 3, scans), beams)
+    r = rng.uniform(0.5, 4.0, scans * beams)
+    r[rng.random(r.size) < 0.05] = np.inf                  # no returns
+    readings = Readings.build(x, y, yaw, r, 0.0044, 0.05, 6.0, np.repeat(np.arange(scans), beams))
+    model = laser_model()
+    single = make_grid(rule, GEOMETRY, dombi_lambda=2.5)
+    fuse_beams(single, readings, model)
+    grids = []
+    for part in by_scans(readings, 3, interleaved=True):
+        grids.append(make_grid(rule, GEOMETRY, dombi_lambda=2.5))
+        fuse_beams(grids[-1], part, model)
+    assert_same_map(merge_grids(grids), single)
+    assert single.count.sum() > scans * beams
