@@ -51,6 +51,7 @@ BAD_STARTS = [
     (*P, _p('world:=huge.yaml'), 'huge.pgm'),                         # a 100000 x 100000 PGM header
     (*P, _p('world:=broken.yaml'), 'broken.yaml'),                    # not YAML
     (*S, _p('laser_mount:=[.nan, 0.0, 0.0]'), 'laser_mount'),          # also without laser:=true
+    (*S, _p('use_start_pose:=true', 'mode:=wander', 'start_pose:=[0.0, 0.0, 0.0]'), 'start_pose'),   # in a wall
 ]
 
 

@@ -6,7 +6,9 @@ also ``scan`` (sensor_msgs/LaserScan of a Hokuyo-like scanner in ``laser_link``,
 ``laser_mount``), stamped as the sonars of the same sensing instant. Modes:
 ``random_points`` (the paper: the ring fires at num_points random free poses), ``wander``
 (drives with reactive obstacle avoidance) and ``teleop`` (follows geometry_msgs/Twist on
-``cmd_vel``). When num_points sensing instants are published it logs so and publishes their
+``cmd_vel``). ``use_start_pose``: a robot of a fleet starts at ``start_pose`` (in the world,
+which is then the frame ``map`` of ground_truth_map) and its odometry is in its own odom frame,
+zero at that pose. When num_points sensing instants are published it logs so and publishes their
 number on ``~/done`` (std_msgs/UInt64, transient_local).
 """
 from __future__ import annotations
@@ -66,7 +68,14 @@ PARAMETERS = (
     Param('laser_mount', [_LASER.x, _LASER.y, _LASER.yaw], 'x, y (m), yaw (rad) of laser_link in the base frame',
           size=3),
     Param('laser_range_noise_std', _LASER.range_std, 'std dev of laser range noise (m)', lo=0.0, hi=10.0),
-    Param('odom_frame', 'odom', 'frame of odom and of the world'),
+    Param('odom_frame', 'odom', 'frame of odom (and of the world, unless use_start_pose)'),
+    Param('use_start_pose', False,
+          "a robot of a fleet: start at start_pose, odometry in the robot's own odom frame, (0, 0, 0) at start_pose "
+          '(false: wander and teleop start in a free cell near the middle, odometry in the world frame)'),
+    Param('start_pose', [0.0, 0.0, 0.0],
+          'use_start_pose: [x, y, yaw] in the world (m, rad) where the robot starts (wander, teleop) and its odom '
+          "frame lies (a mapper's map_from_odom); random_points poses are world poses, sent in this odom frame",
+          size=3),
     Param('base_frame', 'base_link', 'robot body frame'),
 )
 
@@ -86,6 +95,11 @@ class SonarSimNode(Node):
         self.wait_for = p['wait_for_subscribers']
         self.odom_frame = p['odom_frame']
         self.base_frame = p['base_frame']
+        start = p['start_pose']
+        if len(start) != 3 or not all(math.isfinite(v) for v in start):
+            raise SonarFusionError(f'start_pose must be [x, y, yaw] of finite numbers, got {list(start)}')
+        # the pose of the robot's odom frame in the world (None: odometry in the world frame)
+        self.odom_origin = np.array(start, dtype=np.float64) if p['use_start_pose'] else None
         seed = p['seed']
         self.world = load_world(p['world'])
         self.ring = make_ring(int(p['num_sonars']))
@@ -106,13 +120,14 @@ class SonarSimNode(Node):
         self.odom_pub = self.create_publisher(Odometry, 'odom', qos)
         self.map_pub = self.create_publisher(OccupancyGrid, 'ground_truth_map', MAP_QOS)
         self.done_pub = self.create_publisher(UInt64, '~/done', MAP_QOS)
-        self.map_pub.publish(occupancy_grid(self.world.occupancy_values(), self.world.geometry, self.odom_frame,
+        world_frame = self.odom_frame if self.odom_origin is None else 'map'    # the world is the fleet's map
+        self.map_pub.publish(occupancy_grid(self.world.occupancy_values(), self.world.geometry, world_frame,
                                             self.get_clock().now().to_msg()))
         self.cmd = (0.0, 0.0)
         if self.mode == 'teleop':
             self.create_subscription(Twist, 'cmd_vel', self._on_cmd_vel, 10)
-        self.pose = self._start_pose()
         self.clearance = Clearance(self.world)
+        self.pose = self._start_pose()
         self.published = 0
         self.timer = self.create_timer(1.0 / self.rate, self._tick)
         self.get_logger().info(
@@ -126,10 +141,25 @@ class SonarSimNode(Node):
     def _start_pose(self) -> np.ndarray:
         if self.scans is not None and len(self.scans):
             return self.scans.poses[0].copy()
+        if self.odom_origin is not None:
+            x, y, _ = self.odom_origin
+            if self.clearance.at(x, y) < self.ring.robot_radius + self.world.geometry.resolution * math.sqrt(2.0):
+                raise SonarFusionError(f'start_pose ({x:g}, {y:g}) is not free in world "{self.world.name}" '
+                                       f'(the robot, {self.ring.robot_radius:g} m in radius, would touch an obstacle)')
+            return self.odom_origin.copy()
         cells = free_pose_cells(self.world, self.ring.robot_radius)    # free, with room for the robot
         row, col = cells[len(cells) // 2]
         x, y = self.world.geometry.cell_center(row, col)
         return np.array([float(x), float(y), 0.0])
+
+    def _in_odom(self, pose: np.ndarray) -> np.ndarray:
+        """A world pose in the robot's odom frame (the world frame itself without use_start_pose)."""
+        if self.odom_origin is None:
+            return pose
+        ox, oy, oyaw = self.odom_origin
+        c, s = math.cos(oyaw), math.sin(oyaw)
+        dx, dy = pose[0] - ox, pose[1] - oy
+        return np.array([c * dx + s * dy, -s * dx + c * dy, math.remainder(pose[2] - oyaw, 2.0 * math.pi)])
 
     def _on_cmd_vel(self, msg: Twist) -> None:
         self.cmd = (float(msg.linear.x), float(msg.angular.z))
@@ -169,7 +199,7 @@ class SonarSimNode(Node):
             if self.laser is not None:
                 beams = measure_laser(self.world, self.laser, pose[None], self.rng)[0]
         stamp = self.get_clock().now().to_msg()
-        publish_lossless(self.odom_pub, odometry(pose, stamp, self.odom_frame, self.base_frame))
+        publish_lossless(self.odom_pub, odometry(self._in_odom(pose), stamp, self.odom_frame, self.base_frame))
         ring = self.ring
         for i, pub in enumerate(self.range_pubs):
             publish_lossless(pub, range_message(float(ranges[i]), stamp, ring.frame_ids[i], ring.fov[i],
