@@ -49,6 +49,7 @@ def robot_evidence(rule: str, side: int, index: int, rng: np.random.Generator) -
 
 
 def bench_rule(rule: str, side: int, robots: int, repeats: int, files: bool) -> dict[str, float]:
+    """One rule's row: merged cells, best in-memory merge, map, and the file round's seconds."""
     rng = np.random.default_rng(1)
     items = [robot_evidence(rule, side, i, rng) for i in range(robots)]
     best = float('inf')
@@ -77,6 +78,7 @@ def bench_rule(rule: str, side: int, robots: int, repeats: int, files: bool) -> 
 
 
 def main() -> None:
+    """Parse the options and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--cells', type=int, default=3500, help='cells a side of each robot\'s grid')
     parser.add_argument('--robots', type=int, default=3)

@@ -51,3 +51,29 @@ def test_a_robot_starts_at_start_pose_with_odometry_in_its_own_frame(ros):
     clearance = Clearance(world)
     assert all(clearance.at(x, y) > 0.2 for x, y, _ in in_world)
     assert math.isclose(in_world[0, 2], START[2], abs_tol=1e-9)
+
+
+def test_a_mapper_takes_a_robots_odometry_to_the_map(ros):
+    """The simulator's random points sent in an odom frame at START, the mapper told where that
+    frame lies (map_from_odom): its map is the one-frame map of the same readings."""
+    from ros_harness import mapper_counters
+    from test_nodes import POINTS as N
+    from test_nodes import SEED, lab_window, offline_map
+    procs, client = ros
+    procs.start('sonar_sim', 'sonar_sim_node', params={'num_points': N, 'seed': SEED, 'rate': 200.0,
+                                                        'echo_model': 'axis', 'use_start_pose': True,
+                                                        'start_pose': START})
+    procs.start('fusion_mapper', 'fusion_mapper_node', params={'sensor_qos': 'reliable', 'publish_rate': 5.0,
+                                                               'map_from_odom': START})
+    procs.wait_ready(client)
+    counters = mapper_counters(client)
+    client.spin_until(lambda: counters.get('handled') == str(N * 8), 90,
+                      lambda: f'{N * 8} readings handled (counters {counters})\n' + procs.logs())
+    maps: list[OccupancyGrid] = []
+    client.node.create_subscription(OccupancyGrid, 'map', maps.append, MAP_QOS)
+    expected = offline_map('bayes')
+    # the poses go to the odom frame and back: about 1e-15 m of rounding, which no cell's value shows
+    client.spin_until(lambda: maps and np.array_equal(lab_window(maps[-1]), expected), 30,
+                      lambda: 'the map to equal the one-frame map: '
+                              f'{int((lab_window(maps[-1]) != expected).sum()) if maps else "no map"} cells differ')
+    assert 'in an odom frame at (17.5, 12.5, 2) of the map' in procs.procs[1][1].read_text()

@@ -41,6 +41,10 @@ SPEC = (
           'fixed_pose)', choices=POSE_SOURCES),
     Param('fixed_pose', [0.0, 0.0, 0.0], 'pose_source fixed: [x, y, yaw] of the base frame in the map frame (m, rad)',
           size=3),
+    Param('map_from_odom', [0.0, 0.0, 0.0],
+          "a robot of a fleet: [x, y, yaw] of its odom frame in the map (m, rad), which its poses are composed with "
+          '(odometry, pose or tf); [0, 0, 0]: poses are map poses (bag_to_map: --map-from-odom, one per --bag)',
+          size=3),
     Param('use_tf', True, 'read /tf and /tf_static: sensor mounts from TF first, the ring YAML as fallback'),
     Param('base_frame', 'base_link', 'robot frame of the mounts (TF)'),
     Param('tf_map_frame', 'odom', 'frame of robot poses from TF (pose_source tf)'),
@@ -112,9 +116,10 @@ OFFLINE = ('range_topics', 'scan_topics', 'pointcloud_topics', 'pointcloud2_topi
            'laser_delta_r', 'laser_beam_width', 'laser_max_range', 'beam_stride', 'neighbour_safe', 'clear_footprint',
            'footprint_radius')
 #: The node's alone: input QoS, what it publishes and serves, checkpoints, and waiting on its clock
-#: (offline, readings wait for their pose until the bag ends) and re-fusion on a rule change.
+#: (offline, readings wait for their pose until the bag ends) and re-fusion on a rule change; and the
+#: odom frame's pose (bag_to_map has its own --map-from-odom, one per --bag).
 NODE_ONLY = ('publish_cones', 'publish_rate', 'map_frame', 'sensor_qos', 'pose_timeout', 'max_kept_readings',
-             'save_dir', 'map_name', 'checkpoint_period', 'resume')
+             'save_dir', 'map_name', 'checkpoint_period', 'resume', 'map_from_odom')
 BY_NAME = {p.name: p for p in SPEC}
 
 
@@ -181,7 +186,7 @@ def make_mapper(s: Mapping[str, Any], *, live: bool, geometry: GridGeometry | No
     """The LiveMapper of the settings: ``live`` waits pose_timeout of steady time for a pose and
     holds scans as the node does; offline readings wait for their pose until the end."""
     ring = ring if ring is not None else load_ring(s['sensor_ring'])
-    return LiveMapper(
+    mapper = LiveMapper(
         geometry if geometry is not None else start_geometry(s), ring, rule=s['fusion_rule'],
         model=model if model is not None else sonar_model(s), dombi_lambda=s['dombi_lambda'],
         neighbour_safe=s['neighbour_safe'], extent=s['map_extent'], max_cells=s['max_cells'],
@@ -194,3 +199,6 @@ def make_mapper(s: Mapping[str, Any], *, live: bool, geometry: GridGeometry | No
                                                           ray=not s['laser_beam_width']),
         beam_stride=s['beam_stride'], laser_beam_width=s['laser_beam_width'] or None,
         footprint_radius=footprint_radius(s, ring))
+    frame = s.get('map_from_odom', [0.0, 0.0, 0.0])
+    mapper.map_from_odom = (float(frame[0]), float(frame[1]), float(frame[2])) if any(frame) else None
+    return mapper

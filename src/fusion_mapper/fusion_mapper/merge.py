@@ -59,6 +59,7 @@ class Evidence:
     source: str = 'grid'
 
     def __post_init__(self) -> None:
+        """MergeError for an unknown rule or arrays that do not fit the rule and geometry."""
         if self.rule not in RULES:
             raise MergeError(f'{self.source}: unknown rule "{self.rule}" (rules: {", ".join(RULES)})')
         shape = self.geometry.shape

@@ -123,6 +123,8 @@ class FusionMapperNode(Node):
         clouds = len(topics(p['pointcloud_topics'])) + len(topics(p['pointcloud2_topics']))
         poses = {'tf': f'TF ({p["tf_map_frame"]} -> {p["base_frame"]})', 'fixed': f'the fixed pose {p["fixed_pose"]}'}
         pose_text = poses.get(self.pose_source, f'{self.pose_source} on {p["odom_topic"]}')
+        if self.live.map_from_odom is not None:
+            pose_text += ' in an odom frame at ({:g}, {:g}, {:g}) of the map'.format(*self.live.map_from_odom)
         footprint = self.live.footprint
         return (f'rule {self.live.rule}, {len(topics(p["range_topics"]))} range topics, '
                 f'{len(topics(p["scan_topics"]))} scan topics, {clouds} cloud topics, ring "{p["sensor_ring"]}" '

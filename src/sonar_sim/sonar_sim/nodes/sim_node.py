@@ -139,6 +139,8 @@ class SonarSimNode(Node):
                                    '(wait_for_subscribers; 0 starts at once)')
 
     def _start_pose(self) -> np.ndarray:
+        """Where the robot starts in the world: the first random point, start_pose (checked
+        free), or a free cell near the middle."""
         if self.scans is not None and len(self.scans):
             return self.scans.poses[0].copy()
         if self.odom_origin is not None:
