@@ -1,20 +1,31 @@
-"""A simulated robot of a fleet: it starts at start_pose, its odometry in its own odom frame."""
+"""Robots of a fleet, live: each starts at start_pose with odometry in its own odom frame, its
+mapper is told where that frame lies (map_from_odom), and their checkpoints merge exactly."""
 from __future__ import annotations
 
+import json
 import math
+import subprocess
 
 import numpy as np
 import pytest
 from nav_msgs.msg import OccupancyGrid, Odometry
+from ros_harness import executable, mapper_counters
 from sensor_msgs.msg import Range
 from std_msgs.msg import UInt64
+from test_nodes import POINTS as N
+from test_nodes import SEED, lab_window, offline_map
+from wire import fuse_wire, wire_scans
 
+from fusion_mapper.grids import make_grid
+from fusion_mapper.sensor_model import SonarModel
+from sonar_fusion_common.extent import window
 from sonar_fusion_common.geometry import compose_pairs
+from sonar_fusion_common.mapio import load_map, probability_to_occupancy
 from sonar_fusion_common.ring import make_ring
 from sonar_fusion_common.ros_messages import MAP_QOS, odometry_pose, sensor_qos
 from sonar_fusion_common.world import load_world
 from sonar_sim.motion import Clearance
-from sonar_sim.simulate import Noise, measure
+from sonar_sim.simulate import Noise, measure, simulate
 
 pytestmark = pytest.mark.nodes
 START = [17.5, 12.5, 2.0]          # a free point of the lab (x, y in m, yaw in rad)
@@ -56,9 +67,6 @@ def test_a_robot_starts_at_start_pose_with_odometry_in_its_own_frame(ros):
 def test_a_mapper_takes_a_robots_odometry_to_the_map(ros):
     """The simulator's random points sent in an odom frame at START, the mapper told where that
     frame lies (map_from_odom): its map is the one-frame map of the same readings."""
-    from ros_harness import mapper_counters
-    from test_nodes import POINTS as N
-    from test_nodes import SEED, lab_window, offline_map
     procs, client = ros
     procs.start('sonar_sim', 'sonar_sim_node', params={'num_points': N, 'seed': SEED, 'rate': 200.0,
                                                         'echo_model': 'axis', 'use_start_pose': True,
@@ -77,3 +85,56 @@ def test_a_mapper_takes_a_robots_odometry_to_the_map(ros):
                       lambda: 'the map to equal the one-frame map: '
                               f'{int((lab_window(maps[-1]) != expected).sum()) if maps else "no map"} cells differ')
     assert 'in an odom frame at (17.5, 12.5, 2) of the map' in procs.procs[1][1].read_text()
+
+
+
+FLEET = [([17.5, 12.5, 2.0], 5), ([4.0, 11.0, 0.0], 6)]      # each robot's odom frame in the map, and its seed
+FLEET_POINTS = 200
+
+
+def fleet_reference() -> np.ndarray:
+    """One grid fed every robot's readings in the map frame, each robot's footprint along its own
+    path: the one-mapper map of the fleet (on the lab's grid)."""
+    world = load_world('lab')
+    grid = make_grid('bayes', world.geometry, SonarModel())
+    for _, seed in FLEET:
+        fuse_wire(grid, wire_scans(simulate(world, num_points=FLEET_POINTS, seed=seed, noise=Noise())))
+    return probability_to_occupancy(grid.map(), ~grid.seen())
+
+
+def test_two_robots_checkpoints_merge_into_the_one_mapper_map(ros, tmp_path):
+    """Two simulated robots, each in its namespace and odom frame, each with a mapper told where
+    that frame lies; merge_evidence of their checkpoints is the map one mapper makes of both."""
+    procs, client = ros
+    for i, (start, seed) in enumerate(FLEET, 1):
+        ns = ('--ros-args', '-r', f'__ns:=/robot{i}')
+        procs.start('fusion_mapper', 'fusion_mapper_node', ros_args=ns[1:], params={
+            'sensor_qos': 'reliable', 'map_from_odom': start, 'save_dir': str(tmp_path), 'map_name': f'robot{i}',
+            'checkpoint_period': 0.5})
+        procs.start('sonar_sim', 'sonar_sim_node', ros_args=ns[1:], params={
+            'num_points': FLEET_POINTS, 'seed': seed, 'rate': 200.0, 'echo_model': 'axis', 'use_start_pose': True,
+            'start_pose': start})
+
+    def complete(i: int) -> bool:
+        path = tmp_path / f'robot{i}.checkpoint.npz'
+        try:
+            with np.load(path) as data:
+                meta = json.loads(bytes(data['meta']).decode())
+        except (OSError, ValueError, KeyError):
+            return False
+        return sum(meta['counters']['received'].values()) == FLEET_POINTS * 8
+
+    client.spin_until(lambda: complete(1) and complete(2), 120, lambda: 'both checkpoints complete\n' + procs.logs())
+    out = tmp_path / 'fleet'
+    res = subprocess.run([str(executable('fusion_mapper', 'merge_evidence')), str(tmp_path / 'robot1.checkpoint.npz'),
+                          str(tmp_path / 'robot2.checkpoint.npz'), '--out', str(out)], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, res.stderr
+    merged = load_map(out.with_suffix('.yaml'))
+    world = load_world('lab')
+    with np.load(out.with_suffix('.npz')) as data:
+        occupancy = data['occupancy']
+    assert merged.geometry.shape == occupancy.shape
+    got = window(occupancy, merged.geometry, world.geometry)
+    want = fleet_reference()
+    assert np.array_equal(got, want), f'{int((got != want).sum())} cells differ'
