@@ -3,7 +3,8 @@
 Live: starts the installed ``fusion_mapper_node`` (reliable input, ``scan_topics: [scan]``) on a
 private domain and publishes 1,081-beam LaserScans (a Hokuyo UTM-30LX: 270 degrees at 0.25
 degrees) with odometry at ``--hz`` for ``--seconds``, stamped at that cadence, the beams random
-ranges in a room. Reports scans and beams sent, beams handled by the mapper, lost, and how long
+ranges up to ``--max-range`` (30 m), ``--no-returns`` of them (20 %) +inf. Reports scans and
+beams sent, beams handled by the mapper, lost, and how long
 after the last scan the mapper had handled everything.
 
 Offline: records a laser bag (``record_bag --laser --points N``: the sonar ring plus a 751-beam
@@ -75,8 +76,8 @@ def live(args, home: str) -> None:
             scan.angle_min, scan.angle_increment = -math.radians(135), math.radians(0.25)
             scan.angle_max = scan.angle_min + (BEAMS - 1) * scan.angle_increment
             scan.range_min, scan.range_max = 0.02, 30.0
-            ranges = rng.uniform(0.5, 6.0, BEAMS).astype(np.float32)
-            ranges[rng.random(BEAMS) < 0.1] = np.inf
+            ranges = rng.uniform(0.5, args.max_range, BEAMS).astype(np.float32)
+            ranges[rng.random(BEAMS) < args.no_returns] = np.inf
             scan.ranges = ranges.tolist()
             pose = np.array([10.0 + 2 * math.cos(i / 50), 7.0 + 2 * math.sin(i / 50), i / 50])
             msgs.append((serialize_message(odometry(pose, stamp)), serialize_message(scan)))
@@ -127,8 +128,11 @@ def main() -> int:
     parser.add_argument('--repeats', type=int, default=3)
     parser.add_argument('--load', type=int, default=0, help='busy processes beside the run')
     parser.add_argument('--domain', type=int, default=None)
+    parser.add_argument('--max-range', type=float, default=30.0, help='live: returns uniform in 0.5 m .. this')
+    parser.add_argument('--no-returns', type=float, default=0.2, help='live: fraction of beams with no return (inf)')
+    parser.add_argument('--live-only', action='store_true', help='skip the offline bag_to_map runs')
     args = parser.parse_args()
-    domain = args.domain if args.domain is not None else 30 + os.getpid() % 60
+    domain = args.domain if args.domain is not None else 150 + os.getpid() % 80
     os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     busy = [subprocess.Popen([sys.executable, '-c', 'while True: pass'], start_new_session=True)
             for _ in range(args.load)]
@@ -136,7 +140,8 @@ def main() -> int:
     print(f'{args.load} busy process(es) beside the run; logs in {home}')
     try:
         live(args, home)
-        offline(args, home)
+        if not args.live_only:
+            offline(args, home)
     finally:
         for p in busy:
             p.kill()
