@@ -106,10 +106,10 @@ def test_the_blocker_really_blocks():
     assert res.returncode != 0 and 'made unimportable by the test' in res.stderr
 
 
-#: the rosdep key of each third-party module (rosbags and mcap have none: pip only, README)
+#: the rosdep key of each third-party module (rosbags, mcap and foxglove-sdk have none: pip only, README)
 ROSDEP = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'yaml': 'python3-yaml', 'PIL': 'python3-pil',
           'numba': 'python3-numba', 'tqdm': 'python3-tqdm', 'matplotlib': 'python3-matplotlib'}
-PIP_ONLY = {'rosbags', 'mcap', 'zstandard', 'lz4'}
+PIP_ONLY = {'rosbags', 'mcap', 'zstandard', 'lz4', 'foxglove'}   # foxglove-sdk: the optional live view
 OPTIONAL = {'launch', 'launch_ros'}      # the launch file's, outside the Python packages
 
 

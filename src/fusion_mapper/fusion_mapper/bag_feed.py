@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import sys
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -45,17 +46,23 @@ def decode(raw: bytes, msgtype: str):
 
 
 class Batches:
-    """Hands the queued readings to the grid every BATCH readings."""
+    """Hands the queued readings to the grid every ``size`` readings (the map is the same
+    whatever the size); ``on_batch(intake, t)`` is called after each batch is fused."""
 
-    def __init__(self, live: LiveMapper, intake: Intake) -> None:
+    def __init__(self, live: LiveMapper, intake: Intake, size: int = BATCH,
+                 on_batch: Callable[[Intake, int], None] | None = None) -> None:
+        if size < 1:
+            raise ValueError(f'a batch holds at least one reading, not {size}')
         self.live = live
         self.intake = intake
+        self.size = size
+        self.on_batch = on_batch
         self.pending = 0
 
     def note(self, t: int, weight: int = 1) -> bool:
         """``weight`` more readings of a message logged at ``t``; True when it closed a batch."""
         self.pending += weight
-        if self.pending < BATCH:
+        if self.pending < self.size:
             return False
         self.close(t)
         return True
@@ -63,7 +70,7 @@ class Batches:
     def closing(self, count: int) -> int | None:
         """Of the next ``count`` messages of one reading each, the index of the one that closes a
         batch, as :meth:`note` would find it; None if none does (they are then noted as pending)."""
-        end = BATCH - self.pending - 1
+        end = self.size - self.pending - 1
         if end >= count:
             self.pending += count
             return None
@@ -76,6 +83,8 @@ class Batches:
         for note in self.live.take_notes():
             self.intake.warnings.log(note)
         self.pending = 0
+        if self.on_batch is not None:
+            self.on_batch(self.intake, t)
 
 
 _RANGE_MSG, _SCAN_MSG, _POSE_MSG, _OTHER_MSG = range(4)      # what a block's message is
@@ -86,7 +95,8 @@ class Feed:
     messages at once (:meth:`block`), with the same result."""
 
     def __init__(self, stream: BagStream, intake: Intake, topics: Topics, progress: bool,
-                 total: int | None = None) -> None:
+                 total: int | None = None, *, batch: int = BATCH,
+                 on_batch: Callable[[Intake, int], None] | None = None) -> None:
         self.stream, self.intake, self.live, self.topics = stream, intake, intake.live, topics
         self.range_topics = frozenset(topics.ranges)
         self.sensors = frozenset([*topics.ranges, *topics.scans, *topics.clouds, *topics.clouds2])
@@ -94,7 +104,7 @@ class Feed:
         self.undecodable: Counter = Counter()
         self.reading_stamps: list[int] = []    # lowest and highest stamp of the readings and the poses,
         self.pose_stamps: list[int] = []       # to explain an empty map
-        self.batch = Batches(self.live, intake)
+        self.batch = Batches(self.live, intake, batch, on_batch)
         self.last_t = 0
         self.bar = _progress_bar(total, progress)
 
@@ -263,6 +273,8 @@ class Feed:
         live.process(self.last_t, flush=True)
         for note in live.take_notes():
             self.intake.warnings.log(note)
+        if self.batch.on_batch is not None:
+            self.batch.on_batch(self.intake, self.last_t)
         self._show()
         self.bar.close()
         path = self.stream.path

@@ -16,7 +16,7 @@ import gc
 import math
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -28,7 +28,7 @@ from sonar_fusion_common.readings import Readings
 from sonar_fusion_common.ring import load_ring
 
 from . import IMPORTED
-from .bag_feed import TF_TYPES, Feed, Topics, decode, warn
+from .bag_feed import BATCH, TF_TYPES, Feed, Topics, decode, warn
 from .bag_replay import GRID, BagError, BagStream, inspect_bag, messages
 from .cdr import parse_grid_info
 from .config import BY_NAME, OFFLINE, flag, settings, start_geometry, topics
@@ -47,7 +47,8 @@ GRID_OPTIONS = ('width', 'height', 'resolution', 'origin_x', 'origin_y')
 
 def replay(bag: str | Path, *, progress: bool = False, keep_evidence: bool = False, bulk: bool = True,
            model: SonarModel | None = None, laser_model: SonarModel | None = None,
-           geometry: GridGeometry | None = None, **options: Any) -> LiveMapper:
+           geometry: GridGeometry | None = None, batch: int = BATCH,
+           on_batch: Callable[[Intake, int], None] | None = None, **options: Any) -> LiveMapper:
     """Fuse a bag; returns the LiveMapper holding the map and the counters. BagError on bad input.
 
     ``options`` are the mapper's offline settings by their parameter names (:data:`config.OFFLINE`,
@@ -56,7 +57,9 @@ def replay(bag: str | Path, *, progress: bool = False, keep_evidence: bool = Fal
     OccupancyGrid, else the spec's. ``model`` / ``laser_model`` replace the settings' sensor
     models. Memory stays flat whatever the bag's size unless ``keep_evidence`` keeps every
     reading. ``bulk``: read an MCAP file with an intact summary a chunk at a time (False: message
-    by message, as every other bag; same result).
+    by message, as every other bag; same result). ``batch``: readings fused at once (the map is
+    the same whatever it is); ``on_batch(intake, bag_time_ns)`` is called after each batch and at
+    the end (a live view).
     """
     given = {ALIASES.get(k, k): v for k, v in options.items()}
     unknown = sorted(set(given) - set(OFFLINE))
@@ -69,7 +72,8 @@ def replay(bag: str | Path, *, progress: bool = False, keep_evidence: bool = Fal
     s = settings({k: v for k, v in given.items() if v is not None})
     stream = inspect_bag(bag)
     try:
-        return _replay(stream, s, given, progress, keep_evidence, bulk, model, laser_model, geometry)
+        return _replay(stream, s, given, progress, keep_evidence, bulk, model, laser_model, geometry, batch,
+                       on_batch)
     finally:
         stream.close()
 
@@ -167,7 +171,8 @@ def _read_tf(stream: BagStream, intake: Intake) -> None:
 
 def _replay(stream: BagStream, s: Mapping[str, Any], given: Mapping[str, Any], progress: bool, keep_evidence: bool,
             bulk: bool, model: SonarModel | None, laser_model: SonarModel | None,
-            geometry: GridGeometry | None) -> LiveMapper:
+            geometry: GridGeometry | None, batch: int = BATCH,
+            on_batch: Callable[[Intake, int], None] | None = None) -> LiveMapper:
     for w in stream.warnings:
         warn(w)
     shown = len(stream.warnings)
@@ -178,7 +183,8 @@ def _replay(stream: BagStream, s: Mapping[str, Any], given: Mapping[str, Any], p
                     use_tf=s['use_tf'], decode=decode, log=warn, report_unknown=False)
     _read_tf(stream, intake)
     wanted = chosen.wanted()
-    feed = Feed(stream, intake, chosen, progress, stream.message_count(wanted) if progress else None)
+    feed = Feed(stream, intake, chosen, progress, stream.message_count(wanted) if progress else None, batch=batch,
+                on_batch=on_batch)
     stream.messages_read = 0
     summary = stream.summary if bulk and not stream.warnings else None     # else message by message
     if summary is not None:
@@ -238,6 +244,39 @@ def bag_readings(bag: str | Path, **kwargs) -> Readings:
     """Every fusable reading of a bag in the map frame, in order (to fuse with several rules)."""
     live = replay(bag, keep_evidence=True, **kwargs)
     return Readings.concatenate(live.kept_sonar())
+
+
+def true_map(bag: str | Path) -> tuple[np.ndarray, GridGeometry, int, str] | None:
+    """A bag's first OccupancyGrid (the simulator's ground truth): its cells (rows from the
+    origin's), geometry, log time and frame; None if it has none."""
+    stream = inspect_bag(bag)
+    try:
+        topic = next((t for t, ty in stream.topics.items() if ty == GRID), None)
+        for _, t, msg in messages(stream, {topic} if topic else set()):
+            m = msg.info
+            g = GridGeometry(width=int(m.width), height=int(m.height), resolution=from_float32(m.resolution),
+                             origin_x=float(m.origin.position.x), origin_y=float(m.origin.position.y))
+            cells = np.asarray(msg.data, dtype=np.int8).reshape(g.height, g.width)
+            return cells, g, int(t), str(msg.header.frame_id) or 'odom'
+        return None
+    finally:
+        stream.close()
+
+
+def _start_view(args: argparse.Namespace, truth: tuple[np.ndarray, GridGeometry, int, str] | None):
+    """The live view the flags ask for (a WebSocket server, an MCAP file, both), the true map on it."""
+    from .view import View
+    if args.view_mcap is not None:
+        args.view_mcap.parent.mkdir(parents=True, exist_ok=True)
+    view = View(port=args.view_port if args.view else None, mcap=args.view_mcap, truth=truth is not None,
+                rate=args.view_rate)
+    if truth is not None:
+        cells, g, t, frame = truth
+        view.grid('/ground_truth_map', cells, g, t, frame)
+    if view.url:
+        print(f'view: {view.url} (Foxglove: Open connection; layout '
+              'sonar_fusion_experiments/config/sonar_fusion_view.foxglove.json)', flush=True)
+    return view
 
 
 def write_outputs(live: LiveMapper, out: Path) -> tuple[Path, Path]:
@@ -326,6 +365,20 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--out', type=Path, required=True, help='output path without suffix (e.g. maps/lab_bayes)')
     parser.add_argument('--extent', type=_numbers(4), default=None, metavar='XMIN,YMIN,XMAX,YMAX',
                         help='the starting map in metres (default: the bag\'s map, else 0,0,20,15)')
+    view = parser.add_argument_group('live view (Foxglove; needs foxglove-sdk)')
+    view.add_argument('--view', action='store_true',
+                      help='serve the map as it grows to Foxglove on ws://127.0.0.1:PORT; at the end, wait while a '
+                      'client is connected, until Ctrl-C')
+    view.add_argument('--view-port', type=int, default=8765, metavar='PORT',
+                      help='the view\'s port on 127.0.0.1 (default 8765; 0: a free one, printed)')
+    view.add_argument('--view-mcap', type=Path, default=None, metavar='FILE.mcap',
+                      help='write the same channels to an MCAP file, every batch (the map as it grew)')
+    view.add_argument('--view-batch', type=int, default=2000, metavar='READINGS',
+                      help='with a view, fuse this many readings at a time (default 2000; the map is the same)')
+    view.add_argument('--view-rate', type=float, default=4.0, metavar='HZ',
+                      help='the most updates per second a client is sent (default 4)')
+    view.add_argument('--view-wait-client', type=float, default=0.0, metavar='SECONDS',
+                      help='with --view, wait up to this long for a client before mapping (default 0)')
     add_spec_flags(parser)
     return parser
 
@@ -339,13 +392,28 @@ def main(argv: list[str] | None = None) -> int:
         reason = BY_NAME[name].refusal(value)
         if reason:
             parser.exit(2, f'bag_to_map: {flag(name)}: {reason}\n')
+    if args.view_batch < 1 or not args.view_rate > 0 or not 0 <= args.view_port <= 65535:
+        parser.exit(2, 'bag_to_map: --view-batch must be >= 1, --view-rate > 0, --view-port 0..65535\n')
+    view = None
     try:
         geometry = _extent_geometry(args.extent, args.resolution) if args.extent else None
-        live = replay(args.bag, geometry=geometry, progress=sys.stderr.isatty(), **options)
+        extra: dict[str, Any] = {}
+        if args.view or args.view_mcap is not None:
+            view = _start_view(args, true_map(args.bag))
+            if args.view and args.view_wait_client > 0:
+                view.wait_for_client(args.view_wait_client)
+
+            def show(intake: Intake, t: int, final: bool = False) -> None:
+                assert view is not None  # the view outlives the replay
+                view.mapper(intake.live, t, intake.pose_frame or 'odom', force=final)
+            extra = {'batch': args.view_batch, 'on_batch': show}
+        live = replay(args.bag, geometry=geometry, progress=sys.stderr.isatty(), **extra, **options)
         yaml_path, npz = write_outputs(live, args.out)
     except BagError as exc:
+        _close(view)
         parser.exit(2, f'bag_to_map: {exc}\n')
-    except (ValueError, OSError) as exc:
+    except (ValueError, OSError, RuntimeError) as exc:      # RuntimeError: ViewUnavailableError
+        _close(view)
         parser.exit(2, f'bag_to_map: {" ".join(str(exc).split())}\n')
     c = live.counters.summary()
     dt = time.perf_counter() - IMPORTED          # the rate counts the imports too
@@ -357,8 +425,29 @@ def main(argv: list[str] | None = None) -> int:
     g = live.geometry
     print(f'map {g.width} x {g.height} cells at {g.resolution} m, origin ({g.origin_x:.6g}, {g.origin_y:.6g}), '
           f'grew {c["grown"]} times, {c["clipped"]} readings clipped at its edge')
-    print(f'wrote {yaml_path}, {npz}')
+    print(f'wrote {yaml_path}, {npz}', flush=True)
+    if view is not None:
+        _linger(view, live)
     return 0
+
+
+def _close(view) -> None:
+    if view is not None:
+        view.close()
+
+
+def _linger(view, live: LiveMapper) -> None:
+    """The final map to the view; then, while a client is connected, serve it until Ctrl-C."""
+    try:
+        view.mapper(live, view.last_time, view.frame, force=True)
+        if view.clients():
+            print('view: mapping done; serving the final map while a client is connected (Ctrl-C to stop)',
+                  flush=True)
+            view.linger()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        view.close()
 
 
 def cli(argv: list[str] | None = None) -> NoReturn:

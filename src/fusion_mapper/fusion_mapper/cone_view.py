@@ -9,6 +9,7 @@ from sonar_fusion_common.readings import Kind, Readings
 from .sensor_model import SonarModel
 
 ARC_POINTS = 9          # points on a cone's far arc
+MAX_BEAMS_SHOWN = 2048  # laser beams drawn at most (every n-th of a larger scan)
 
 
 def newest_scan(readings: Readings) -> Readings:

@@ -10,10 +10,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from sonar_fusion_common.readings import Kind, Readings
 
-from ..cone_view import beam_segments, cone_outlines, newest_scan
+from ..cone_view import MAX_BEAMS_SHOWN, beam_segments, cone_outlines, newest_scan
 from ..sensor_model import SonarModel
-
-MAX_BEAMS_SHOWN = 2048      # laser beams drawn at most (every n-th of a larger scan)
 
 
 def _marker(frame: str, stamp: Time, ns: str, mid: int, kind: int, color: ColorRGBA, width: float,

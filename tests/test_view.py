@@ -1,0 +1,240 @@
+"""The live view in Foxglove: bag_to_map --view served to a real WebSocket client speaking the
+Foxglove protocol, and --view-mcap read back with the mcap reader; the view layout against the
+channels the server advertises."""
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import re
+import signal
+import struct
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fusion_mapper.bag_to_map import replay, true_map
+
+pytest.importorskip('foxglove')
+websockets = pytest.importorskip('websockets')
+
+ROOT = Path(__file__).resolve().parents[1]
+BAG = ROOT / 'bags' / 'lab'
+LAYOUT = ROOT / 'src' / 'sonar_fusion_experiments' / 'config' / 'sonar_fusion_view.foxglove.json'
+TIMEOUT = 300.0                  # a loaded machine, a cold numba cache: generous, and never a fixed wait
+CHANNELS = {'/map': 'foxglove.Grid', '/ground_truth_map': 'foxglove.Grid', '/cones': 'foxglove.SceneUpdate',
+            '/robot': 'foxglove.PoseInFrame', '/robot/path': 'foxglove.PosesInFrame',
+            '/counters': 'sonar_fusion.Counters'}
+# the Foxglove WebSocket protocol's subprotocols: the published one, and the name foxglove-sdk 0.30's
+# server insists on (it refuses a handshake offering only foxglove.websocket.v1); the frames are the same
+SUBPROTOCOLS = ('foxglove.websocket.v1', 'foxglove.sdk.v1')
+GRID_FIELDS = {'frame_id': 2, 'column_count': 4, 'row_stride': 6, 'cell_stride': 7, 'data': 9}
+
+
+# -- a minimal protobuf reader (the wire format; the field numbers are checked against the SDK's encoder)
+def _varint(buf: bytes, i: int) -> tuple[int, int]:
+    value = shift = 0
+    while True:
+        b = buf[i]
+        i += 1
+        value |= (b & 0x7F) << shift
+        shift += 7
+        if not b & 0x80:
+            return value, i
+
+
+def protobuf_fields(buf: bytes) -> dict[int, list]:
+    """Field number -> its values (ints for varints and fixed32, bytes for the others)."""
+    out: dict[int, list] = {}
+    i = 0
+    while i < len(buf):
+        key, i = _varint(buf, i)
+        number, wire = key >> 3, key & 7
+        if wire == 0:
+            value, i = _varint(buf, i)
+        elif wire == 2:
+            n, i = _varint(buf, i)
+            value, i = buf[i:i + n], i + n
+        elif wire == 1:
+            value, i = buf[i:i + 8], i + 8
+        elif wire == 5:                                  # fixed32 (the Grid's counts and strides)
+            value, i = int.from_bytes(buf[i:i + 4], 'little'), i + 4
+        else:
+            raise ValueError(f'wire type {wire}')
+        out.setdefault(number, []).append(value)
+    return out
+
+
+def grid_cells(payload: bytes) -> tuple[str, np.ndarray]:
+    """A foxglove.Grid's frame and its int8 cells as rows."""
+    f = protobuf_fields(payload)
+    width = f[GRID_FIELDS['column_count']][0]
+    assert f[GRID_FIELDS['row_stride']][0] == width and f[GRID_FIELDS['cell_stride']][0] == 1
+    cells = np.frombuffer(f[GRID_FIELDS['data']][0], dtype=np.int8)
+    return f[GRID_FIELDS['frame_id']][0].decode(), cells.reshape(-1, width)
+
+
+def test_the_grid_reader_reads_what_the_sdk_writes():
+    """The field numbers above are those the SDK encodes (else the live test below proves nothing)."""
+    from foxglove import messages as m
+    cells = np.arange(-1, 11, dtype=np.int8).reshape(3, 4)
+    msg = m.Grid(frame_id='odom', column_count=4, row_stride=4, cell_stride=1, cell_size=m.Vector2(x=0.1, y=0.1),
+                 fields=[m.PackedElementField(name='occupancy', offset=0, type=m.PackedElementFieldNumericType.Int8)],
+                 data=cells.tobytes())
+    frame, got = grid_cells(bytes(msg.encode()))
+    assert frame == 'odom' and np.array_equal(got, cells)
+
+
+# -- bag_to_map --view and a Foxglove WebSocket client -----------------------------------------------
+async def _line(proc: asyncio.subprocess.Process, pattern: str, seen: list[str]) -> re.Match:
+    """The first line of the process's stdout matching ``pattern`` (every line read goes to ``seen``)."""
+    assert proc.stdout is not None
+    while True:
+        raw = await proc.stdout.readline()
+        if not raw:
+            raise AssertionError(f'bag_to_map ended before printing {pattern!r}:\n' + ''.join(seen))
+        seen.append(raw.decode())
+        match = re.search(pattern, seen[-1])
+        if match:
+            return match
+
+
+async def _session(tmp: Path) -> dict:
+    """Run bag_to_map --view, connect, subscribe to every channel, collect until the final map
+    equals the map file, end the tool with SIGINT; what was seen."""
+    out, mcap = tmp / 'lab', tmp / 'lab_view.mcap'
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, '-m', 'fusion_mapper.bag_to_map', '--bag', str(BAG), '--out', str(out), '--view',
+        '--view-port', '0', '--view-wait-client', str(TIMEOUT), '--view-rate', '1000', '--view-mcap', str(mcap),
+        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, start_new_session=True)
+    seen: list[str] = []
+    try:
+        url = (await asyncio.wait_for(_line(proc, r'^view: (ws://127\.0\.0\.1:\d+) ', seen), TIMEOUT)).group(1)
+        async with websockets.connect(url, subprotocols=list(SUBPROTOCOLS), max_size=None, open_timeout=TIMEOUT,
+                                      proxy=None) as ws:
+            assert ws.subprotocol in SUBPROTOCOLS
+            channels: dict[int, dict] = {}
+            while set(CHANNELS) - {c['topic'] for c in channels.values()}:
+                msg = json.loads(await asyncio.wait_for(ws.recv(), TIMEOUT))
+                if msg['op'] == 'advertise':
+                    channels.update({c['id']: c for c in msg['channels']})
+            subs = {k: c for k, c in enumerate(channels.values())}
+            await ws.send(json.dumps({'op': 'subscribe',
+                                      'subscriptions': [{'id': k, 'channelId': c['id']} for k, c in subs.items()]}))
+            grids: dict[str, list[np.ndarray]] = {'/map': [], '/ground_truth_map': []}
+            counters: list[dict] = []
+            topics_seen: set[str] = set()
+            done = asyncio.ensure_future(_line(proc, r'^view: mapping done', seen))
+            recv = asyncio.ensure_future(ws.recv())
+            final = None
+            while final is None or not (grids['/map'] and np.array_equal(grids['/map'][-1], final)):
+                waiting = {recv} if final is not None else {recv, done}
+                ready, _ = await asyncio.wait(waiting, timeout=TIMEOUT, return_when=asyncio.FIRST_COMPLETED)
+                assert ready, 'no message from the view for a long time:\n' + ''.join(seen)
+                if done in ready:
+                    done.result()
+                    final = np.load(out.with_suffix('.npz'))['occupancy']    # written before "mapping done"
+                if recv not in ready:
+                    continue
+                data = recv.result()
+                recv = asyncio.ensure_future(ws.recv())
+                if isinstance(data, str):
+                    continue
+                assert data[0] == 0x01                       # MessageData: subscription id, receive time, payload
+                sub, = struct.unpack_from('<I', data, 1)
+                topic, payload = subs[sub]['topic'], data[13:]
+                topics_seen.add(topic)
+                if topic in grids:
+                    frame, cells = grid_cells(payload)
+                    assert frame == 'odom'
+                    grids[topic].append(cells)
+                elif topic == '/counters':
+                    counters.append(json.loads(payload))
+            # the tool waits at the end while a client is connected: end it with Ctrl-C, as a user does
+            os.killpg(proc.pid, signal.SIGINT)
+            code = await asyncio.wait_for(proc.wait(), TIMEOUT)
+            recv.cancel()
+        stderr = (await proc.stderr.read()).decode() if proc.stderr else ''
+        return {'channels': channels, 'grids': grids, 'counters': counters, 'topics': topics_seen, 'final': final,
+                'code': code, 'stderr': stderr, 'stdout': ''.join(seen), 'mcap': mcap, 'out': out}
+    finally:
+        if proc.returncode is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            await proc.wait()
+
+
+@pytest.fixture(scope='module')
+def session(tmp_path_factory):
+    return asyncio.run(_session(tmp_path_factory.mktemp('view')))
+
+
+def test_a_foxglove_client_sees_the_map_grow_into_the_map_bag_to_map_writes(session):
+    s = session
+    assert s['code'] == 0, s['stderr']
+    types = {c['topic']: (c['schemaName'], c['encoding']) for c in s['channels'].values()}
+    assert {t: name for t, (name, _) in types.items()} == CHANNELS
+    assert types['/map'][1] == 'protobuf' and types['/counters'][1] == 'json'
+    assert s['topics'] == set(CHANNELS)                            # every channel sent something
+    maps = s['grids']['/map']
+    assert np.array_equal(maps[-1], s['final'])                    # the last grid is the map file's
+    assert len(maps) >= 3 and len({m.tobytes() for m in maps}) >= 3    # and it grew in steps
+    known = [int((m >= 0).sum()) for m in maps if m.shape == maps[-1].shape]
+    assert known == sorted(known) and known[0] < known[-1]
+    truth, _, _, _ = true_map(BAG)
+    assert np.array_equal(s['grids']['/ground_truth_map'][-1], truth)
+    assert s['counters'][-1]['fused'] == 35597 and s['counters'][-1]['received'] == 36000
+    assert 'mapping done; serving the final map while a client is connected' in s['stdout']
+
+
+def test_the_view_does_not_change_the_map(session, tmp_path):
+    """The same bag without a view, in the same process as a test: the same map, bit for bit."""
+    final = np.load(session['out'].with_suffix('.npz'))
+    plain = replay(BAG)
+    assert np.array_equal(final['occupancy'], plain.occupancy())
+    assert np.array_equal(final['state'], plain.grid.evidence_layers())
+
+
+def test_the_mcap_file_holds_the_same_channels_and_the_map_as_it_grew(session):
+    from mcap.reader import make_reader
+    with open(session['mcap'], 'rb') as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        schemas = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+        assert schemas == CHANNELS
+        encodings = {c.topic: c.message_encoding for c in summary.channels.values()}
+        assert encodings['/map'] == 'protobuf' and encodings['/counters'] == 'json'
+        maps = [grid_cells(m.data)[1] for _, c, m in reader.iter_messages(topics=['/map'])]
+    assert len(maps) == 19                                         # 36,000 readings, 2,000 a batch, and the end
+    assert np.array_equal(maps[-1], session['final'])
+    assert len({m.tobytes() for m in maps}) >= 10
+
+
+def test_the_view_layout_names_only_channels_the_server_advertises(session):
+    layout = json.loads(LAYOUT.read_text())
+    advertised = {c['topic'] for c in session['channels'].values()}
+    named = set(layout['configById']['3D!sonarfusionview']['topics'])
+    named |= {p['topicPath'].split('.')[0] for k, p in layout['configById'].items() if 'topicPath' in p}
+    assert named and named <= advertised
+    assert named == advertised                                     # and shows every one of them
+
+
+def test_without_foxglove_sdk_the_view_is_refused_in_one_line(tmp_path):
+    """foxglove-sdk is optional: without it bag_to_map maps as before, and --view says what is missing."""
+    import subprocess
+    block = ('import sys, importlib.abc\n'
+             'class B(importlib.abc.MetaPathFinder):\n'
+             '    def find_spec(self, name, path=None, target=None):\n'
+             '        if name.split(".")[0] == "foxglove":\n'
+             '            raise ModuleNotFoundError("no foxglove", name=name)\n'
+             'sys.meta_path.insert(0, B())\n'
+             'from fusion_mapper.bag_to_map import main\n'
+             'sys.exit(main(sys.argv[1:]))\n')
+    args = [sys.executable, '-c', block, '--bag', str(BAG), '--out', str(tmp_path / 'lab')]
+    plain = subprocess.run(args, capture_output=True, text=True, timeout=TIMEOUT)
+    assert plain.returncode == 0, plain.stderr
+    res = subprocess.run([*args, '--view'], capture_output=True, text=True, timeout=TIMEOUT)
+    assert res.returncode == 2 and 'Traceback' not in res.stderr
+    assert res.stderr.strip().startswith('bag_to_map: the live view needs foxglove-sdk (pip install foxglove-sdk==')
