@@ -19,6 +19,7 @@
     origin_x: 0.0
     origin_y: 0.0
     publish_rate: 2.0             # Hz
+    foxglove_port: 0              # the live view to Foxglove on ws://127.0.0.1:<port> (foxglove-sdk); 0 = off
     k_e: 0.3
     k_o: 0.9
     delta_r: 0.25

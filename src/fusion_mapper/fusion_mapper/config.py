@@ -50,6 +50,9 @@ SPEC = (
           'publish the latest sonar cones and laser beams (visualization_msgs/MarkerArray on ~/cones, at '
           'publish_rate)'),
     Param('publish_rate', 2.0, 'map publications per second', lo=0.01, hi=100.0),
+    Param('foxglove_port', 0,
+          'serve the live view (the map, the newest cones, the robot, the counters) to Foxglove on '
+          'ws://127.0.0.1:<port>, without foxglove_bridge (needs foxglove-sdk); 0 = off', lo=0, hi=65535),
     Param('width', 200, 'grid width (cells)', lo=1, hi=100000),
     Param('height', 150, 'grid height (cells)', lo=1, hi=100000),
     Param('resolution', 0.1, 'cell size (m)', lo=MIN_RESOLUTION, hi=100.0),
@@ -113,8 +116,8 @@ OFFLINE = ('range_topics', 'scan_topics', 'pointcloud_topics', 'pointcloud2_topi
            'footprint_radius')
 #: The node's alone: input QoS, what it publishes and serves, checkpoints, and waiting on its clock
 #: (offline, readings wait for their pose until the bag ends) and re-fusion on a rule change.
-NODE_ONLY = ('publish_cones', 'publish_rate', 'map_frame', 'sensor_qos', 'pose_timeout', 'max_kept_readings',
-             'save_dir', 'map_name', 'checkpoint_period', 'resume')
+NODE_ONLY = ('publish_cones', 'publish_rate', 'foxglove_port', 'map_frame', 'sensor_qos', 'pose_timeout',
+             'max_kept_readings', 'save_dir', 'map_name', 'checkpoint_period', 'resume')
 BY_NAME = {p.name: p for p in SPEC}
 
 

@@ -37,6 +37,7 @@ from ..config import SPEC, make_mapper, topics
 from ..grids import warm_up
 from ..intake import Intake
 from ..laser import warm_up_rays
+from ..view import View, ViewUnavailableError
 from .inputs import Inputs, rclpy_decode, tf_message_class
 from .markers import cone_markers
 
@@ -87,13 +88,15 @@ class FusionMapperNode(Node):
         self.create_service(Trigger, '~/save_map', self._on_save)
         self._published_version = -1
         self._warned: set[str] = set()
+        self.view = View(port=p['foxglove_port']) if p['foxglove_port'] else None
         self.create_timer(0.02, self._fuse, clock=self._steady)
         self.create_timer(1.0 / p['publish_rate'], self._publish, clock=self._steady)
         self.create_timer(1.0, self._diagnostics, clock=self._steady)
         self._checkpointed = self.live.version
         if p['checkpoint_period']:
             self.create_timer(p['checkpoint_period'], self._checkpoint, clock=self._steady)
-        self.get_logger().info(self._start_line(tf_kind is not None, compile_s) + resumed)
+        view = f'; Foxglove view on {self.view.url}' if self.view is not None else ''
+        self.get_logger().info(self._start_line(tf_kind is not None, compile_s) + resumed + view)
         self._geometry = self.live.geometry
 
     def _subscribe_inputs(self, tf_kind) -> Inputs:
@@ -180,6 +183,9 @@ class FusionMapperNode(Node):
                    if missing else ''))
 
     def _publish(self) -> None:
+        if self.view is not None:
+            self.view.mapper(self.live, self.get_clock().now().nanoseconds,
+                             self.p['map_frame'] or self.intake.pose_frame or 'odom')
         if self.cones_pub is not None:
             self._publish_cones()
         if self.live.version == self._published_version:
@@ -292,6 +298,12 @@ class FusionMapperNode(Node):
         totals['waiting_for_tf'] = self.intake.held
         return totals
 
+    def destroy_node(self) -> None:
+        view = getattr(self, 'view', None)      # None too when the constructor failed before it
+        if view is not None:
+            view.close()
+        super().destroy_node()
+
     def summary(self) -> str:
         """The counters, for the log at shutdown (the same as /diagnostics')."""
         return 'counters: ' + ', '.join(f'{k}={v}' for k, v in self._totals().items())
@@ -299,4 +311,4 @@ class FusionMapperNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run fusion_mapper fusion_mapper_node``."""
-    run_node(FusionMapperNode, 'fusion_mapper_node', args, (ValueError, OSError))
+    run_node(FusionMapperNode, 'fusion_mapper_node', args, (ValueError, OSError, ViewUnavailableError))
