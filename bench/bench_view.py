@@ -3,10 +3,11 @@ view and with each kind of view.
 
     python bench/bench_view.py [--bag bags/lab] [--repeats 5]
 
-Cases: no view (batches of 65,536 readings); ``--view`` with no client (batches of 2,000, nothing
-sent); ``--view`` with a client subscribed to every channel at 4 Hz (the default) and at every
-batch; ``--view-mcap`` (every batch written). The client is a websockets client in a thread that
-reads everything it is sent. Every case's map is checked equal to the plain one.
+Cases: no view (batches of 65,536 readings); ``--view`` with no client (nothing sent, the same
+batches); ``--view`` with a client subscribed to every channel (batches of 2,000 while it is),
+sent at most 4 Hz (the default) and every batch; ``--view-mcap`` (every batch of 2,000 written).
+The client is a websockets client in a thread that reads everything it is sent. Every case's map
+is checked equal to the plain one.
 """
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ from pathlib import Path
 import numpy as np
 from websockets.sync.client import connect
 
+from fusion_mapper.bag_feed import BATCH
 from fusion_mapper.bag_to_map import replay, true_map
 from fusion_mapper.view import View
 
@@ -65,7 +67,7 @@ def run(bag: Path, case: str, truth) -> tuple[float, float, int, np.ndarray]:
             client = Client(view.url)
             client.start()
             view.wait_for_client(60)
-        extra = {'batch': 2000, 'on_batch': partial(show, view)}
+        extra = {'batch': partial(batch, view), 'on_batch': partial(show, view)}
     t0, c0 = time.perf_counter(), time.process_time()
     live = replay(bag, **extra)
     dt, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -78,6 +80,11 @@ def run(bag: Path, case: str, truth) -> tuple[float, float, int, np.ndarray]:
         got = client.received
     tmp.cleanup()
     return dt, cpu, got, live.occupancy()
+
+
+def batch(view: View) -> int:
+    """bag_to_map's batch with a view: 2000 readings while it is watched."""
+    return 2000 if view.watched() else BATCH
 
 
 def show(view: View, intake, t: int) -> None:

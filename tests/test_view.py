@@ -238,3 +238,19 @@ def test_without_foxglove_sdk_the_view_is_refused_in_one_line(tmp_path):
     res = subprocess.run([*args, '--view'], capture_output=True, text=True, timeout=TIMEOUT)
     assert res.returncode == 2 and 'Traceback' not in res.stderr
     assert res.stderr.strip().startswith('bag_to_map: the live view needs foxglove-sdk (pip install foxglove-sdk==')
+
+
+def test_batches_may_change_size_between_batches_and_the_map_stays_the_same():
+    """bag_to_map --view fuses small batches only while someone watches (asked after every batch)."""
+    sizes = iter([65536, 1000, 3000, 1000] + [5000] * 100)
+    calls: list[int] = []
+    live = replay(BAG, batch=lambda: next(sizes), on_batch=lambda intake, t: calls.append(t))
+    plain = replay(BAG)
+    assert np.array_equal(live.grid.evidence_layers(), plain.grid.evidence_layers())
+    assert len(calls) == 1      # the first batch (65,536 readings) would hold the whole bag: only the end
+    calls.clear()
+    sizes = iter([1000, 3000] + [5000] * 100)
+    live = replay(BAG, batch=lambda: next(sizes), on_batch=lambda intake, t: calls.append(t))
+    assert np.array_equal(live.grid.evidence_layers(), plain.grid.evidence_layers())
+    # 1000, 3000, then 6 x 5000 (34,000 of the 36,000 readings), and the end
+    assert len(calls) == 1 + 1 + 6 + 1 and calls == sorted(calls)

@@ -47,17 +47,23 @@ def decode(raw: bytes, msgtype: str):
 
 class Batches:
     """Hands the queued readings to the grid every ``size`` readings (the map is the same
-    whatever the size); ``on_batch(intake, t)`` is called after each batch is fused."""
+    whatever the size; a callable is asked at each batch, e.g. small while a view is watched);
+    ``on_batch(intake, t)`` is called after each batch is fused."""
 
-    def __init__(self, live: LiveMapper, intake: Intake, size: int = BATCH,
+    def __init__(self, live: LiveMapper, intake: Intake, size: int | Callable[[], int] = BATCH,
                  on_batch: Callable[[Intake, int], None] | None = None) -> None:
-        if size < 1:
-            raise ValueError(f'a batch holds at least one reading, not {size}')
         self.live = live
         self.intake = intake
-        self.size = size
+        self._size = size if callable(size) else (lambda: size)
+        self.size = self._checked()
         self.on_batch = on_batch
         self.pending = 0
+
+    def _checked(self) -> int:
+        size = int(self._size())
+        if size < 1:
+            raise ValueError(f'a batch holds at least one reading, not {size}')
+        return size
 
     def note(self, t: int, weight: int = 1) -> bool:
         """``weight`` more readings of a message logged at ``t``; True when it closed a batch."""
@@ -85,6 +91,7 @@ class Batches:
         self.pending = 0
         if self.on_batch is not None:
             self.on_batch(self.intake, t)
+        self.size = self._checked()
 
 
 _RANGE_MSG, _SCAN_MSG, _POSE_MSG, _OTHER_MSG = range(4)      # what a block's message is
@@ -95,7 +102,7 @@ class Feed:
     messages at once (:meth:`block`), with the same result."""
 
     def __init__(self, stream: BagStream, intake: Intake, topics: Topics, progress: bool,
-                 total: int | None = None, *, batch: int = BATCH,
+                 total: int | None = None, *, batch: int | Callable[[], int] = BATCH,
                  on_batch: Callable[[Intake, int], None] | None = None) -> None:
         self.stream, self.intake, self.live, self.topics = stream, intake, intake.live, topics
         self.range_topics = frozenset(topics.ranges)

@@ -47,7 +47,7 @@ GRID_OPTIONS = ('width', 'height', 'resolution', 'origin_x', 'origin_y')
 
 def replay(bag: str | Path, *, progress: bool = False, keep_evidence: bool = False, bulk: bool = True,
            model: SonarModel | None = None, laser_model: SonarModel | None = None,
-           geometry: GridGeometry | None = None, batch: int = BATCH,
+           geometry: GridGeometry | None = None, batch: int | Callable[[], int] = BATCH,
            on_batch: Callable[[Intake, int], None] | None = None, **options: Any) -> LiveMapper:
     """Fuse a bag; returns the LiveMapper holding the map and the counters. BagError on bad input.
 
@@ -58,8 +58,8 @@ def replay(bag: str | Path, *, progress: bool = False, keep_evidence: bool = Fal
     models. Memory stays flat whatever the bag's size unless ``keep_evidence`` keeps every
     reading. ``bulk``: read an MCAP file with an intact summary a chunk at a time (False: message
     by message, as every other bag; same result). ``batch``: readings fused at once (the map is
-    the same whatever it is); ``on_batch(intake, bag_time_ns)`` is called after each batch and at
-    the end (a live view).
+    the same whatever it is; a callable is asked after each batch); ``on_batch(intake,
+    bag_time_ns)`` is called after each batch and at the end (a live view).
     """
     given = {ALIASES.get(k, k): v for k, v in options.items()}
     unknown = sorted(set(given) - set(OFFLINE))
@@ -171,7 +171,7 @@ def _read_tf(stream: BagStream, intake: Intake) -> None:
 
 def _replay(stream: BagStream, s: Mapping[str, Any], given: Mapping[str, Any], progress: bool, keep_evidence: bool,
             bulk: bool, model: SonarModel | None, laser_model: SonarModel | None,
-            geometry: GridGeometry | None, batch: int = BATCH,
+            geometry: GridGeometry | None, batch: int | Callable[[], int] = BATCH,
             on_batch: Callable[[Intake, int], None] | None = None) -> LiveMapper:
     for w in stream.warnings:
         warn(w)
@@ -406,7 +406,10 @@ def main(argv: list[str] | None = None) -> int:
             def show(intake: Intake, t: int, final: bool = False) -> None:
                 assert view is not None  # the view outlives the replay
                 view.mapper(intake.live, t, intake.pose_frame or 'odom', force=final)
-            extra = {'batch': args.view_batch, 'on_batch': show}
+            def batch() -> int:          # small batches only while someone watches: they cost CPU
+                assert view is not None
+                return args.view_batch if view.watched() else BATCH
+            extra = {'batch': batch, 'on_batch': show}
         live = replay(args.bag, geometry=geometry, progress=sys.stderr.isatty(), **extra, **options)
         yaml_path, npz = write_outputs(live, args.out)
     except BagError as exc:

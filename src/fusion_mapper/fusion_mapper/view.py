@@ -166,6 +166,10 @@ class View:
             channel.log(msg, log_time=t)
 
     # -- publishing ----------------------------------------------------------------------------
+    def watched(self) -> bool:
+        """True when updates go somewhere: an MCAP file, or a subscribed client."""
+        return self.writer is not None or (self.server is not None and bool(self._subscribed))
+
     def due(self) -> bool:
         """True when an update should be built now: always for an MCAP file, else when a client
         is subscribed and the last update went out at least 1 / rate seconds ago."""
@@ -174,6 +178,10 @@ class View:
         if self.server is None or not self._subscribed:
             return False
         return time.monotonic() - self._last_sent >= self.period
+
+    def sent(self) -> None:
+        """Note that an update went out now (:meth:`due` counts from it)."""
+        self._last_sent = time.monotonic()
 
     def _log(self, channel, msg, t_ns: int) -> None:
         channel.log(msg, log_time=t_ns)
@@ -262,7 +270,7 @@ class View:
         if pose is not None:
             self.pose(pose, t_ns, frame)
         self.counts(live.counters.summary(), t_ns)
-        self._last_sent = time.monotonic()
+        self.sent()
         return True
 
     def close(self) -> None:

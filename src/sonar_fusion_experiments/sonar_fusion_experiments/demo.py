@@ -99,6 +99,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--bag', type=Path, default=None,
                         help='replay this bag (bag_player, /clock) instead of running the simulator')
     parser.add_argument('--no-offline', action='store_true', help='skip the offline comparison')
+    parser.add_argument('--view', action='store_true',
+                        help='serve the four maps, the true map, the robot and the counters to Foxglove on '
+                        'ws://127.0.0.1:PORT; at the end, wait while a client is connected, until Ctrl-C')
+    parser.add_argument('--view-port', type=int, default=8765, help='the view\'s port (default 8765; 0: a free one)')
     args = parser.parse_args(argv)
     install = _install_dir()
     domain = args.domain if args.domain is not None else 20 + os.getpid() % 80
@@ -110,6 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     suite = Suite(env, logdir)
     expected = args.points * 8
     print(f'sonar_fusion_demo: domain {domain}, logs in {logdir}', flush=True)
+    views: list = []         # the live view, once the client node has made it
     try:
         if args.bag is None:
             suite.start('sonar_sim_node', [_exe(install, 'sonar_sim', 'sonar_sim_node'), '--ros-args', *_params(
@@ -132,13 +137,22 @@ def main(argv: list[str] | None = None) -> int:
             _wait_for_mappers(install, suite, args)
             player = _exe(install, 'sonar_sim', 'bag_player')
             suite.start('bag_player', [player, '--bag', str(args.bag.resolve()), '--rate', str(args.rate / 100.0)])
-        live = _run_client(args, expected, suite)
+        live = _run_client(args, expected, suite, views)
     except KeyboardInterrupt:
         print('\nsonar_fusion_demo: interrupted; stopping every process it started', file=sys.stderr)
+        for view in views:
+            view.close()
         return 130
     finally:
         suite.stop()
     _print_table(args, live)
+    for view in views:
+        try:
+            view.linger()
+        except KeyboardInterrupt:
+            pass
+        finally:
+            view.close()
     return 0 if all(v['handled'] == expected and v['dropped'] == 0 for v in live.values()) else 1
 
 
@@ -158,13 +172,17 @@ def _wait_for_mappers(install: Path, suite: Suite, args) -> None:
         rclpy.try_shutdown()
 
 
-def _run_client(args, expected: int, suite: Suite) -> dict:
+def _run_client(args, expected: int, suite: Suite, views: list) -> dict:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from std_srvs.srv import Trigger
 
     rclpy.init()
     node = rclpy.create_node('sonar_fusion_demo')
+    if args.view:
+        from .demo_view import DemoView
+        views.append(DemoView(node, RULES, args.view_port))
+        print(f'view: {views[0].url} (Foxglove: Open connection; the maps are /<rule>/map)', flush=True)
     fused: dict[str, int] = {}
     used: dict[str, int] = {}
     dropped: dict[str, int] = {}
@@ -178,6 +196,8 @@ def _run_client(args, expected: int, suite: Suite) -> dict:
             fused[rule] = int(kv['handled'])        # fused, or not for a reason in the data
             used[rule] = int(kv['fused'])
             dropped[rule] = sum(int(v) for k, v in kv.items() if k.startswith('dropped_'))
+            for view in views:
+                view.count(rule, {k: int(v) for k, v in kv.items() if '/' not in k and v.lstrip('-').isdigit()})
 
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
     t0 = time.monotonic()
