@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from fusion_mapper.bag_to_map import replay, true_map
+from sonar_fusion_common.geometry import GridGeometry
 
 pytest.importorskip('foxglove')
 websockets = pytest.importorskip('websockets')
@@ -254,3 +255,30 @@ def test_batches_may_change_size_between_batches_and_the_map_stays_the_same():
     assert np.array_equal(live.grid.evidence_layers(), plain.grid.evidence_layers())
     # 1000, 3000, then 6 x 5000 (34,000 of the 36,000 readings), and the end
     assert len(calls) == 1 + 1 + 6 + 1 and calls == sorted(calls)
+
+
+def test_a_view_without_a_server_writes_plans_and_poses_to_mcap(tmp_path):
+    """The View's channels a planning tool uses, in an MCAP file alone (no port opened)."""
+    from mcap.reader import make_reader
+
+    from fusion_mapper.view import View
+    view = View(port=None, mcap=tmp_path / 'v.mcap', maps=('/bayes/map', '/fuzzy_max/map'), plans=True)
+    assert view.url is None and view.watched() and view.due()
+    pts = np.array([[0.0, 0.0], [1.0, 0.5], [2.0, 1.0]])
+    view.planned([(pts, np.array([False, True, False]))], 5, 'odom')
+    view.pose((1.0, 2.0, 0.5), 6, 'odom')
+    view.grid('/bayes/map', np.zeros((2, 3), dtype=np.int8), GridGeometry(width=3, height=2, resolution=0.1), 7,
+              'odom')
+    with pytest.raises(ValueError, match='no /ground_truth_map'):
+        view.grid('/ground_truth_map', np.zeros((2, 3), dtype=np.int8),
+                  GridGeometry(width=3, height=2, resolution=0.1), 8, 'odom')
+    view.close()
+    with open(tmp_path / 'v.mcap', 'rb') as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        counts = {c.topic: summary.statistics.channel_message_counts.get(c.id, 0) for c in summary.channels.values()}
+        schemas = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+    assert schemas['/plans'] == 'foxglove.SceneUpdate' and '/ground_truth_map' not in schemas
+    # an MCAP file holds the channels that carried something
+    assert counts == {'/bayes/map': 1, '/robot': 1, '/robot/path': 1, '/plans': 1}
