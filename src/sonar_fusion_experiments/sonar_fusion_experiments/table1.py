@@ -62,9 +62,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--laser-stride', type=int, default=LASER_STRIDE,
                         help='fuse every n-th of the 751 laser beams (the beam widens to n steps)')
     parser.add_argument('--no-figures', action='store_true')
+    parser.add_argument('--convergence', action='store_true',
+                        help='instead of the table: fitness, pairs found and cells known after every --step sensing '
+                        'points, per rule (convergence.json, convergence_<world>.png)')
+    parser.add_argument('--step', type=int, default=250, help='--convergence: sensing points between measurements')
     args = parser.parse_args(argv)
     if args.seeds < 1 or args.points < 1 or args.laser_stride < 1:
         parser.error('--seeds, --points and --laser-stride must be >= 1')
+    if args.convergence and (args.bag or args.step < 1):
+        parser.error('--convergence simulates its readings (not with --bag) and needs --step >= 1')
     if args.bag and args.sensors != 'sonar':
         parser.error('--sensors laser|both simulates the laser, --bag reads sonar readings: choose one')
     rules = tuple(r for r in args.rules.split(',') if r)
@@ -103,6 +109,8 @@ def main(argv: list[str] | None = None) -> int:
         def readings_for(world, seed, by_world=by_world):
             return by_world[world.name]
     t0 = time.perf_counter()
+    if args.convergence:
+        return _convergence(args, worlds, rules, seeds, noise, model, config, t0)
     results = run(worlds, rules, seeds, points=args.points, noise=noise, echo_model=args.echo_model, model=model,
                   dombi_lambda=args.dombi_lambda, config=config, readings_for=readings_for, sensors=args.sensors,
                   laser_stride=args.laser_stride)
@@ -121,6 +129,30 @@ def main(argv: list[str] | None = None) -> int:
             figures(args.out, world, {r: results[world.name][r][0] for r in rules})
     print(table, flush=True)
     print(f'wrote {args.out}/table1.md, table1.json{"" if args.no_figures else ", fig_*.png"} '
+          f'({time.perf_counter() - t0:.1f} s)')
+    return 0
+
+
+def _convergence(args, worlds, rules, seeds, noise, model, config, t0: float) -> int:
+    from .convergence import convergence, figure
+    doc = convergence(worlds, rules, seeds, points=args.points, step=args.step, noise=noise,
+                      echo_model=args.echo_model, model=model, dombi_lambda=args.dombi_lambda, config=config,
+                      sensors=args.sensors, laser_stride=args.laser_stride)
+    doc['settings'] = {'points': args.points, 'step': args.step, 'sensors': args.sensors,
+                       'echo_model': args.echo_model, 'sensor_model': asdict(model), 'planner': asdict(config)}
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / 'convergence.json').write_text(json.dumps(doc, indent=1))
+    for world in worlds:
+        entry = doc['worlds'][world.name]
+        print(f'{world.name} ({args.sensors}, {len(seeds)} seeds): fitness after '
+              + ', '.join(f'{int(p)}' for p in entry['points'][::4]) + ' sensing points')
+        for rule, values in entry['rules'].items():
+            print(f'  {rule:16s} ' + ' '.join(f'{v:.3f}' for v in values['fitness']['mean'][::4])
+                  + f'   found at the end {values["found"]["mean"][-1]:.1f}')
+        if not args.no_figures:
+            figure(doc, world.name, args.out,
+                   f'{world.name}, {args.sensors}: {len(seeds)} seeds, mean and 95% interval')
+    print(f'wrote {args.out}/convergence.json{"" if args.no_figures else ", convergence_*.png"} '
           f'({time.perf_counter() - t0:.1f} s)')
     return 0
 
