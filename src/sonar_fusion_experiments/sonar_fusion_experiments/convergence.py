@@ -32,9 +32,9 @@ STEP = 250                  # sensing points between two measurements
 MEASURES = ('fitness', 'found', 'known')
 
 
-def _upto(readings: Readings | None, points: int) -> np.ndarray:
+def _upto(readings: Readings, points: int) -> int:
     """Index of the first reading of sensing point ``points`` (readings are in sensing order)."""
-    return np.zeros(0, dtype=np.int64) if readings is None else np.searchsorted(readings.scan, points)
+    return int(np.searchsorted(readings.scan, points))
 
 
 def curves(world: World, rules: tuple[str, ...], seed: int, *, points: int, step: int = STEP, noise: Noise,
@@ -52,12 +52,12 @@ def curves(world: World, rules: tuple[str, ...], seed: int, *, points: int, step
     done_sonar = done_laser = 0
     for k in steps:
         if sonar is not None:
-            end = int(_upto(sonar, k))
+            end = _upto(sonar, k)
             if end > done_sonar:
                 fuse_together(grids, sonar.subset(slice(done_sonar, end)))
             done_sonar = end
         if beams is not None:
-            end = int(_upto(beams, k))
+            end = _upto(beams, k)
             for grid in grids:
                 if end > done_laser:
                     fuse_beams(grid, beams.subset(slice(done_laser, end)))
