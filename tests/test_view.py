@@ -282,3 +282,18 @@ def test_a_view_without_a_server_writes_plans_and_poses_to_mcap(tmp_path):
     assert schemas['/plans'] == 'foxglove.SceneUpdate' and '/ground_truth_map' not in schemas
     # an MCAP file holds the channels that carried something
     assert counts == {'/bayes/map': 1, '/robot': 1, '/robot/path': 1, '/plans': 1}
+
+
+def test_a_port_in_use_is_refused_in_one_line(tmp_path):
+    import socket
+    import subprocess
+    with socket.socket() as taken:
+        taken.bind(('127.0.0.1', 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        res = subprocess.run([sys.executable, '-m', 'fusion_mapper.bag_to_map', '--bag', str(BAG), '--out',
+                              str(tmp_path / 'lab'), '--view', '--view-port', str(port)], capture_output=True,
+                             text=True, timeout=TIMEOUT)
+    assert res.returncode == 2 and 'Traceback' not in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert res.stderr.startswith(f'bag_to_map: cannot serve the live view on 127.0.0.1:{port}: ')
+    assert not (tmp_path / 'lab.yaml').exists()                      # refused before mapping

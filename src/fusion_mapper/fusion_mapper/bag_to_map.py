@@ -374,7 +374,8 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument('--view-mcap', type=Path, default=None, metavar='FILE.mcap',
                       help='write the same channels to an MCAP file, every batch (the map as it grew)')
     view.add_argument('--view-batch', type=int, default=2000, metavar='READINGS',
-                      help='with a view, fuse this many readings at a time (default 2000; the map is the same)')
+                      help='while a client watches (or with --view-mcap), fuse this many readings at a time '
+                      '(default 2000; the map is the same)')
     view.add_argument('--view-rate', type=float, default=4.0, metavar='HZ',
                       help='the most updates per second a client is sent (default 4)')
     view.add_argument('--view-wait-client', type=float, default=0.0, metavar='SECONDS',
