@@ -100,29 +100,59 @@ def convergence(worlds: list[World], rules: tuple[str, ...], seeds: list[int], *
 
 def figure(doc: dict, world: str, out: Path, title: str = '') -> Path:
     """convergence_<world>.png: fitness, pairs found and cells known against sensing points."""
+    return figure_rows([('', doc)], world, out / f'convergence_{world}.png',
+                       title or f'{world}: {len(doc["seeds"])} seeds, mean and 95% interval')
+
+
+def figure_rows(rows: list[tuple[str, dict]], world: str, path: Path, title: str) -> Path:
+    """One row of the three measures per (label, convergence document), e.g. one per sensor set."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    entry = doc['worlds'][world]
-    x = np.array(entry['points'])
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    fig, axes = plt.subplots(len(rows), 3, figsize=(13, 3.4 * len(rows)), squeeze=False)
     labels = {'fitness': 'fitness (eq. 19)', 'found': 'pairs found (of 30)', 'known': 'cells known (fraction)'}
-    for ax, m in zip(axes, MEASURES, strict=True):
-        for rule, values in entry['rules'].items():
-            mean = np.array(values[m]['mean'])
-            lo, hi = np.array(values[m]['ci95']).T
-            ax.plot(x, mean, label=rule)
-            ax.fill_between(x, lo, hi, alpha=0.2)
+    for row, (label, doc) in zip(axes, rows, strict=True):
+        entry = doc['worlds'][world]
+        x = np.array(entry['points'])
+        for ax, m in zip(row, MEASURES, strict=True):
+            for rule, values in entry['rules'].items():
+                mean = np.array(values[m]['mean'])
+                lo, hi = np.array(values[m]['ci95']).T
+                if m != 'fitness':                # a t-interval of 3 seeds may reach past what can be
+                    top = 30 if m == 'found' else 1
+                    lo, hi = np.clip(lo, 0, top), np.clip(hi, 0, top)
+                ax.plot(x, mean, label=rule)
+                ax.fill_between(x, lo, hi, alpha=0.2)
+            ax.set_title(f'{label}: {labels[m]}' if label else labels[m])
+            ax.grid(alpha=0.3)
+        row[0].legend(fontsize=8)
+    for ax in axes[-1]:
         ax.set_xlabel('sensing points')
-        ax.set_title(labels[m])
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.suptitle(title or f'{world}: {len(doc["seeds"])} seeds, mean and 95% interval')
+    fig.suptitle(title)
     fig.tight_layout()
-    path = out / f'convergence_{world}.png'
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m sonar_fusion_experiments.convergence OUT.png WORLD LABEL=convergence.json ...``:
+    one figure of several runs (e.g. sonar, laser, both), one row each."""
+    import json
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) < 3:
+        raise SystemExit(__doc__.splitlines()[0] + '\nusage: convergence OUT.png WORLD LABEL=convergence.json ...')
+    out, world = Path(args[0]), args[1]
+    rows = [(label, json.loads(Path(file).read_text())) for label, file in (a.split('=', 1) for a in args[2:])]
+    seeds = len(rows[0][1]['seeds'])
+    figure_rows(rows, world, out, f'{world}: {seeds} seeds, mean and 95% interval, every '
+                f'{rows[0][1]["step"]} sensing points')
+    print(f'wrote {out}')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
 
 
 __all__ = ['MEASURES', 'STEP', 'convergence', 'curves', 'figure']

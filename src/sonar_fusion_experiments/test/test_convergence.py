@@ -27,6 +27,10 @@ def test_the_convergence_command_writes_curves_with_seed_intervals(tmp_path):
         assert 0 < known[0] <= known[1] <= known[2] <= 1          # every reading adds cells, never removes
         assert all(0 <= f <= 30 for f in values['found']['mean'])
     assert (out / 'convergence_lab.png').stat().st_size > 10_000
+    from sonar_fusion_experiments.convergence import main as figure_main  # rows of several runs, one figure
+    both = out / 'rows.png'
+    assert figure_main([str(both), 'lab', f'a={out / "convergence.json"}', f'b={out / "convergence.json"}']) == 0
+    assert both.stat().st_size > (out / 'convergence_lab.png').stat().st_size
 
 
 @pytest.mark.parametrize('sensors', ['sonar', 'both'])
