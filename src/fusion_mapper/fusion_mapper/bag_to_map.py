@@ -16,7 +16,7 @@ import gc
 import math
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, NamedTuple, NoReturn
 
@@ -25,8 +25,9 @@ from sonar_fusion_common.readings import Readings
 from sonar_fusion_common.ring import load_ring
 
 from . import IMPORTED
-from .bag_feed import TF_TYPES, Feed, Topics, decode, warn
+from .bag_feed import BATCH, TF_TYPES, Feed, Topics, decode, warn
 from .bag_replay import GRID, BagError, BagStream, inspect_bag, messages
+from .bag_view import close_view, linger, start_view, true_map, view_hooks
 from .cdr import parse_grid_info
 from .config import BY_NAME, OFFLINE, flag, settings, start_geometry, topics
 from .config import make_mapper as mapper_of
@@ -54,7 +55,8 @@ class Robot(NamedTuple):
 def replay(bag: str | Path, *, progress: bool = False, keep_evidence: bool = False, bulk: bool = True,
            model: SonarModel | None = None, laser_model: SonarModel | None = None,
            geometry: GridGeometry | None = None, namespace: str = '',
-           map_from_odom: tuple[float, float, float] | None = None, **options: Any) -> LiveMapper:
+           map_from_odom: tuple[float, float, float] | None = None, batch: int | Callable[[], int] = BATCH,
+           on_batch: Callable[[Intake, int], None] | None = None, **options: Any) -> LiveMapper:
     """Fuse a bag; returns the LiveMapper holding the map and the counters. BagError on bad input.
 
     ``options`` are the mapper's offline settings by their parameter names (:data:`config.OFFLINE`,
@@ -66,13 +68,15 @@ def replay(bag: str | Path, *, progress: bool = False, keep_evidence: bool = Fal
     by message, as every other bag; same result). A robot of a fleet: ``namespace`` (e.g.
     ``/robot1``) prefixes its topics (the default Range topics are those under it; /tf and
     /tf_static are read as recorded), and ``map_from_odom`` (x, y, yaw) is the pose of its odom
-    frame in the map, which its poses are composed with.
+    frame in the map, which its poses are composed with. ``batch``: readings fused at once (the
+    map is the same whatever it is; a callable is asked after each batch); ``on_batch(intake,
+    bag_time_ns)`` is called after each batch and at the end (a live view).
     """
     given, s = _settings(options)
     stream = inspect_bag(bag)
     try:
         return _replay(stream, s, given, progress, keep_evidence, bulk, model, laser_model, geometry,
-                       Robot(namespace, map_from_odom))
+                       Robot(namespace, map_from_odom), batch, on_batch)
     finally:
         stream.close()
 
@@ -197,7 +201,8 @@ def _read_tf(stream: BagStream, intake: Intake) -> None:
 
 def _replay(stream: BagStream, s: Mapping[str, Any], given: Mapping[str, Any], progress: bool, keep_evidence: bool,
             bulk: bool, model: SonarModel | None, laser_model: SonarModel | None,
-            geometry: GridGeometry | None, robot: Robot) -> LiveMapper:
+            geometry: GridGeometry | None, robot: Robot, batch: int | Callable[[], int] = BATCH,
+            on_batch: Callable[[Intake, int], None] | None = None) -> LiveMapper:
     for w in stream.warnings:
         warn(w)
     shown = len(stream.warnings)
@@ -209,7 +214,8 @@ def _replay(stream: BagStream, s: Mapping[str, Any], given: Mapping[str, Any], p
                     use_tf=s['use_tf'], decode=decode, log=warn, report_unknown=False)
     _read_tf(stream, intake)
     wanted = chosen.wanted()
-    feed = Feed(stream, intake, chosen, progress, stream.message_count(wanted) if progress else None)
+    feed = Feed(stream, intake, chosen, progress, stream.message_count(wanted) if progress else None, batch=batch,
+                on_batch=on_batch)
     stream.messages_read = 0
     summary = stream.summary if bulk and not stream.warnings else None     # else message by message
     if summary is not None:
@@ -360,6 +366,21 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--out', type=Path, required=True, help='output path without suffix (e.g. maps/lab_bayes)')
     parser.add_argument('--extent', type=_numbers(4), default=None, metavar='XMIN,YMIN,XMAX,YMAX',
                         help='the starting map in metres (default: the bag\'s map, else 0,0,20,15)')
+    view = parser.add_argument_group('live view (Foxglove; needs foxglove-sdk)')
+    view.add_argument('--view', action='store_true',
+                      help='serve the map as it grows to Foxglove on ws://127.0.0.1:PORT; at the end, wait while a '
+                      'client is connected, until Ctrl-C')
+    view.add_argument('--view-port', type=int, default=8765, metavar='PORT',
+                      help='the view\'s port on 127.0.0.1 (default 8765; 0: a free one, printed)')
+    view.add_argument('--view-mcap', type=Path, default=None, metavar='FILE.mcap',
+                      help='write the same channels to an MCAP file, every batch (the map as it grew)')
+    view.add_argument('--view-batch', type=int, default=2000, metavar='READINGS',
+                      help='while a client watches (or with --view-mcap), fuse this many readings at a time '
+                      '(default 2000; the map is the same)')
+    view.add_argument('--view-rate', type=float, default=4.0, metavar='HZ',
+                      help='the most updates per second a client is sent (default 4)')
+    view.add_argument('--view-wait-client', type=float, default=0.0, metavar='SECONDS',
+                      help='with --view, wait up to this long for a client before mapping (default 0)')
     add_spec_flags(parser)
     return parser
 
@@ -397,18 +418,30 @@ def main(argv: list[str] | None = None) -> int:
         if reason:
             parser.exit(2, f'bag_to_map: {flag(name)}: {reason}\n')
     robots = _robots(parser, args)
+    if args.view_batch < 1 or not args.view_rate > 0 or not 0 <= args.view_port <= 65535:
+        parser.exit(2, 'bag_to_map: --view-batch must be >= 1, --view-rate > 0, --view-port 0..65535\n')
+    watch = args.view or args.view_mcap is not None
+    if watch and robots != [Robot()]:
+        parser.exit(2, 'bag_to_map: --view and --view-mcap show one robot\'s bag: give one --bag\n')
+    view = None
     try:
         geometry = _extent_geometry(args.extent, args.resolution) if args.extent else None
         if robots == [Robot()]:
-            live = replay(args.bag[0], geometry=geometry, progress=sys.stderr.isatty(), **options)
+            extra = {}
+            if watch:
+                view = start_view(args, true_map(args.bag[0]))
+                extra = view_hooks(view, args)
+            live = replay(args.bag[0], geometry=geometry, progress=sys.stderr.isatty(), **extra, **options)
             lives, grid = [live], live.grid
         else:
             from .fleet_replay import replay_fleet
             lives, grid = replay_fleet(args.bag, robots, geometry=geometry, progress=sys.stderr.isatty(), **options)
         yaml_path, npz = grid_outputs(grid, args.out)
     except BagError as exc:
+        close_view(view)
         parser.exit(2, f'bag_to_map: {exc}\n')
-    except (ValueError, OSError) as exc:
+    except (ValueError, OSError, RuntimeError) as exc:      # RuntimeError: ViewUnavailableError
+        close_view(view)
         parser.exit(2, f'bag_to_map: {" ".join(str(exc).split())}\n')
     for i, live in enumerate(lives):
         _report(live, f'{args.bag[i]}: ' if len(lives) > 1 else '')
@@ -418,7 +451,9 @@ def main(argv: list[str] | None = None) -> int:
     merged = f', merged from {len(lives)} bags' if len(lives) > 1 else ''
     print(f'map {g.width} x {g.height} cells at {g.resolution} m, origin ({g.origin_x:.6g}, {g.origin_y:.6g}), '
           f'grew {grew} times, {clipped} readings clipped at its edge{merged}')
-    print(f'wrote {yaml_path}, {npz}')
+    print(f'wrote {yaml_path}, {npz}', flush=True)
+    if view is not None:
+        linger(view, lives[0])
     return 0
 
 

@@ -62,6 +62,10 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument('--laser-stride', type=int, default=LASER_STRIDE,
                         help='fuse every n-th of the 751 laser beams (the beam widens to n steps)')
     parser.add_argument('--no-figures', action='store_true')
+    parser.add_argument('--convergence', action='store_true',
+                        help='instead of the table: fitness, pairs found and cells known after every --step sensing '
+                        'points, per rule (convergence.json, convergence_<world>.png)')
+    parser.add_argument('--step', type=int, default=250, help='--convergence: sensing points between measurements')
     return parser
 
 
@@ -88,6 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.seeds < 1 or args.points < 1 or args.laser_stride < 1:
         parser.error('--seeds, --points and --laser-stride must be >= 1')
+    if args.convergence and (args.bag or args.step < 1):
+        parser.error('--convergence simulates its readings (not with --bag) and needs --step >= 1')
     if args.bag and args.sensors != 'sonar':
         parser.error('--sensors laser|both simulates the laser, --bag reads sonar readings: choose one')
     rules = tuple(r for r in args.rules.split(',') if r)
@@ -113,6 +119,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(exc))
     readings_for = _bag_source(parser, args.bag, worlds, seeds, model) if args.bag else None
     t0 = time.perf_counter()
+    if args.convergence:
+        return _convergence(args, worlds, rules, seeds, noise, model, config, t0)
     results = run(worlds, rules, seeds, points=args.points, noise=noise, echo_model=args.echo_model, model=model,
                   dombi_lambda=args.dombi_lambda, config=config, readings_for=readings_for, sensors=args.sensors,
                   laser_stride=args.laser_stride)
@@ -131,6 +139,30 @@ def main(argv: list[str] | None = None) -> int:
             figures(args.out, world, {r: results[world.name][r][0] for r in rules})
     print(table, flush=True)
     print(f'wrote {args.out}/table1.md, table1.json{"" if args.no_figures else ", fig_*.png"} '
+          f'({time.perf_counter() - t0:.1f} s)')
+    return 0
+
+
+def _convergence(args, worlds, rules, seeds, noise, model, config, t0: float) -> int:
+    from .convergence import convergence, figure
+    doc = convergence(worlds, rules, seeds, points=args.points, step=args.step, noise=noise,
+                      echo_model=args.echo_model, model=model, dombi_lambda=args.dombi_lambda, config=config,
+                      sensors=args.sensors, laser_stride=args.laser_stride)
+    doc['settings'] = {'points': args.points, 'step': args.step, 'sensors': args.sensors,
+                       'echo_model': args.echo_model, 'sensor_model': asdict(model), 'planner': asdict(config)}
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / 'convergence.json').write_text(json.dumps(doc, indent=1))
+    for world in worlds:
+        entry = doc['worlds'][world.name]
+        print(f'{world.name} ({args.sensors}, {len(seeds)} seeds): fitness after '
+              + ', '.join(f'{int(p)}' for p in entry['points'][::4]) + ' sensing points')
+        for rule, values in entry['rules'].items():
+            print(f'  {rule:16s} ' + ' '.join(f'{v:.3f}' for v in values['fitness']['mean'][::4])
+                  + f'   found at the end {values["found"]["mean"][-1]:.1f}')
+        if not args.no_figures:
+            figure(doc, world.name, args.out,
+                   f'{world.name}, {args.sensors}: {len(seeds)} seeds, mean and 95% interval')
+    print(f'wrote {args.out}/convergence.json{"" if args.no_figures else ", convergence_*.png"} '
           f'({time.perf_counter() - t0:.1f} s)')
     return 0
 
