@@ -7,28 +7,18 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from small_worlds import small_world
 
 from fusion_mapper.grids import DempsterShaferGrid, fuse_together, make_grid
 from fusion_mapper.reference import reference_fuse
 from fusion_mapper.rules import RULES
 from fusion_mapper.sensor_model import SonarModel
-from sonar_fusion_common.geometry import GridGeometry
 from sonar_fusion_common.readings import Readings
 from sonar_fusion_common.ring import make_ring
-from sonar_fusion_common.world import World, load_world
+from sonar_fusion_common.world import load_world
 from sonar_sim.simulate import simulate
 
 MODEL = SonarModel(k_e=0.5, k_o=0.9, delta_r=0.15)
-
-
-def small_world() -> World:
-    g = GridGeometry(width=40, height=30, resolution=0.1, origin_x=-1.0, origin_y=0.5)
-    occ = np.zeros(g.shape, dtype=bool)
-    occ[:2] = occ[-2:] = True
-    occ[:, :2] = occ[:, -2:] = True
-    occ[12:16, 18:22] = True
-    occ[5:7, 28:35] = True
-    return World('small', g, occ, np.ones_like(occ))
 
 
 @pytest.fixture(scope='module')

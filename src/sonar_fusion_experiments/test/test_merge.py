@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from small_worlds import small_world
 
 from fusion_mapper.grids import make_grid
 from fusion_mapper.merge import MergeError, evidence_of, merge, merge_grids, union_geometry
@@ -13,7 +14,6 @@ from sonar_fusion_common.extent import grown
 from sonar_fusion_common.geometry import GridGeometry
 from sonar_fusion_common.readings import Readings
 from sonar_fusion_common.ring import make_ring
-from sonar_fusion_common.world import World
 from sonar_sim.simulate import simulate
 
 MODEL = SonarModel(k_e=0.5, k_o=0.9, delta_r=0.15)
@@ -22,20 +22,10 @@ TOLERANCE = 1e-12          # in P (the maps); counts and visits bitwise
 GEOMETRY = GridGeometry(width=120, height=100, resolution=0.1, origin_x=-4.0, origin_y=-3.0)
 
 
-def small_world() -> World:
-    g = GridGeometry(width=40, height=30, resolution=0.1, origin_x=0.0, origin_y=0.5)
-    occ = np.zeros(g.shape, dtype=bool)
-    occ[:2] = occ[-2:] = True
-    occ[:, :2] = occ[:, -2:] = True
-    occ[12:16, 18:22] = True
-    occ[5:7, 28:35] = True
-    return World('small', g, occ, np.ones_like(occ))
-
-
 @pytest.fixture(scope='module')
 def run() -> Readings:
     ring = make_ring(16, mount_radius=0.2, max_range=3.0)      # overlapping cones: neighbour-safe matters
-    return Readings.from_scans(simulate(small_world(), ring, num_points=60, seed=7))
+    return Readings.from_scans(simulate(small_world(0.0), ring, num_points=60, seed=7))
 
 
 def by_scans(readings: Readings, parts: int, interleaved: bool) -> list[Readings]:
