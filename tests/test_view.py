@@ -297,3 +297,24 @@ def test_a_port_in_use_is_refused_in_one_line(tmp_path):
     assert res.returncode == 2 and 'Traceback' not in res.stderr and len(res.stderr.strip().splitlines()) == 1
     assert res.stderr.startswith(f'bag_to_map: cannot serve the live view on 127.0.0.1:{port}: ')
     assert not (tmp_path / 'lab.yaml').exists()                      # refused before mapping
+
+
+def test_ctrl_c_ends_the_wait_even_when_started_with_sigint_ignored(tmp_path):
+    """A script's background job starts its children with SIGINT ignored, and Python keeps that:
+    the view's waits put Ctrl-C (and SIGTERM) back, so the wait for a client ends, in one line."""
+    import signal
+    import subprocess
+    proc = subprocess.Popen([sys.executable, '-m', 'fusion_mapper.bag_to_map', '--bag', str(BAG), '--out',
+                             str(tmp_path / 'lab'), '--view', '--view-port', '0', '--view-wait-client', '600'],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    try:
+        assert proc.stdout is not None
+        line = proc.stdout.readline()                    # the view is up: the wait for a client has begun
+        assert line.startswith('view: ws://127.0.0.1:'), line
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=TIMEOUT)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert err.strip() == 'bag_to_map: interrupted; nothing written' and not (tmp_path / 'lab.yaml').exists()

@@ -437,6 +437,10 @@ def main(argv: list[str] | None = None) -> int:
             from .fleet_replay import replay_fleet
             lives, grid = replay_fleet(args.bag, robots, geometry=geometry, progress=sys.stderr.isatty(), **options)
         yaml_path, npz = grid_outputs(grid, args.out)
+    except KeyboardInterrupt:
+        close_view(view)
+        print('bag_to_map: interrupted; nothing written', file=sys.stderr, flush=True)
+        return 130
     except BagError as exc:
         close_view(view)
         parser.exit(2, f'bag_to_map: {exc}\n')

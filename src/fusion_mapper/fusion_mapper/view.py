@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 import threading
 import time
 from collections.abc import Mapping, Sequence
@@ -132,6 +133,7 @@ class View:
 
     def wait_for_client(self, seconds: float) -> bool:
         """Wait up to ``seconds`` for a client to subscribe; True if one has."""
+        _stoppable()
         deadline = time.monotonic() + seconds
         with self._changed:
             while not self._subscribed:
@@ -144,6 +146,7 @@ class View:
     def linger(self) -> None:
         """Serve the last update while a client is subscribed (a client subscribing now gets it
         again); returns when none is left. Ctrl-C (KeyboardInterrupt) ends it too."""
+        _stoppable()
         while True:
             with self._changed:
                 if not self._subscribed:
@@ -281,6 +284,14 @@ class View:
         if self.server is not None:
             self.server.stop()
             self.server = None
+
+
+def _stoppable() -> None:
+    """Ctrl-C and SIGTERM raise KeyboardInterrupt while the tool waits, even if it was started
+    with SIGINT ignored (a background job of a script inherits that, and Python then keeps it)."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.default_int_handler)
 
 
 def newest_pose(live: LiveMapper) -> tuple[float, float, float] | None:
