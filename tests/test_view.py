@@ -299,9 +299,11 @@ def test_a_port_in_use_is_refused_in_one_line(tmp_path):
     assert not (tmp_path / 'lab.yaml').exists()                      # refused before mapping
 
 
+@pytest.mark.nodes          # starts a process (bag_to_map, not a node)
 def test_ctrl_c_ends_the_wait_even_when_started_with_sigint_ignored(tmp_path):
     """A script's background job starts its children with SIGINT ignored, and Python keeps that:
-    the view's waits put Ctrl-C (and SIGTERM) back, so the wait for a client ends, in one line."""
+    the view puts Ctrl-C (and SIGTERM) back before it shows its address, so the wait for a client
+    ends, in one line (sent as soon as the address is shown: no race with the handler)."""
     import signal
     import subprocess
     proc = subprocess.Popen([sys.executable, '-m', 'fusion_mapper.bag_to_map', '--bag', str(BAG), '--out',

@@ -72,6 +72,7 @@ class View:
             raise ViewUnavailableError(f'the live view needs foxglove-sdk ({INSTALL_HINT}): {exc}') from None
         if port is None and mcap is None:
             raise ValueError('a View needs a port or an MCAP file')
+        _stoppable()      # before the server is up and its address shown: a Ctrl-C from then on is seen
         self._fox = foxglove
         self.context = foxglove.Context()
         ctx = self.context
