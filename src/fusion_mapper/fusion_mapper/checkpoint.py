@@ -174,7 +174,7 @@ def _check_fits(live: LiveMapper, meta: dict, state: np.ndarray, count: np.ndarr
     if geometry.width * geometry.height > live.max_cells:
         raise CheckpointMismatchError(f'{path}: the checkpoint\'s grid of {geometry.width} x {geometry.height} '
                                       f'cells is larger than max_cells = {live.max_cells}')
-    layers = live.grid._state.shape[0]
+    layers = live.grid.state_layers
     if state.shape[0] < layers and min(live.grid._ONES, default=0) >= state.shape[0]:
         # a checkpoint from before the rule kept pending products (dempster_shafer's layers 3-5):
         # its sums are whole, so the products it lacks are 1
@@ -193,9 +193,7 @@ def load_checkpoint(live: LiveMapper, path: Path) -> int:
     geometry, state = _check_fits(live, meta, state, count, path)
     if geometry != live.geometry:
         live.grid.move(geometry)          # a fresh mapper: its grid is empty
-    live.grid._state[...] = state
-    live.grid.count[...] = count
-    live.grid.visits[...] = visits
+    live.grid.load(state, count, visits)
     c = meta['counters']
     for key in _PER_TOPIC:
         getattr(live.counters, key).update(c.get(key, {}))

@@ -18,6 +18,7 @@ from numba.core.errors import TypingError
 from numba.extending import overload
 
 from .sensor_model import cell_evidence
+from .tiles import along_index
 
 LANES = 16                              # cells of a line listed (and evaluated) at once
 SMALL_ATAN_LIMIT = math.radians(20.0)   # cones up to 40 degrees: the off-axis angle from a series
@@ -131,12 +132,13 @@ def cell_list_evidence(m_o, m_e, t, n, dx, dy, c, s, hf, tan_hf, wide, reach2, i
 
 
 @njit(cache=True, inline='always')
-def lane_evidence(m_o, m_e, cell, at, base, step, g0, res, offset, v, by_rows, cone, k_e, k_o, dr, profile):
-    """Evidence and flat index of LANES cells of a line from list position ``at`` on (a loop of
-    constant length, vectorised whole): cell q lies at offset (g0 + q) res + offset along the line
-    and v across it, flat index base + q step. The whole model, or its square-root-free form
-    (:func:`free_model_at`) for a no-echo beam and for a chunk surely free (rho2 at its ends, a
-    convex function's maximum, below the cone's free2)."""
+def lane_evidence(m_o, m_e, cell, at, base, along, tcols, g0, res, offset, v, by_rows, cone, k_e, k_o, dr,
+                  profile):
+    """Evidence and tiled position of LANES cells of a line from list position ``at`` on (a loop
+    of constant length, vectorised whole): cell q lies at offset (g0 + q) res + offset along the
+    line and v across it, at :func:`~.tiles.along_index` (base, along + q). The whole model, or its
+    square-root-free form (:func:`free_model_at`) for a no-echo beam and for a chunk surely free
+    (rho2 at its ends, a convex function's maximum, below the cone's free2)."""
     u_a = g0 * res + offset
     u_b = (g0 + (LANES - 1)) * res + offset
     free = not cone.echo or max(u_a * u_a, u_b * u_b) + v * v <= cone.free2
@@ -152,7 +154,7 @@ def lane_evidence(m_o, m_e, cell, at, base, step, g0, res, offset, v, by_rows, c
         else:
             m_o[at + q], m_e[at + q] = model_at(tq, rho2, in_cone, cone.inv_hf, cone.reach2, cone.inner2, cone.r,
                                                 cone.echo, k_e, k_o, dr, cone.inv_dr, profile)
-        cell[at + q] = base + q * step
+        cell[at + q] = along_index(base, along + np.int64(q), tcols, by_rows)
 
 
 def evaluate_list(any_cone, m_o, m_e, t, n, dx, dy, cone, k_e, k_o, dr, profile, rho_v):

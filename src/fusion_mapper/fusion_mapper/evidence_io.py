@@ -10,6 +10,8 @@ checkpoint (:mod:`.checkpoint`) is read too: its ``meta`` holds the same rule an
 from __future__ import annotations
 
 import json
+import zipfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -30,19 +32,46 @@ class EvidenceFileError(SonarFusionError, ValueError):
 def grid_outputs(grid: FusionGrid, out: Path) -> tuple[Path, Path]:
     """Write a grid's map_server YAML + PGM (trinary) and its evidence .npz at ``out`` (its
     suffix replaced); returns the two paths. The grid's per-batch marks are let go first (a
-    grid that fuses again makes new ones)."""
+    grid that fuses again makes new ones). Every whole-map array but the occupancy is written
+    MAP_ROWS rows at a time, from the grid's tiles (a campus map's state is hundreds of MB dense)."""
     grid.release_scratch()
-    probability = grid.map()              # once: on a campus map each whole-map array is 70 MB or more
-    occupancy = probability_to_occupancy(probability, ~grid.seen())
-    yaml_path = save_map(occupancy, grid.geometry, out.with_suffix('.yaml'))
-    npz = out.with_suffix('.npz')
     g = grid.geometry
-    np.savez_compressed(npz, state=grid.evidence_layers(copy=False), count=grid.count, visits=grid.visits,
-                        map=probability, occupancy=occupancy, rule=grid.rule,
-                        geometry=np.array([g.width, g.height, g.resolution, g.origin_x, g.origin_y],
-                                          dtype=np.float64),
-                        dombi_lambda=np.float64(grid.lam))
+    npz = out.with_suffix('.npz')
+    npz.parent.mkdir(parents=True, exist_ok=True)
+    occupancy = np.empty(g.shape, dtype=np.int8)
+    with zipfile.ZipFile(npz, 'w', compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
+        def parts() -> Iterator[tuple[int, FusionGrid]]:
+            return grid.parts()
+
+        def map_rows() -> Iterator[np.ndarray]:
+            for r0, part in parts():
+                probability = part.map()
+                occupancy[r0:r0 + len(probability)] = probability_to_occupancy(probability, ~part.seen())
+                yield probability
+        layers = grid.evidence_layers_count()
+        _write_npy(zf, 'state', (layers, *g.shape), np.float64,
+                   (part.evidence_layers(copy=False)[k] for k in range(layers) for _, part in parts()))
+        _write_npy(zf, 'count', g.shape, np.int32, (part.count for _, part in parts()))
+        _write_npy(zf, 'visits', g.shape, np.int32, (part.visits for _, part in parts()))
+        _write_npy(zf, 'map', g.shape, np.float64, map_rows())
+        _write_npy(zf, 'occupancy', g.shape, np.int8, iter([occupancy]))
+        for name, value in (('rule', np.array(grid.rule)),
+                            ('geometry', np.array([g.width, g.height, g.resolution, g.origin_x, g.origin_y],
+                                                  dtype=np.float64)),
+                            ('dombi_lambda', np.array(np.float64(grid.lam)))):
+            _write_npy(zf, name, value.shape, value.dtype, iter([value]))
+    yaml_path = save_map(occupancy, g, out.with_suffix('.yaml'))
     return yaml_path, npz
+
+
+def _write_npy(zf: zipfile.ZipFile, name: str, shape: tuple[int, ...], dtype: type | np.dtype,
+               chunks: Iterator[np.ndarray]) -> None:
+    """One array of an .npz (what np.savez_compressed writes for it), from C-ordered ``chunks``."""
+    with zf.open(name + '.npy', 'w', force_zip64=True) as fh:
+        np.lib.format.write_array_header_1_0(fh, {'descr': np.lib.format.dtype_to_descr(np.dtype(dtype)),
+                                                  'fortran_order': False, 'shape': tuple(shape)})
+        for chunk in chunks:
+            fh.write(np.ascontiguousarray(chunk, dtype=dtype).tobytes())
 
 
 def _geometry(values: object, path: Path) -> GridGeometry:

@@ -21,10 +21,8 @@ between two certainties.
 """
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass, field
-from typing import ClassVar
 
 import numpy as np
 from numba import get_num_threads
@@ -34,18 +32,18 @@ from sonar_fusion_common.geometry import GridGeometry
 from sonar_fusion_common.readings import Kind, Readings
 
 from .footprint import FOOTPRINT_M_E
+from .grid_store import MAP_ROWS, GridStore
 from .kernel import Batch, Lattice, Marks, Model, fuse_kernel
 from .ray_kernel import fuse_rays
 from .rules import RULES, ds_map, fuzzy_map, sigmoid
 from .sensor_model import SonarModel
+from .tiles import tile_counts
 from .updates import BAYES, DEMPSTER_SHAFER, FUZZY_DOMBI, FUZZY_MAX
 
 LAYERS = (2, 2, 2, 6)
 _VISIT_LOG_ODDS = math.log((1.0 - FOOTPRINT_M_E) / (1.0 + FOOTPRINT_M_E))
 _VISIT_LOG_FREE = math.log1p(-FOOTPRINT_M_E)
 MAX_GRID_LAMBDA = 64.0
-_MARK_LIMIT = 2**31 - 1  # scan ids in the marks stay below this
-MAP_ROWS = 128      # rows of a map computed at once: the temporaries stay small on a map of any size
 DEFAULT_DOMBI_LAMBDA = 4.0     # the best of a lambda sweep on the lab world (README)
 
 
@@ -67,7 +65,7 @@ class FuseStats:
 
 
 @dataclass
-class FusionGrid:
+class FusionGrid(GridStore):
     """Base of the four evidence grids; use :func:`make_grid` or a subclass.
 
     ``neighbour_safe``: within one scan (readings with the same scan id), a cell that one
@@ -83,7 +81,6 @@ class FusionGrid:
 
     _RULE_ID = -1
     _INITIAL = 0.0
-    _ONES: ClassVar[tuple[int, ...]] = ()   # state layers that start at 1 (products)
 
     def __post_init__(self) -> None:
         self.rule = RULES[self._RULE_ID]
@@ -91,21 +88,8 @@ class FusionGrid:
 
     def reset(self) -> None:
         """Forget all evidence: back to the rule's initial state."""
-        shape = (LAYERS[self._RULE_ID], *self.geometry.shape)
-        self._state = np.full(shape, self._INITIAL, dtype=np.float64)
-        for layer in self._ONES:
-            self._state[layer] = 1.0
-        self.count = np.zeros(self.geometry.shape, dtype=np.int32)
-        self.visits = np.zeros(self.geometry.shape, dtype=np.int32)     # footprint visits (see .footprint)
-        # per cell, the scan that last marked it occupied and the reading that did (-1: several): a
-        # scan's marks matter only within its batch, so 32 bits do (scan ids start again near 2^31)
-        self._new_marks()
+        self._new_store(LAYERS[self._RULE_ID])
         self.stats = FuseStats()
-
-    def _new_marks(self) -> None:
-        self._mark_scan = np.full(self.geometry.shape, -1, dtype=np.int32)
-        self._mark_owner = np.zeros(self.geometry.shape, dtype=np.int32)
-        self._scan_base = 0
 
     @property
     def lam(self) -> float:
@@ -115,13 +99,12 @@ class FusionGrid:
     def evidence_layers(self, copy: bool = True) -> np.ndarray:
         """The readings' evidence per cell, as README "The state each rule keeps" describes it
         (layer, row, col): what bag_to_map's .npz holds (footprint visits: :attr:`visits`);
-        ``copy=False``: the grid's own array where it is one (to write, not to change)."""
-        return self._state.copy() if copy else self._state
+        ``copy``: kept for callers of old; the layers are always a new array (from the tiles)."""
+        return self._state
 
-    def release_scratch(self) -> None:
-        """Let go of the per-batch marks (8 bytes a cell) until the next batch makes new ones:
-        for a grid that is done fusing and is about to be written out."""
-        self._mark_scan = self._mark_owner = None   # type: ignore[assignment]
+    def evidence_layers_count(self) -> int:
+        """How many layers :meth:`evidence_layers` has."""
+        return int(self._tstate.shape[0])
 
     def fuse(self, readings: Readings, model: SonarModel | None = None,
              neighbour_safe: bool | None = None) -> FuseStats:
@@ -149,26 +132,15 @@ class FusionGrid:
             scan = sel.scan - sel.scan[0]
             self._ids_for(int(scan[-1]) + 1)
             g = self.geometry
-            fuse_rays(self._flat_state(), self.count, self._RULE_ID, self.lam, sel.x, sel.y, sel.yaw,
+            fuse_rays(self._tstate, self._tcount, self._RULE_ID, self.lam, sel.x, sel.y, sel.yaw,
                       np.ascontiguousarray(r), np.ascontiguousarray(e), np.ascontiguousarray(scan), ax, ay,
-                      float(g.resolution), col0, row0, g.height, g.width, float(model.k_e), float(model.k_o),
+                      float(g.resolution), col0, row0, g.height, g.width, tile_counts(g.shape)[1], float(model.k_e),
+                      float(model.k_o),
                       float(model.delta_r), model.profile_id, model.rho_v, self._scan_base, self._mark_scan,
                       self._mark_owner)
             self._scan_base += int(scan[-1]) + 1
         self.stats.add(stats)
         return stats
-
-    def _ids_for(self, scans: int) -> None:
-        """Make room for ``scans`` new scan ids in the 32-bit marks: near the limit every mark is
-        forgotten and ids start at 0 again (exact: a mark speaks only of its own batch)."""
-        if self._mark_scan is None:
-            self._new_marks()
-        elif self._scan_base + scans >= _MARK_LIMIT:
-            self._mark_scan.fill(-1)
-            self._scan_base = 0
-
-    def _flat_state(self) -> np.ndarray:
-        return self._state.reshape(self._state.shape[0], -1)
 
     def _clamped_range(self, sel: Readings, echo: np.ndarray, delta_r: float) -> np.ndarray:
         """Each beam's range (max_range for no-echo beams), cut where it cannot matter: no cell of
@@ -200,41 +172,16 @@ class FusionGrid:
         if geometry.resolution != self.geometry.resolution or dr < 0 or dc < 0 or \
                 dr + h > geometry.height or dc + w > geometry.width or lattice(geometry)[:2] != (0.0, 0.0):
             raise ValueError(f'cannot grow grid {self.geometry} to {geometry}: not a lattice grid holding it')
-        # one array at a time, the old one let go before the next is made (peak: the grid and one
-        # layer of growth, not two grids); the marks speak only of a batch: new ones, not copies
-        self.geometry = geometry
-        self._mark_scan = self._mark_owner = None   # type: ignore[assignment]
-        for name in ('count', 'visits', '_state'):
-            prev = getattr(self, name)
-            new = np.full(prev.shape[:-2] + geometry.shape, self._INITIAL if name == '_state' else 0, prev.dtype)
-            if name == '_state':
-                for layer in self._ONES:
-                    new[layer] = 1.0
-            new[..., dr:dr + h, dc:dc + w] = prev
-            del prev
-            setattr(self, name, new)
-        self._new_marks()
+        self._regrid(geometry, (dr, dc))
 
     def _bands(self, n_readings: int) -> int:
         """Threads for a batch: one for small batches (thread start-up would dominate)."""
         return max(1, min(get_num_threads(), self.geometry.height)) if n_readings >= 256 else 1
 
-    def seen(self) -> np.ndarray:
-        """True for cells that got evidence from at least one reading or footprint visit."""
-        return (self.count > 0) | (self.visits > 0)
-
-    def empty(self) -> bool:
-        """True while no cell holds any evidence."""
-        return not (self.count.any() or self.visits.any())
-
-    def visit(self, cells: np.ndarray) -> None:
-        """One footprint visit for each flat cell index (repeats count again): evidence m_O = 0,
-        m_E = FOOTPRINT_M_E, folded into the map by :meth:`_free` (see :mod:`.footprint`)."""
-        np.add.at(self.visits.reshape(-1), cells, 1)
-
     def _free(self, layer: np.ndarray, per_visit: float) -> np.ndarray:
         """A state layer with the footprint visits folded in: ``per_visit`` added per visit."""
-        return layer + self.visits * per_visit if self.visits.any() else layer
+        visits = self.visits
+        return layer + visits * per_visit if visits.any() else layer
 
     def map(self) -> np.ndarray:
         """The rule's map in [0, 1] (0 free, 1 occupied), computed MAP_ROWS rows at a time."""
@@ -246,16 +193,10 @@ class FusionGrid:
     def _by_rows(self, compute, layers: int = 0) -> np.ndarray:
         """``compute(part)`` of views of MAP_ROWS rows at a time, into one array (``layers`` > 0:
         that many layers first): what a whole-grid expression gives, without its temporaries."""
-        rows = self.geometry.height
         out = np.empty(((layers,) if layers else ()) + self.geometry.shape)
-        for r0 in range(0, rows, MAP_ROWS):
-            part = copy.copy(self)
-            rows_of = slice(r0, r0 + MAP_ROWS)
-            part._state = self._state[:, rows_of]
-            part.count, part.visits = self.count[rows_of], self.visits[rows_of]
+        for r0, part in self.parts():
             out[..., r0:r0 + MAP_ROWS, :] = compute(part)
         return out
-
 
 def fuse_together(grids: list[FusionGrid], readings: Readings) -> FuseStats:
     """Fuse one batch into several grids of different rules at once: every cone is listed and
@@ -266,7 +207,7 @@ def fuse_together(grids: list[FusionGrid], readings: Readings) -> FuseStats:
     for g in grids[1:]:
         if (g.geometry, g.model, g.neighbour_safe, g._scan_base) != \
                 (first.geometry, first.model, first.neighbour_safe, first._scan_base) or \
-                not np.array_equal(g.count, first.count):
+                not np.array_equal(g._tcount, first._tcount):
             raise ValueError('fuse_together needs grids of one geometry, model and history')
     return _fuse(grids, readings, None, None)
 
@@ -295,9 +236,10 @@ def _fuse(grids: list[FusionGrid], readings: Readings, model: SonarModel | None,
             other._ids_for(int(scan[-1]) + 1)
         ax, ay, col0, row0 = lattice(g)
         layers = np.cumsum([0] + [x._state.shape[0] for x in grids]).astype(np.int64)
-        state = grid._flat_state() if len(grids) == 1 else np.concatenate([x._flat_state() for x in grids])
-        fuse_kernel(state, layers, grid.count, Marks(grid._mark_scan.reshape(-1), grid._mark_owner.reshape(-1)),
-                    Lattice(float(ax), float(ay), float(g.resolution), int(col0), int(row0), g.height, g.width),
+        state = grid._tstate if len(grids) == 1 else np.concatenate([x._tstate for x in grids])
+        fuse_kernel(state, layers, grid._tcount, Marks(grid._mark_scan, grid._mark_owner),
+                    Lattice(float(ax), float(ay), float(g.resolution), int(col0), int(row0), g.height, g.width,
+                            tile_counts(g.shape)[1]),
                     Batch(sel.x, sel.y, np.ascontiguousarray(yaw), np.ascontiguousarray(r),
                           np.ascontiguousarray(echo[use]), np.ascontiguousarray(m.half_cone(sel.fov)),
                           np.ascontiguousarray(scan)),
@@ -308,10 +250,10 @@ def _fuse(grids: list[FusionGrid], readings: Readings, model: SonarModel | None,
                     scan_base=grid._scan_base, bands=grid._bands(stats.fused))
         if len(grids) > 1:               # the rules' layers back into their grids
             for other, lo, hi in zip(grids, layers[:-1], layers[1:], strict=True):
-                other._flat_state()[...] = state[lo:hi]
+                other._tstate[...] = state[lo:hi]
         for other in grids:
             if other is not grid:
-                other.count[...] = grid.count
+                other._tcount[...] = grid._tcount
                 other._mark_scan[...] = grid._mark_scan
                 other._mark_owner[...] = grid._mark_owner
             other._scan_base += int(scan[-1]) + 1
@@ -411,6 +353,9 @@ class DempsterShaferGrid(FusionGrid):
             with np.errstate(divide='ignore'):
                 return np.stack([part._state[k] + np.log(part._state[k + 3]) for k in range(3)])
         return self._by_rows(layers, layers=3)
+
+    def evidence_layers_count(self) -> int:
+        return 3
 
     def masses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(m_O, m_E, m_I) of every cell; they are >= 0 and sum to 1."""

@@ -40,6 +40,7 @@ from numba import njit
 from .evidence import LANES, SMALL_ATAN_LIMIT, evaluate_list, lane_evidence
 from .neighbours import FUSE, FUSE_SAFE, MARK, mark_cells, neighbour_needs, new_hulls, protect_cells
 from .raster import beam_geometry, columns, lane_offsets, line_coefficients, new_geometry, spans
+from .tiles import col_part, row_part
 from .updates import BAYES, DEMPSTER_SHAFER, EVERY_RULE, FUZZY_DOMBI, FUZZY_MAX, rule_update
 
 CELLS = 1024                    # cells listed at once (per thread)
@@ -48,7 +49,8 @@ CELLS = 1024                    # cells listed at once (per thread)
 class Lattice(NamedTuple):
     """Where the grid's cells are: cell (row, col) has its centre at ((col0 + col + 0.5) res + ox,
     (row0 + row + 0.5) res + oy), with global lattice indices (a grown grid computes bitwise what
-    a pre-sized one does); rows x cols cells."""
+    a pre-sized one does); rows x cols cells, stored in tiles, ``tcols`` tiles a row of tiles
+    (:func:`~.tiles.cell_index`)."""
 
     ox: float
     oy: float
@@ -57,6 +59,7 @@ class Lattice(NamedTuple):
     row0: int
     rows: int
     cols: int
+    tcols: int
 
 
 class Batch(NamedTuple):
@@ -147,7 +150,7 @@ class Walk(NamedTuple):
     """How a pass walks a beam's box: by rows (u along a line is x, v across is y) or by columns
     (u is y, v is x); the line coefficients, the axis in (u, v), the lines first..last, the
     offset across of line 0, the first cell's global index + 0.5 and the count along a line,
-    the offset along, the flat index step along a line, and the box's first row and column."""
+    the offset along, and the box's first row and column."""
 
     by_rows: bool
     p: tuple
@@ -160,7 +163,6 @@ class Walk(NamedTuple):
     g_start: float
     width: int
     offset: float
-    step: np.uint64
     r0: int
     c0: int
 
@@ -183,12 +185,12 @@ def _walk(lattice, geom, j, bx, by, r0, r1, c0, c1):
     by_rows = r1 - r0 <= c1 - c0
     if by_rows:
         cu, su, first, last, v_first, v_offset = c, s, r0, r1, lattice.row0 + 0.5, by
-        g_start, width, offset, step = lattice.col0 + c0 + 0.5, c1 - c0 + 1, bx, 1
+        g_start, width, offset = lattice.col0 + c0 + 0.5, c1 - c0 + 1, bx
     else:
         cu, su, first, last, v_first, v_offset = s, c, c0, c1, lattice.col0 + 0.5, bx
-        g_start, width, offset, step = lattice.row0 + r0 + 0.5, r1 - r0 + 1, by, lattice.cols
+        g_start, width, offset = lattice.row0 + r0 + 0.5, r1 - r0 + 1, by
     return Walk(by_rows, line_coefficients(cu, su, geom[j, 3]), cu, su, first, last, v_first, v_offset, g_start,
-                width, offset, np.uint64(step), r0, c0)
+                width, offset, r0, c0)
 
 
 @njit(nogil=True)
@@ -233,7 +235,7 @@ def _beam(rule, any_cone, grid, beams, model, marks, lists, j, mode, scan_id, ro
         return
     state, offsets, count, scratch, lattice = grid
     cell, dx, dy, m_o, m_e, t = lists
-    res, cols = lattice.res, lattice.cols
+    res, tcols = lattice.res, lattice.tcols
     inv_res = 1.0 / res
     t_span = geom[j, 3]
     cone = _cone(geom, j, batch.r[j], batch.echo[j], batch.half_fov[j], model.dr, mode)
@@ -259,12 +261,14 @@ def _beam(rule, any_cone, grid, beams, model, marks, lists, j, mode, scan_id, ro
                 # unsigned indices: no negative-index wrap-around, so the loops vectorise (stores in a row)
                 g0 = walk.g_start + k0
                 at = np.uint64(n)
-                base = np.uint64(line * cols + walk.c0 + k0 if walk.by_rows else (walk.r0 + k0) * cols + line)
+                # tiled positions (.tiles): the line's part, and the first cell's index along it
+                base = row_part(line, tcols) if walk.by_rows else col_part(line)
+                along = walk.c0 + k0 if walk.by_rows else walk.r0 + k0
                 if direct:
-                    lane_evidence(m_o, m_e, cell, at, base, walk.step, g0, res, walk.offset, v, walk.by_rows, cone,
+                    lane_evidence(m_o, m_e, cell, at, base, along, tcols, g0, res, walk.offset, v, walk.by_rows, cone,
                                   k_e, k_o, dr, profile)
                 else:
-                    lane_offsets(dx, dy, cell, at, base, walk.step, g0, res, walk.offset, v, walk.by_rows)
+                    lane_offsets(dx, dy, cell, at, base, along, tcols, g0, res, walk.offset, v, walk.by_rows)
                 take = min(k1 - k0 + 1, LANES)
                 n += take
                 k0 += take
@@ -457,9 +461,9 @@ def fuse_kernel(state: np.ndarray, offsets: np.ndarray, count: np.ndarray, marks
     each gets the updates a single-rule run gives it, in the same order."""
     safe = neighbour_safe and _scans_share(batch.scan)
     geom, boxes, needs = _geometry(batch, lattice, model.dr, safe, bands)
-    rows, cols = count.shape
-    scratch = np.zeros(rows * cols if model.rules.shape[0] > 1 else 1, dtype=count.dtype)   # the later rules' counts
-    grid = Grid(state, offsets, count.reshape(rows * cols), scratch, lattice)
+    rows = lattice.rows
+    scratch = np.zeros(count.shape[0] if model.rules.shape[0] > 1 else 1, dtype=count.dtype)   # the later rules' counts
+    grid = Grid(state, offsets, count, scratch, lattice)
     any_cone = model.rho_v > 0.0 or bool((batch.half_fov > SMALL_ATAN_LIMIT).any())
     band = BANDS[int(model.rules[0]) if model.rules.shape[0] == 1 else EVERY_RULE, any_cone]
     beams = Beams(batch, geom, boxes, needs)

@@ -409,7 +409,7 @@ class LiveMapper:
         grid = self.kept.step(seconds, self.geometry, self._fuse_into)
         if grid is None:
             return False
-        grid.visits[...] = self.grid.visits      # footprint visits are the same for every rule
+        grid.load(visits=self.grid.visits)       # footprint visits are the same for every rule
         self.grid = grid
         self.version += 1
         return True

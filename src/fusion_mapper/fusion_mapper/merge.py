@@ -90,7 +90,7 @@ def fold(rule: str, state: np.ndarray) -> np.ndarray:
 
 def evidence_of(grid: FusionGrid, source: str = 'grid') -> Evidence:
     """A grid's evidence, folded (the grid is not changed)."""
-    return Evidence(grid.rule, grid.geometry, fold(grid.rule, grid._state), grid.count.copy(), grid.visits.copy(),
+    return Evidence(grid.rule, grid.geometry, fold(grid.rule, grid._state), grid.count, grid.visits,
                     float(grid.lam), source)
 
 
@@ -208,9 +208,7 @@ def to_grid(evidence: Evidence, model: SonarModel | None = None, *, neighbour_sa
     if not math.isfinite(lam):
         raise MergeError(f'{evidence.source}: dombi_lambda {lam} is not finite')
     grid = make_grid(evidence.rule, evidence.geometry, model, dombi_lambda=lam, neighbour_safe=neighbour_safe)
-    grid._state[...] = evidence.state
-    grid.count[...] = evidence.count
-    grid.visits[...] = evidence.visits
+    grid.load(evidence.state, evidence.count, evidence.visits)
     return grid
 
 

@@ -17,6 +17,7 @@ from numba import njit
 from sonar_fusion_common.beam_bounds import edge_bounds
 
 from .evidence import LANES, SMALL_ATAN_LIMIT, free_limits
+from .tiles import along_index
 
 SPAN_LIMIT = math.radians(80.0)     # cones up to 160 degrees get per-row spans, wider ones whole rows
 _SPAN_MARGIN = 1e-3                 # cells added each side of a span: far beyond its rounding error
@@ -167,14 +168,15 @@ def spans(v, c, s, t, p, reach2, inner2):
 
 
 @njit(cache=True, inline='always')
-def lane_offsets(dx, dy, cell, at, base, step, g0, res, offset, v, by_rows):
-    """Offsets from the sensor (dx, dy) and flat index of LANES cells of a line from list position
-    ``at`` on: cell q at (g0 + q) res + offset along the line, v across it, base + q step."""
+def lane_offsets(dx, dy, cell, at, base, along, tcols, g0, res, offset, v, by_rows):
+    """Offsets from the sensor (dx, dy) and tiled position of LANES cells of a line from list
+    position ``at`` on: cell q at (g0 + q) res + offset along the line, v across it, at
+    :func:`~.tiles.along_index` (base, along + q)."""
     for q in range(np.uint64(LANES)):
         u = (g0 + q) * res + offset
         dx[at + q] = u if by_rows else v
         dy[at + q] = v if by_rows else u
-        cell[at + q] = base + q * step
+        cell[at + q] = along_index(base, along + np.int64(q), tcols, by_rows)
 
 
 def new_geometry(batch, dr: float) -> tuple[np.ndarray, np.ndarray]:

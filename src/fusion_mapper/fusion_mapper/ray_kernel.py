@@ -20,6 +20,7 @@ import numpy as np
 from numba import njit
 
 from .sensor_model import cell_evidence
+from .tiles import cell_index
 from .updates import update_by_id
 
 _STEP_LIMIT = 1 << 22        # cells one ray may step through (a guard; a 400 m ray at 0.1 m is 8,000)
@@ -27,7 +28,7 @@ _HALF_DIAGONAL = 0.7071067811865476 + 1e-12
 
 
 @njit(cache=True)
-def _trace(sx, sy, yaw, r, echo, ox, oy, res, col0, row0, rows, cols, k_e, k_o, dr, profile, rho_v, sid,
+def _trace(sx, sy, yaw, r, echo, ox, oy, res, col0, row0, rows, cols, tcols, k_e, k_o, dr, profile, rho_v, sid,
            mark_scan, mark_owner, cell, m_o, m_e, hit, k):
     """Append the cells of one ray to the scan's list (``k`` cells so far): a cell the scan has
     already listed keeps the largest evidence. Returns the new length."""
@@ -72,7 +73,7 @@ def _trace(sx, sy, yaw, r, echo, ox, oy, res, col0, row0, rows, cols, k_e, k_o, 
                     mo *= att
                     me *= att
             if mo > 0.0 or me > 0.0:
-                i = lr * cols + lc
+                i = cell_index(lr, lc, tcols)
                 if mark_scan[i] != sid:
                     mark_scan[i] = sid
                     mark_owner[i] = k
@@ -99,10 +100,11 @@ def _trace(sx, sy, yaw, r, echo, ox, oy, res, col0, row0, rows, cols, k_e, k_o, 
 
 
 @njit(cache=True)
-def fuse_rays(state, count, rule, lam, sx, sy, yaw, r, echo, scan, ox, oy, res, col0, row0, rows, cols, k_e, k_o,
-              dr, profile, rho_v, scan_base, mark_scan, mark_owner):
-    """Fuse rays scan by scan (``scan`` ids non-decreasing) into the flat ``state`` of one rule
-    (layers, cells) and ``count``; marks use scan ids from ``scan_base`` (never reused)."""
+def fuse_rays(state, count, rule, lam, sx, sy, yaw, r, echo, scan, ox, oy, res, col0, row0, rows, cols, tcols, k_e,
+              k_o, dr, profile, rho_v, scan_base, mark_scan, mark_owner):
+    """Fuse rays scan by scan (``scan`` ids non-decreasing) into the tiled ``state`` of one rule
+    (layers, cells; :mod:`.tiles`, ``tcols`` tiles a row) and ``count``; marks use scan ids from
+    ``scan_base`` (never reused)."""
     n = sx.shape[0]
     flat_scan = mark_scan.reshape(-1)
     flat_owner = mark_owner.reshape(-1)
@@ -122,7 +124,7 @@ def fuse_rays(state, count, rule, lam, sx, sy, yaw, r, echo, scan, ox, oy, res, 
         sid = scan_base + scan[start]
         k = 0
         for b in range(start, end):
-            k = _trace(sx[b], sy[b], yaw[b], r[b], echo[b], ox, oy, res, col0, row0, rows, cols, k_e, k_o, dr,
+            k = _trace(sx[b], sy[b], yaw[b], r[b], echo[b], ox, oy, res, col0, row0, rows, cols, tcols, k_e, k_o, dr,
                        profile, rho_v, sid, flat_scan, flat_owner, cell, m_o, m_e, hit, k)
         for j in range(k):
             if hit[j]:                    # a beam of this scan ended here: no emptiness from the others

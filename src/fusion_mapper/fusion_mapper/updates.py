@@ -63,9 +63,9 @@ def fuzzy_dombi_update(state, count, lam, n, cell, m_o, m_e, t):
 def bayes_update(state, count, lam, n, cell, m_o, m_e, t):
     """Eq. 11-12 iterated in log-odds: L <- L + logit(P), P = (1 + m_O - m_E) / 2 (eq. 11).
 
-    state[0]: the log-odds L plus a pending product Q (state[1]) of odds ratios: L + log Q is the
-    cell's log-odds. Multiplying saves a logarithm per update; Q is folded into L before it could
-    overflow."""
+    state[0]: the log-odds L plus a pending product Q (state[1], 0 for an empty product) of odds
+    ratios: L + log Q is the cell's log-odds. Multiplying saves a logarithm per update; Q is
+    folded into L before it could overflow."""
     for k in range(n):
         # odds of eq. 11's P = (1 + m_O - m_E)/2: (1 + d)/(1 - d), d = m_O - m_E
         d = m_o[k] - m_e[k]
@@ -74,7 +74,8 @@ def bayes_update(state, count, lam, n, cell, m_o, m_e, t):
         if m_o[k] == 0.0 and m_e[k] == 0.0:
             continue
         i = cell[k]
-        q = state[1, i] * t[k]
+        q = state[1, i]
+        q = (q if q != 0.0 else 1.0) * t[k]      # a product of none reads 0 (storage starts at 0: .tiles)
         if q > 1e100 or q < 1e-100:
             state[0, i] += math.log(q)
             q = 1.0
@@ -87,7 +88,8 @@ def _fold(state, i, layer, factor):
     """Multiply the pending product state[layer + 3, i] by ``factor``, folding it into the sum of
     logarithms state[layer, i] before it could underflow (a zero factor, only m_I' can be one,
     makes the sum -inf)."""
-    q = state[layer + 3, i] * factor
+    q = state[layer + 3, i]
+    q = (q if q != 0.0 else 1.0) * factor     # a product of none reads 0 (storage starts at 0: .tiles)
     if q < _FOLD:
         state[layer, i] += math.log(q) if q > 0.0 else -math.inf
         q = 1.0

@@ -8,6 +8,7 @@ import pytest
 
 from fusion_mapper.grids import make_grid
 from fusion_mapper.sensor_model import SonarModel
+from fusion_mapper.tiles import tile_counts
 from sonar_fusion_common.geometry import GridGeometry
 from sonar_fusion_common.readings import Readings
 from sonar_fusion_common.world import load_world
@@ -185,7 +186,8 @@ def test_neighbour_passes_are_kept_wherever_a_cell_could_need_them(sensors, fov_
     yaw = (readings.yaw + np.pi) % (2.0 * np.pi) - np.pi
     hf = readings.fov / 2.0
     needs = passes_needed(Batch(readings.x, readings.y, yaw, r, echo, hf, readings.scan),
-                          Lattice(ox, oy, g.resolution, col0, row0, g.height, g.width), model.delta_r)
+                          Lattice(ox, oy, g.resolution, col0, row0, g.height, g.width, tile_counts(g.shape)[1]),
+                          model.delta_r)
 
     def evidence(j, inner):
         return _model_at_centres(g, model, readings.x[j], readings.y[j], yaw[j], r[j], echo[j], hf[j], inner)
@@ -207,12 +209,12 @@ def test_neighbour_passes_are_kept_wherever_a_cell_could_need_them(sensors, fov_
 def test_scan_ids_start_again_below_the_32_bit_limit_without_changing_a_bit(rule):
     """The marks hold 32-bit scan ids; a grid whose ids reach the limit forgets its marks and
     starts at 0 again, and its maps stay bit for bit those of a grid that never got there."""
-    from fusion_mapper import grids
+    from fusion_mapper import grid_store
     g = GridGeometry(width=40, height=40, resolution=0.1)
     scans = [Readings.build([2.0, 2.0, 2.0], [2.0, 2.0, 2.0], [0.1 * k, 0.1 * k + 0.2, 0.1 * k + 0.4],
                             [1.0, 1.2, 1.1], 0.5, 0.05, 3.0, [0, 0, 1]) for k in range(6)]
     fresh, worn = make_grid(rule, g, MODEL), make_grid(rule, g, MODEL)
-    worn._scan_base = grids._MARK_LIMIT - 3
+    worn._scan_base = grid_store._MARK_LIMIT - 3
     for batch in scans:
         fresh.fuse(batch)
         worn.fuse(batch)
