@@ -39,7 +39,8 @@ def grid_outputs(grid: FusionGrid, out: Path) -> tuple[Path, Path]:
     npz = out.with_suffix('.npz')
     npz.parent.mkdir(parents=True, exist_ok=True)
     occupancy = np.empty(g.shape, dtype=np.int8)
-    with zipfile.ZipFile(npz, 'w', compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
+    # deflate at level 1: a third of the default's time (7.6 of a campus log's 31 s), files 1.5x larger
+    with zipfile.ZipFile(npz, 'w', compression=zipfile.ZIP_DEFLATED, compresslevel=1, allowZip64=True) as zf:
         def parts() -> Iterator[tuple[int, FusionGrid]]:
             return grid.parts()
 
