@@ -133,11 +133,10 @@ class FusionGrid(GridStore):
             self._ids_for(int(scan[-1]) + 1)
             g = self.geometry
             fuse_rays(self._tstate, self._tcount, self._RULE_ID, self.lam, sel.x, sel.y, sel.yaw,
-                      np.ascontiguousarray(r), np.ascontiguousarray(e), np.ascontiguousarray(scan), ax, ay,
-                      float(g.resolution), col0, row0, g.height, g.width, tile_counts(g.shape)[1], float(model.k_e),
-                      float(model.k_o),
-                      float(model.delta_r), model.profile_id, model.rho_v, self._scan_base, self._mark_scan,
-                      self._mark_owner)
+                      np.ascontiguousarray(r), np.ascontiguousarray(e), np.ascontiguousarray(scan),
+                      (ax, ay, float(g.resolution), col0, row0, g.height, g.width, tile_counts(g.shape)[1]),
+                      float(model.k_e), float(model.k_o), float(model.delta_r), model.profile_id, model.rho_v,
+                      self._scan_base, self._mark_scan, self._mark_owner, threads=get_num_threads())
             self._scan_base += int(scan[-1]) + 1
         self.stats.add(stats)
         return stats

@@ -1,5 +1,5 @@
-"""Laser beams as rays (numba, cached on disk, one thread): every cell a beam passes through, the
-inverse model on its axis, each scan's cells updated once.
+"""Laser beams as rays (numba, cached on disk; one thread, or two for large batches): every cell
+a beam passes through, the inverse model on its axis, each scan's cells updated once.
 
 A beam from the sensor at angle ``yaw`` with range r is traced cell by cell (Amanatides and Woo's
 traversal, in the grid's global lattice indices, so a grown grid and one pre-sized to it see the
@@ -15,6 +15,7 @@ rule's update (:func:`fusion_mapper.updates.update_by_id`) applies each cell's e
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from numba import njit
@@ -99,35 +100,94 @@ def _trace(sx, sy, yaw, r, echo, ox, oy, res, col0, row0, rows, cols, tcols, k_e
     return k
 
 
-@njit(cache=True)
-def fuse_rays(state, count, rule, lam, sx, sy, yaw, r, echo, scan, ox, oy, res, col0, row0, rows, cols, tcols, k_e,
-              k_o, dr, profile, rho_v, scan_base, mark_scan, mark_owner):
-    """Fuse rays scan by scan (``scan`` ids non-decreasing) into the tiled ``state`` of one rule
-    (layers, cells; :mod:`.tiles`, ``tcols`` tiles a row) and ``count``; marks use scan ids from
-    ``scan_base`` (never reused)."""
-    n = sx.shape[0]
-    flat_scan = mark_scan.reshape(-1)
-    flat_owner = mark_owner.reshape(-1)
-    flat_count = count.reshape(-1)
-    start = 0
-    while start < n:
+@njit(cache=True, nogil=True)
+def trace_scans(sx, sy, yaw, r, echo, scan, b0, b1, ox, oy, res, col0, row0, rows, cols, tcols, k_e, k_o, dr,
+                profile, rho_v, scan_base, mark_scan, mark_owner, cell, m_o, m_e, hit):
+    """List the cells of beams b0 <= b < b1 (whole scans, ``scan`` ids non-decreasing) into
+    ``cell``, ``m_o``, ``m_e``: each scan's cells once (the largest evidence its beams give), no
+    emptiness where one of its beams ends; marks use scan ids from ``scan_base`` (never reused).
+    Returns the number listed (the buffers hold :func:`capacities` of the beams)."""
+    k = 0
+    start = b0
+    while start < b1:
         end = start
-        cap = 0
-        while end < n and scan[end] == scan[start]:
-            reach = r[end] + dr if echo[end] else r[end]
-            cap += int(2.0 * reach / res) + 4
+        while end < b1 and scan[end] == scan[start]:
             end += 1
-        cell = np.empty(cap, dtype=np.int64)
-        m_o = np.empty(cap)
-        m_e = np.empty(cap)
-        hit = np.empty(cap, dtype=np.bool_)
         sid = scan_base + scan[start]
-        k = 0
+        first = k
         for b in range(start, end):
             k = _trace(sx[b], sy[b], yaw[b], r[b], echo[b], ox, oy, res, col0, row0, rows, cols, tcols, k_e, k_o, dr,
-                       profile, rho_v, sid, flat_scan, flat_owner, cell, m_o, m_e, hit, k)
-        for j in range(k):
+                       profile, rho_v, sid, mark_scan, mark_owner, cell, m_o, m_e, hit, k)
+        for j in range(first, k):
             if hit[j]:                    # a beam of this scan ended here: no emptiness from the others
                 m_e[j] = 0.0
-        update_by_id(rule, state, flat_count, lam, k, cell, m_o, m_e, np.empty(k))
         start = end
+    return k
+
+
+@njit(cache=True, nogil=True)
+def apply_listed(state, count, rule, lam, n, cell, m_o, m_e, t):
+    """The rule's update of the n listed cells, in list order (scan after scan)."""
+    update_by_id(rule, state, count, lam, n, cell, m_o, m_e, t)
+
+
+def capacities(r: np.ndarray, echo: np.ndarray, dr: float, res: float) -> np.ndarray:
+    """Cells each beam may list at most (a ray of length L crosses at most 2 L / res + 4 cells)."""
+    return (2.0 * np.where(echo, r + dr, r) / res).astype(np.int64) + 4
+
+
+def chunks(scan: np.ndarray, caps: np.ndarray, most: int) -> list[tuple[int, int]]:
+    """Runs [b0, b1) of whole scans whose capacities add up to at most ``most`` (a scan larger
+    than that is a run of its own)."""
+    n = len(scan)
+    starts = np.flatnonzero(np.r_[True, scan[1:] != scan[:-1]])       # each scan's first beam
+    before = np.r_[0, np.cumsum(caps)]                                 # capacity before each beam
+    bounds = np.r_[starts, n]
+    runs = []
+    k = 0
+    while k < len(starts):
+        # the last scan boundary within ``most`` of this run's start (at least one scan)
+        stop = int(np.searchsorted(before[bounds], before[bounds[k]] + most, side='right')) - 1
+        stop = max(stop, k + 1)
+        runs.append((int(bounds[k]), int(bounds[stop])))
+        k = stop
+    return runs
+
+
+CHUNK_CELLS = 1 << 19        # cells listed per run of scans (12.5 MiB of lists)
+PIPELINE_CELLS = 1 << 21     # a batch that may list more than this is traced and updated on two threads
+_helper: ThreadPoolExecutor | None = None
+
+
+def fuse_rays(state, count, rule, lam, sx, sy, yaw, r, echo, scan, lattice, k_e, k_o, dr, profile, rho_v, scan_base,
+              mark_scan, mark_owner, threads: int = 1) -> None:
+    """Fuse rays scan by scan (``scan`` ids non-decreasing) into the tiled ``state`` of one rule
+    (layers, cells; :mod:`.tiles`) and ``count``; ``lattice``: (ox, oy, res, col0, row0, rows,
+    cols, tcols). In runs of whole scans: each run's cells listed (:func:`trace_scans`), then
+    updated (:func:`apply_listed`); with ``threads`` > 1 the next run is listed while the last is
+    updated (the listing writes only the marks, the update only state and count: the same updates
+    in the same order, bit for bit a one-thread run)."""
+    global _helper
+    ox, oy, res = lattice[:3]
+    caps = capacities(r, echo, dr, res)
+    runs = chunks(scan, caps, CHUNK_CELLS)
+    before = np.r_[0, np.cumsum(caps)]
+    size = max(int(before[b1] - before[b0]) for b0, b1 in runs)
+    two = threads > 1 and len(runs) > 1 and int(before[-1]) > PIPELINE_CELLS
+    lists = [(np.empty(size, dtype=np.int64), np.empty(size), np.empty(size), np.empty(size, dtype=np.bool_),
+              np.empty(size)) for _ in range(2 if two else 1)]
+    if two and _helper is None:
+        _helper = ThreadPoolExecutor(1, thread_name_prefix='rays')
+    pending = None
+    for i, (b0, b1) in enumerate(runs):
+        cell, m_o, m_e, hit, t = lists[i % len(lists)]
+        n = trace_scans(sx, sy, yaw, r, echo, scan, b0, b1, *lattice, k_e, k_o, dr,  # type: ignore[call-arg]
+                        profile, rho_v, scan_base, mark_scan, mark_owner, cell, m_o, m_e, hit)
+        if pending is not None:
+            pending.result()
+        if two and _helper is not None:
+            pending = _helper.submit(apply_listed, state, count, rule, lam, n, cell, m_o, m_e, t)
+        else:
+            apply_listed(state, count, rule, lam, n, cell, m_o, m_e, t)
+    if pending is not None:
+        pending.result()

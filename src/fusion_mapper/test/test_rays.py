@@ -104,3 +104,43 @@ def test_a_grown_grid_and_a_presized_one_hold_the_same_bits():
         c.grow(big)
         fuse_beams(c, b, laser_model())
         assert np.array_equal(a._state, c._state) and np.array_equal(a.count, c.count)
+
+
+@pytest.mark.parametrize('rule', ['bayes', 'dempster_shafer', 'fuzzy_dombi'])
+def test_runs_listed_on_one_thread_and_updated_on_another_hold_the_same_bits(rule, monkeypatch):
+    """Large batches list the next run of scans while the last is updated: bit for bit one thread,
+    in runs of one scan or many, a cell met by many scans in a row (the updates keep their order)."""
+    from fusion_mapper import ray_kernel
+    rng = np.random.default_rng(7)
+    n = 3000
+    x, y = rng.uniform(0.0, 1.0, n), rng.uniform(0.0, 1.0, n)          # every scan near one corner
+    batch = beams(x, y, rng.uniform(-math.pi, math.pi, n), np.where(rng.random(n) < 0.2, np.inf,
+                  rng.uniform(0.2, 5.0, n)), scan=np.repeat(np.arange(n // 30), 30), max_range=6.0)
+    model = laser_model()
+    results = []
+    for threads, chunk in ((1, 1 << 19), (2, 200), (2, 3000), (2, 1 << 19)):
+        monkeypatch.setattr(ray_kernel, 'CHUNK_CELLS', chunk)
+        monkeypatch.setattr(ray_kernel, 'PIPELINE_CELLS', 0)
+        grid = make_grid(rule, G)
+        monkeypatch.setattr('fusion_mapper.grids.get_num_threads', lambda t=threads: t)
+        fuse_beams(grid, batch, model)
+        results.append((grid._state, grid.count))
+    runs = ray_kernel.chunks(batch.scan, ray_kernel.capacities(np.minimum(batch.range, 6.0), np.isfinite(batch.range),
+                                                                0.1, 0.1), 200)
+    assert len(runs) == n // 30                # the smallest runs hold one scan each
+    for state, count in results[1:]:
+        assert np.array_equal(state, results[0][0]) and np.array_equal(count, results[0][1])
+    assert results[0][1].max() > 50
+
+
+def test_runs_are_whole_scans_within_the_capacity():
+    from fusion_mapper.ray_kernel import chunks
+    scan = np.repeat(np.arange(10), [3, 1, 4, 1, 5, 9, 2, 6, 5, 3])
+    caps = np.arange(len(scan)) % 5 + 1
+    for most in (1, 7, 20, 1000):
+        runs = chunks(scan, caps, most)
+        assert runs[0][0] == 0 and runs[-1][1] == len(scan)
+        assert all(a[1] == b[0] for a, b in zip(runs, runs[1:], strict=False))
+        for b0, b1 in runs:
+            assert b0 == 0 or scan[b0] != scan[b0 - 1]               # starts a scan
+            assert caps[b0:b1].sum() <= most or len(set(scan[b0:b1])) == 1
