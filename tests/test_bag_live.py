@@ -73,6 +73,9 @@ def test_bag_player_at_rate_4_into_a_mapper_with_its_defaults_loses_nothing(ros)
     client.spin_until(lambda: counters.get('handled') == str(4500 * 8), 120,
                       lambda: f'all 36,000 readings handled (counters {counters})\n' + procs.logs())
     assert counters['received'] == str(4500 * 8) and 'dropped_transport' not in counters
+    held = int(counters['allocated_cells'])         # whole 32 x 32 tiles, at most those of the map
+    assert int(counters['map_cells']) >= 200 * 150 and 0 < held and held % 1024 == 0
+    assert held <= int(counters['map_cells']) + 2 * 32 * 1024
     assert 'sonar/range_0: 1 publisher(s), subscribed reliable' in procs.procs[0][1].read_text()
 
 

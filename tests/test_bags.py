@@ -1,6 +1,7 @@
 """MCAP bags: recording, bundled bags, offline replay, and every kind of bad input."""
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 import sys
@@ -104,6 +105,9 @@ def test_cli_writes_map_and_evidence(recorded, tmp_path):
     ev = np.load(tmp_path / 'm' / 'lab_ds.npz')
     assert ev['state'].shape[0] == 3 and ev['state'].shape[1:] == ev['occupancy'].shape and ev['count'].sum() > 0
     assert f'readings fused of {POINTS * 8} (' in res.stdout and 'dropped: none' in res.stdout
+    held = re.search(r'memory: (\d+) cells in tiles that hold evidence \((\d+) % of the map\)', res.stdout)
+    seen_tiles = len(np.unique(np.argwhere((ev['count'] > 0) | (ev['visits'] > 0)) // 32, axis=0))
+    assert held and int(held.group(1)) == seen_tiles * 1024, res.stdout
 
 
 def assert_one_line_error(res: subprocess.CompletedProcess, *words: str) -> None:

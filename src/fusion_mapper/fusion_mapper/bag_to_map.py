@@ -455,6 +455,9 @@ def main(argv: list[str] | None = None) -> int:
     merged = f', merged from {len(lives)} bags' if len(lives) > 1 else ''
     print(f'map {g.width} x {g.height} cells at {g.resolution} m, origin ({g.origin_x:.6g}, {g.origin_y:.6g}), '
           f'grew {grew} times, {clipped} readings clipped at its edge{merged}')
+    held = grid.allocated_cells()
+    print(f'memory: {held} cells in tiles that hold evidence ({100.0 * held / max(g.width * g.height, 1):.0f} % of '
+          'the map)')
     print(f'wrote {yaml_path}, {npz}', flush=True)
     if view is not None:
         linger(view, lives[0])

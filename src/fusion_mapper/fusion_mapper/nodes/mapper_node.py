@@ -245,6 +245,9 @@ class FusionMapperNode(Node):
         values.append(KeyValue(key='rule', value=self.live.rule))
         values.append(KeyValue(key='kept_readings', value=str(self.live.kept_readings)))
         values.append(KeyValue(key='forgotten_readings', value=str(self.live.forgotten_readings)))
+        g = self.live.geometry
+        values.append(KeyValue(key='map_cells', value=str(g.width * g.height)))
+        values.append(KeyValue(key='allocated_cells', value=str(self.live.grid.allocated_cells())))
         for topic in sorted(c.received):
             values.append(KeyValue(key=f'{topic}/received', value=str(c.received[topic])))
             values.append(KeyValue(key=f'{topic}/fused', value=str(c.fused[topic])))
