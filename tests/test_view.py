@@ -6,14 +6,13 @@ from __future__ import annotations
 import asyncio
 import json
 import os
-import re
 import signal
-import struct
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from foxglove_client import TIMEOUT, FoxgloveClient, grid_cells, line, scene_lines
 
 from fusion_mapper.bag_to_map import replay, true_map
 from sonar_fusion_common.geometry import GridGeometry
@@ -24,61 +23,13 @@ websockets = pytest.importorskip('websockets')
 ROOT = Path(__file__).resolve().parents[1]
 BAG = ROOT / 'bags' / 'lab'
 LAYOUT = ROOT / 'src' / 'sonar_fusion_experiments' / 'config' / 'sonar_fusion_view.foxglove.json'
-TIMEOUT = 300.0                  # a loaded machine, a cold numba cache: generous, and never a fixed wait
 CHANNELS = {'/map': 'foxglove.Grid', '/ground_truth_map': 'foxglove.Grid', '/cones': 'foxglove.SceneUpdate',
             '/robot': 'foxglove.PoseInFrame', '/robot/path': 'foxglove.PosesInFrame',
             '/counters': 'sonar_fusion.Counters'}
-# the Foxglove WebSocket protocol's subprotocols: the published one, and the name foxglove-sdk 0.30's
-# server insists on (it refuses a handshake offering only foxglove.websocket.v1); the frames are the same
-SUBPROTOCOLS = ('foxglove.websocket.v1', 'foxglove.sdk.v1')
-GRID_FIELDS = {'frame_id': 2, 'column_count': 4, 'row_stride': 6, 'cell_stride': 7, 'data': 9}
-
-
-# -- a minimal protobuf reader (the wire format; the field numbers are checked against the SDK's encoder)
-def _varint(buf: bytes, i: int) -> tuple[int, int]:
-    value = shift = 0
-    while True:
-        b = buf[i]
-        i += 1
-        value |= (b & 0x7F) << shift
-        shift += 7
-        if not b & 0x80:
-            return value, i
-
-
-def protobuf_fields(buf: bytes) -> dict[int, list]:
-    """Field number -> its values (ints for varints and fixed32, bytes for the others)."""
-    out: dict[int, list] = {}
-    i = 0
-    while i < len(buf):
-        key, i = _varint(buf, i)
-        number, wire = key >> 3, key & 7
-        if wire == 0:
-            value, i = _varint(buf, i)
-        elif wire == 2:
-            n, i = _varint(buf, i)
-            value, i = buf[i:i + n], i + n
-        elif wire == 1:
-            value, i = buf[i:i + 8], i + 8
-        elif wire == 5:                                  # fixed32 (the Grid's counts and strides)
-            value, i = int.from_bytes(buf[i:i + 4], 'little'), i + 4
-        else:
-            raise ValueError(f'wire type {wire}')
-        out.setdefault(number, []).append(value)
-    return out
-
-
-def grid_cells(payload: bytes) -> tuple[str, np.ndarray]:
-    """A foxglove.Grid's frame and its int8 cells as rows."""
-    f = protobuf_fields(payload)
-    width = f[GRID_FIELDS['column_count']][0]
-    assert f[GRID_FIELDS['row_stride']][0] == width and f[GRID_FIELDS['cell_stride']][0] == 1
-    cells = np.frombuffer(f[GRID_FIELDS['data']][0], dtype=np.int8)
-    return f[GRID_FIELDS['frame_id']][0].decode(), cells.reshape(-1, width)
 
 
 def test_the_grid_reader_reads_what_the_sdk_writes():
-    """The field numbers above are those the SDK encodes (else the live test below proves nothing)."""
+    """foxglove_client's field numbers are those the SDK encodes (else the live tests prove nothing)."""
     from foxglove import messages as m
     cells = np.arange(-1, 11, dtype=np.int8).reshape(3, 4)
     msg = m.Grid(frame_id='odom', column_count=4, row_stride=4, cell_stride=1, cell_size=m.Vector2(x=0.1, y=0.1),
@@ -89,19 +40,6 @@ def test_the_grid_reader_reads_what_the_sdk_writes():
 
 
 # -- bag_to_map --view and a Foxglove WebSocket client -----------------------------------------------
-async def _line(proc: asyncio.subprocess.Process, pattern: str, seen: list[str]) -> re.Match:
-    """The first line of the process's stdout matching ``pattern`` (every line read goes to ``seen``)."""
-    assert proc.stdout is not None
-    while True:
-        raw = await proc.stdout.readline()
-        if not raw:
-            raise AssertionError(f'bag_to_map ended before printing {pattern!r}:\n' + ''.join(seen))
-        seen.append(raw.decode())
-        match = re.search(pattern, seen[-1])
-        if match:
-            return match
-
-
 async def _session(tmp: Path) -> dict:
     """Run bag_to_map --view, connect, subscribe to every channel, collect until the final map
     equals the map file, end the tool with SIGINT; what was seen."""
@@ -112,23 +50,13 @@ async def _session(tmp: Path) -> dict:
         stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, start_new_session=True)
     seen: list[str] = []
     try:
-        url = (await asyncio.wait_for(_line(proc, r'^view: (ws://127\.0\.0\.1:\d+) ', seen), TIMEOUT)).group(1)
-        async with websockets.connect(url, subprotocols=list(SUBPROTOCOLS), max_size=None, open_timeout=TIMEOUT,
-                                      proxy=None) as ws:
-            assert ws.subprotocol in SUBPROTOCOLS
-            channels: dict[int, dict] = {}
-            while set(CHANNELS) - {c['topic'] for c in channels.values()}:
-                msg = json.loads(await asyncio.wait_for(ws.recv(), TIMEOUT))
-                if msg['op'] == 'advertise':
-                    channels.update({c['id']: c for c in msg['channels']})
-            subs = {k: c for k, c in enumerate(channels.values())}
-            await ws.send(json.dumps({'op': 'subscribe',
-                                      'subscriptions': [{'id': k, 'channelId': c['id']} for k, c in subs.items()]}))
+        url = (await asyncio.wait_for(line(proc, r'^view: (ws://127\.0\.0\.1:\d+) ', seen), TIMEOUT)).group(1)
+        async with FoxgloveClient(url, CHANNELS) as client:
             grids: dict[str, list[np.ndarray]] = {'/map': [], '/ground_truth_map': []}
             counters: list[dict] = []
             topics_seen: set[str] = set()
-            done = asyncio.ensure_future(_line(proc, r'^view: mapping done', seen))
-            recv = asyncio.ensure_future(ws.recv())
+            done = asyncio.ensure_future(line(proc, r'^view: mapping done', seen))
+            recv = asyncio.ensure_future(client.receive())
             final = None
             while final is None or not (grids['/map'] and np.array_equal(grids['/map'][-1], final)):
                 waiting = {recv} if final is not None else {recv, done}
@@ -139,13 +67,8 @@ async def _session(tmp: Path) -> dict:
                     final = np.load(out.with_suffix('.npz'))['occupancy']    # written before "mapping done"
                 if recv not in ready:
                     continue
-                data = recv.result()
-                recv = asyncio.ensure_future(ws.recv())
-                if isinstance(data, str):
-                    continue
-                assert data[0] == 0x01                       # MessageData: subscription id, receive time, payload
-                sub, = struct.unpack_from('<I', data, 1)
-                topic, payload = subs[sub]['topic'], data[13:]
+                topic, payload = recv.result()
+                recv = asyncio.ensure_future(client.receive())
                 topics_seen.add(topic)
                 if topic in grids:
                     frame, cells = grid_cells(payload)
@@ -158,8 +81,8 @@ async def _session(tmp: Path) -> dict:
             code = await asyncio.wait_for(proc.wait(), TIMEOUT)
             recv.cancel()
         stderr = (await proc.stderr.read()).decode() if proc.stderr else ''
-        return {'channels': channels, 'grids': grids, 'counters': counters, 'topics': topics_seen, 'final': final,
-                'code': code, 'stderr': stderr, 'stdout': ''.join(seen), 'mcap': mcap, 'out': out}
+        return {'channels': client.channels, 'grids': grids, 'counters': counters, 'topics': topics_seen,
+                'final': final, 'code': code, 'stderr': stderr, 'stdout': ''.join(seen), 'mcap': mcap, 'out': out}
     finally:
         if proc.returncode is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -279,7 +202,12 @@ def test_a_view_without_a_server_writes_plans_and_poses_to_mcap(tmp_path):
         assert summary is not None
         counts = {c.topic: summary.statistics.channel_message_counts.get(c.id, 0) for c in summary.channels.values()}
         schemas = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+        plans = [scene_lines(m.data) for _, _, m in reader.iter_messages(topics=['/plans'])]
     assert schemas['/plans'] == 'foxglove.SceneUpdate' and '/ground_truth_map' not in schemas
+    # the path, blue, red at its unsafe point (foxglove_client reads the lines as the SDK wrote them)
+    (path,), = plans
+    assert np.allclose(path['points'], pts) and path['color'] is None
+    assert [c[0] > 0.5 for c in path['colors']] == [False, True, False]
     # an MCAP file holds the channels that carried something
     assert counts == {'/bayes/map': 1, '/robot': 1, '/robot/path': 1, '/plans': 1}
 
@@ -320,3 +248,21 @@ def test_ctrl_c_ends_the_wait_even_when_started_with_sigint_ignored(tmp_path):
         proc.kill()
     assert proc.returncode == 130, err
     assert err.strip() == 'bag_to_map: interrupted; nothing written' and not (tmp_path / 'lab.yaml').exists()
+
+
+def test_a_bag_without_a_true_map_is_viewed_without_one(tmp_path):
+    """A robot's log has no OccupancyGrid: --view-mcap writes the map as it grew, and no true map."""
+    from mcap.reader import make_reader
+    from robot_logs import write_pioneer_bag
+
+    from fusion_mapper.bag_to_map import main
+    bag = write_pioneer_bag(tmp_path / 'pioneer').path
+    mcap = tmp_path / 'pioneer.mcap'
+    assert main(['--bag', str(bag), '--out', str(tmp_path / 'map'), '--sensor-ring', 'pioneer_p3dx', '--odom-topic',
+                 '/RosAria/pose', '--pointcloud-topics', '/RosAria/sonar', '--range-topics', '', '--view-mcap',
+                 str(mcap), '--view-batch', '1000']) == 0
+    with open(mcap, 'rb') as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    counts = {c.topic: summary.statistics.channel_message_counts.get(c.id, 0) for c in summary.channels.values()}
+    assert '/ground_truth_map' not in counts and counts['/map'] >= 5 and counts['/cones'] == counts['/map']

@@ -5,15 +5,14 @@ from __future__ import annotations
 import asyncio
 import json
 import socket
-import struct
 
 import numpy as np
 import pytest
+from foxglove_client import TIMEOUT, FoxgloveClient, grid_cells
 from nav_msgs.msg import OccupancyGrid
-from test_view import SUBPROTOCOLS, TIMEOUT, grid_cells
 
 pytest.importorskip('foxglove')
-websockets = pytest.importorskip('websockets')
+pytest.importorskip('websockets')
 pytestmark = pytest.mark.nodes
 
 NODE_CHANNELS = {'/map': 'foxglove.Grid', '/cones': 'foxglove.SceneUpdate', '/robot': 'foxglove.PoseInFrame',
@@ -29,30 +28,18 @@ def free_port() -> int:
 async def _grids(url: str, until) -> tuple[dict, list[np.ndarray], list[dict]]:
     """Connect, subscribe to every channel; the channels, the /map grids and the counters received
     until ``until(grids, counters)``."""
-    async with websockets.connect(url, subprotocols=list(SUBPROTOCOLS), max_size=None, open_timeout=TIMEOUT,
-                                  proxy=None) as ws:
-        channels: dict[int, dict] = {}
-        while set(NODE_CHANNELS) - {c['topic'] for c in channels.values()}:
-            msg = json.loads(await asyncio.wait_for(ws.recv(), TIMEOUT))
-            if msg['op'] == 'advertise':
-                channels.update({c['id']: c for c in msg['channels']})
-        await ws.send(json.dumps({'op': 'subscribe',
-                                  'subscriptions': [{'id': i, 'channelId': i} for i in channels]}))
+    async with FoxgloveClient(url, NODE_CHANNELS) as client:
         grids: list[np.ndarray] = []
         counters: list[dict] = []
         while not until(grids, counters):
-            data = await asyncio.wait_for(ws.recv(), TIMEOUT)
-            if isinstance(data, str):
-                continue
-            sub, = struct.unpack_from('<I', data, 1)
-            topic = channels[sub]['topic']
+            topic, payload = await client.receive()
             if topic == '/map':
-                frame, cells = grid_cells(data[13:])
+                frame, cells = grid_cells(payload)
                 assert frame == 'odom'
                 grids.append(cells)
             elif topic == '/counters':
-                counters.append(json.loads(data[13:]))
-        return channels, grids, counters
+                counters.append(json.loads(payload))
+        return client.channels, grids, counters
 
 
 def test_the_node_serves_its_map_to_a_foxglove_client(ros):

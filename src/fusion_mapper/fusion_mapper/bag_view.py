@@ -22,7 +22,9 @@ def true_map(bag: str | Path) -> tuple[np.ndarray, GridGeometry, int, str] | Non
     stream = inspect_bag(bag)
     try:
         topic = next((t for t, ty in stream.topics.items() if ty == GRID), None)
-        for _, t, msg in messages(stream, {topic} if topic else set()):
+        if topic is None:               # (an empty set of topics would read them all)
+            return None
+        for _, t, msg in messages(stream, {topic}):
             m = msg.info
             g = GridGeometry(width=int(m.width), height=int(m.height), resolution=from_float32(m.resolution),
                              origin_x=float(m.origin.position.x), origin_y=float(m.origin.position.y))
