@@ -123,6 +123,8 @@ def test_a_map_that_lost_an_obstacle_gives_unsafe_paths(planner):
     assert doc['unsafe_paths'] > 0 and doc['min_clearance_m'] == 0.0 and doc['collisions'] > 0
     unsafe = [p for p in doc['paths'] if p and p['unsafe']]
     assert len(unsafe) == doc['unsafe_paths'] and all(p['min_clearance_m'] < 0.25 for p in unsafe)
+    # each path's points, and which of them are unsafe (a view draws them red): some of every unsafe path only
+    assert all(len(p['points']) >= 2 and bool(p['unsafe_points']) == p['unsafe'] for p in doc['paths'] if p)
     assert doc['sum_alpha'] <= before['sum_alpha'] * 1.02       # eq. 20 does not see the crossings
     (sx, sy), (gx, gy) = world.pairs[doc['paths'].index(unsafe[0])]        # one of the crossing pairs
     res = client.call(srv, GetPlan.Request(start=pose(float(sx), float(sy)), goal=pose(float(gx), float(gy))))

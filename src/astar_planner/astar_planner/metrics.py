@@ -77,6 +77,18 @@ class PathMetrics:
                 'unsafe': self.unsafe}
 
 
+def unsafe_points(points: np.ndarray, truth: TrueMapDistances,
+                  robot_radius: float = PlannerConfig().robot_radius) -> np.ndarray:
+    """(n,) bool: the path's points whose true clearance is below the robot's radius (those off
+    the true map are not judged: False); a path is unsafe (:func:`path_metrics`) where any is."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    row, col = truth.geometry.world_to_cell(points[:, 0], points[:, 1])
+    inside = truth.geometry.contains(row, col)
+    out = np.zeros(len(points), dtype=bool)
+    out[inside] = truth.to_obstacle[row[inside], col[inside]] < robot_radius
+    return out
+
+
 def path_metrics(plan: Plan, truth: TrueMapDistances, gamma: float = GAMMA,
                  robot_radius: float = PlannerConfig().robot_radius) -> PathMetrics:
     """Length, safety (eq. 20), true clearance, unsafe flag and cells on true obstacles of a plan.

@@ -7,7 +7,15 @@ import numpy as np
 import pytest
 
 from astar_planner.astar import GridPlanner, PlannerConfig
-from astar_planner.metrics import GAMMA, TrueMapDistances, evaluate_map, path_length, path_metrics, safety_alpha
+from astar_planner.metrics import (
+    GAMMA,
+    TrueMapDistances,
+    evaluate_map,
+    path_length,
+    path_metrics,
+    safety_alpha,
+    unsafe_points,
+)
 from sonar_fusion_common.geometry import GridGeometry
 from sonar_fusion_common.world import World, load_world
 
@@ -88,6 +96,12 @@ def test_a_hole_in_an_obstacle_is_reported_unsafe_where_eq20_is_not():
     # the flag is the clearance against the robot radius of the planner's config
     assert not path_metrics(crossing.plans[0], truth, robot_radius=0.0).unsafe     # 0 m is not below 0 m
     assert path_metrics(safe.plans[0], truth, robot_radius=10.0).unsafe
+    # the points a view draws red: those of the crossing within the robot's radius of the block, none of the detour
+    red = unsafe_points(crossing.plans[0].points, truth)
+    clearance = truth.to_obstacle[crossing.plans[0].cells[:, 0], crossing.plans[0].cells[:, 1]]
+    assert red.any() and np.array_equal(red, clearance < 0.25) and not red[0] and not red[-1]
+    assert not unsafe_points(safe.plans[0].points, truth).any()
+    assert unsafe_points(np.array([[100.0, 100.0]]), truth).tolist() == [False]      # off the true map: not judged
 
 
 def test_evaluate_map_on_the_true_map_finds_every_pair():

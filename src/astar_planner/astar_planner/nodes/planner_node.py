@@ -12,7 +12,8 @@ extent that is not finite or not representable) is refused when it arrives, logg
 kind of problem; the previous map stays in use. Service
 ``evaluate`` (std_srvs/Trigger) plans the world's 30 start/goal pairs on the current map and
 answers JSON: fitness, sum_length_m, sum_alpha, found, collisions, unsafe_paths,
-min_clearance_m, paths (per pair) and more.
+min_clearance_m, paths (per pair: its metrics, its world ``points`` and the indices of its
+``unsafe_points``, whose true clearance is below robot_radius) and more.
 """
 from __future__ import annotations
 
@@ -36,7 +37,7 @@ from sonar_fusion_common.world import World, load_world
 
 from ..astar import MAX_PLANNER_CELLS, GridPlanner, PlannerConfig
 from ..errors import PlanError, PlanningError
-from ..metrics import TrueMapDistances, evaluate_map, path_metrics
+from ..metrics import TrueMapDistances, evaluate_map, path_metrics, unsafe_points
 
 
 def map_problem(msg: OccupancyGrid) -> tuple[str, str] | None:
@@ -233,7 +234,11 @@ class AstarPlannerNode(Node):
         unknown = np.isnan(prob)
         ev = evaluate_map(np.where(unknown, self.unknown_value, prob), self.world, config=self.config, truth=self.truth,
                           unknown=unknown)
-        doc = ev.as_dict() | {'errors': ev.errors, 'world': self.world.name, 'paths': ev.paths(),
+        paths = [None if path is None or plan is None else path | {
+            'points': np.round(plan.points, 3).tolist(),
+            'unsafe_points': np.flatnonzero(unsafe_points(plan.points, self.truth, self.config.robot_radius)).tolist()}
+            for path, plan in zip(ev.paths(), ev.plans, strict=True)]
+        doc = ev.as_dict() | {'errors': ev.errors, 'world': self.world.name, 'paths': paths,
                               'rejected_maps': self.rejected_maps}
         response.success, response.message = True, json.dumps(doc)
         return response
