@@ -49,86 +49,93 @@ def test_fuse_world_command(tmp_path):
     assert 'dempster_shafer' in res.stdout and 'fitness' in res.stdout
 
 
-def test_the_demo_view_serves_the_four_maps_and_the_true_map(workspace, tmp_path):
-    """sonar_fusion_demo --view: a Foxglove client gets /<rule>/map of every rule, the true map and
-    the counters; the demo waits at the end while the client is connected, and Ctrl-C ends it."""
+def _table(stdout: str) -> dict[str, list[str]]:
+    """The demo's table: rule -> its row's columns (rule, handled, lost, fitness, ..., found, collisions,
+    unsafe, fused)."""
+    rules = ('fuzzy_max', 'fuzzy_dombi', 'bayes', 'dempster_shafer')
+    return {line.split()[0]: line.split() for line in stdout.splitlines() if line.split() and line.split()[0] in rules}
+
+
+async def _demo_view_session(tmp_path, wanted: set[str], rules: tuple[str, ...]) -> tuple[int, dict, str]:
+    """sonar_fusion_demo --view and a Foxglove client until every map, the plans of every rule and
+    the cones arrived and the demo waits at the end; then SIGINT. (exit code, what came, stdout)."""
     import asyncio
     import json
     import os
     import signal
-    import struct
 
-    import numpy as np
-    from test_view import SUBPROTOCOLS, TIMEOUT, grid_cells
+    from foxglove_client import TIMEOUT, FoxgloveClient, grid_cells, line, scene_lines
     from test_view_node import free_port
-    websockets = pytest.importorskip('websockets')
-    rules = ('fuzzy_max', 'fuzzy_dombi', 'bayes', 'dempster_shafer')
-    wanted = {f'/{r}/map' for r in rules} | {'/ground_truth_map', '/robot', '/robot/path', '/counters'}
+    exe = executable('sonar_fusion_experiments', 'sonar_fusion_demo')
+    proc = await asyncio.create_subprocess_exec(
+        str(exe), '--points', '150', '--rate', '100', '--domain', str(next_domain()), '--no-offline', '--view',
+        '--view-port', str(free_port()), stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
+        cwd=tmp_path, start_new_session=True)
+    out: list[str] = []
+    got: dict = {'grids': {}, 'counters': {}, 'plans': {}, 'cones': []}
+    try:
+        url = (await asyncio.wait_for(line(proc, r'^view: (ws://127\.0\.0\.1:\d+) ', out), TIMEOUT)).group(1)
+        async with FoxgloveClient(url, wanted) as client:
+            done = asyncio.ensure_future(line(proc, r'^view: done; serving the final maps', out))
 
-    async def session() -> tuple[int, dict, dict, str]:
-        exe = executable('sonar_fusion_experiments', 'sonar_fusion_demo')
-        proc = await asyncio.create_subprocess_exec(
-            str(exe), '--points', '150', '--rate', '100', '--domain', str(next_domain()), '--no-offline', '--view',
-            '--view-port', str(free_port()), stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
-            cwd=tmp_path, start_new_session=True)
+            def complete() -> bool:
+                return set(got['grids']) == {t for t in wanted if t.endswith('map')} and bool(got['cones']) and \
+                    set(got['plans']) == set(rules) and all(got['counters'].get(f'{r}/handled') == 1200 for r in rules)
+            recv = asyncio.ensure_future(client.receive())
+            while not (done.done() and complete()):
+                ready, _ = await asyncio.wait({recv, done} - ({done} if done.done() else set()), timeout=TIMEOUT,
+                                              return_when=asyncio.FIRST_COMPLETED)
+                assert ready, f'waited long: {sorted(got["grids"])} {sorted(got["plans"])}\n' + ''.join(out)
+                if recv not in ready:
+                    continue
+                topic, payload = recv.result()
+                recv = asyncio.ensure_future(client.receive())
+                if topic.endswith('map'):
+                    got['grids'][topic] = grid_cells(payload)[1]
+                elif topic == '/counters':
+                    got['counters'] = json.loads(payload)
+                elif topic.endswith('/plans'):
+                    got['plans'][topic.split('/')[1]] = scene_lines(payload)
+                elif topic == '/cones':
+                    got['cones'].append(scene_lines(payload))
+            recv.cancel()
+            got['schemas'] = client.schemas()
+            os.killpg(proc.pid, signal.SIGINT)
+            code = await asyncio.wait_for(proc.wait(), TIMEOUT)
         assert proc.stdout is not None
-        out: list[str] = []
+        out.append((await proc.stdout.read()).decode())
+        return code, got, ''.join(out)
+    finally:
+        if proc.returncode is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            await proc.wait()
 
-        async def line(pattern: str) -> re.Match:
-            while True:
-                raw = await proc.stdout.readline()
-                assert raw, 'the demo ended first:\n' + ''.join(out)
-                out.append(raw.decode())
-                if m := re.search(pattern, out[-1]):
-                    return m
-        try:
-            url = (await asyncio.wait_for(line(r'^view: (ws://127\.0\.0\.1:\d+) '), TIMEOUT)).group(1)
-            grids: dict[str, np.ndarray] = {}
-            counters: dict = {}
-            async with websockets.connect(url, subprotocols=list(SUBPROTOCOLS), max_size=None, proxy=None,
-                                          open_timeout=TIMEOUT) as ws:
-                channels: dict[int, dict] = {}
-                while wanted - {c['topic'] for c in channels.values()}:
-                    msg = json.loads(await asyncio.wait_for(ws.recv(), TIMEOUT))
-                    if msg['op'] == 'advertise':
-                        channels.update({c['id']: c for c in msg['channels']})
-                await ws.send(json.dumps({'op': 'subscribe',
-                                          'subscriptions': [{'id': i, 'channelId': i} for i in channels]}))
-                done = asyncio.ensure_future(line(r'^view: done; serving the final maps'))
 
-                def complete() -> bool:
-                    return set(grids) == wanted & {t for t in wanted if t.endswith('map')} and \
-                        all(counters.get(f'{r}/handled') == 1200 for r in rules)
-                recv = asyncio.ensure_future(ws.recv())
-                while not (done.done() and complete()):
-                    ready, _ = await asyncio.wait({recv, done} - ({done} if done.done() else set()), timeout=TIMEOUT,
-                                                  return_when=asyncio.FIRST_COMPLETED)
-                    assert ready, f'waited long: {sorted(grids)} {counters}\n' + ''.join(out)
-                    if recv not in ready:
-                        continue
-                    data = recv.result()
-                    recv = asyncio.ensure_future(ws.recv())
-                    if isinstance(data, str):
-                        continue
-                    sub, = struct.unpack_from('<I', data, 1)
-                    topic = channels[sub]['topic']
-                    if topic.endswith('map'):
-                        grids[topic] = grid_cells(data[13:])[1]
-                    elif topic == '/counters':
-                        counters = json.loads(data[13:])
-                recv.cancel()
-                os.killpg(proc.pid, signal.SIGINT)
-                code = await asyncio.wait_for(proc.wait(), TIMEOUT)
-            out.append((await proc.stdout.read()).decode())
-            return code, grids, counters, ''.join(out)
-        finally:
-            if proc.returncode is None:
-                os.killpg(proc.pid, signal.SIGKILL)
-                await proc.wait()
-
-    code, grids, counters, out = asyncio.run(session())
+def test_the_demo_view_serves_the_maps_cones_and_planned_paths(workspace, tmp_path):
+    """sonar_fusion_demo --view: a Foxglove client gets /<rule>/map of every rule, the true map, the
+    newest cones, the counters and each rule's planned paths (as many as the table says were found,
+    red points exactly on the paths the table counts unsafe); the demo waits at the end while the
+    client is connected, and Ctrl-C ends it."""
+    import asyncio
+    pytest.importorskip('websockets')
+    rules = ('fuzzy_max', 'fuzzy_dombi', 'bayes', 'dempster_shafer')
+    wanted = {f'/{r}/map' for r in rules} | {f'/{r}/plans' for r in rules} | {
+        '/ground_truth_map', '/cones', '/robot', '/robot/path', '/counters'}
+    code, got, out = asyncio.run(_demo_view_session(tmp_path, wanted, rules))
     assert code == 0, out
+    assert {t: s for t, s in got['schemas'].items() if t in ('/cones', '/bayes/plans')} == {
+        '/cones': 'foxglove.SceneUpdate', '/bayes/plans': 'foxglove.SceneUpdate'}
+    table = _table(out)
     for rule in rules:
-        assert (grids[f'/{rule}/map'] >= 0).sum() > 1000, rule        # each rule's map, with cells known
-        assert counters[f'{rule}/dropped_no_pose'] == 0
-    assert (grids['/ground_truth_map'] == 100).sum() > 100           # the true map's walls
+        assert (got['grids'][f'/{rule}/map'] >= 0).sum() > 1000, rule        # each rule's map, with cells known
+        assert got['counters'][f'{rule}/dropped_no_pose'] == 0
+        found, unsafe = int(table[rule][6].split('/')[0]), int(table[rule][8])
+        paths = got['plans'][rule]
+        assert len(paths) == found, rule                                 # every path found, drawn
+        assert all(len(p['colors']) == len(p['points']) >= 2 for p in paths)
+        red = [any(c[0] > 0.5 and c[2] < 0.5 for c in p['colors']) for p in paths]
+        assert sum(red) == unsafe, rule                                  # red only on the unsafe paths
+    assert sum(int(table[r][8]) for r in rules) > 0          # this run has unsafe paths (Bayes, D-S: 4 each)
+    # the newest cones: the ring's 8 sonars' outlines (apex, arc, apex)
+    assert any(len(lines) == 8 and all(len(ln['points']) == 11 for ln in lines) for lines in got['cones'])
+    assert (got['grids']['/ground_truth_map'] == 100).sum() > 100           # the true map's walls

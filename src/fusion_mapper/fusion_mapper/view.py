@@ -9,7 +9,8 @@ Channels (the map frame is the pose topic's frame, ``odom`` when unknown):
   laser beams;
 - ``/robot`` (foxglove.PoseInFrame) and ``/robot/path`` (foxglove.PosesInFrame): the newest pose
   and the poses so far;
-- ``/plans`` (foxglove.SceneUpdate, where a tool plans): each path blue, red where it is unsafe;
+- ``/plans`` (foxglove.SceneUpdate, where a tool plans; ``/<rule>/plans`` in a tool of several
+  rules): each path blue, red where it is unsafe;
 - ``/counters`` (JSON): what happened to every reading so far.
 
 foxglove-sdk is optional: :class:`View` raises :class:`ViewUnavailableError` when it is not installed.
@@ -23,7 +24,7 @@ import threading
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -47,6 +48,19 @@ COUNTERS_SCHEMA = {'type': 'object', 'title': COUNTERS_NAME,
 INSTALL_HINT = 'pip install foxglove-sdk==0.30.3'
 
 
+class Line(NamedTuple):
+    """A line of ``/cones``: its points (n, 2), colour (r, g, b, a), width (m); a strip, or
+    segments of point pairs (``strip=False``)."""
+
+    points: np.ndarray
+    rgba: tuple[float, float, float, float]
+    thickness: float
+    strip: bool = True
+
+
+ECHO, NO_ECHO, BEAM = (0.1, 0.9, 0.2, 0.9), (0.6, 0.6, 0.6, 0.9), (1.0, 0.3, 0.1, 0.6)   # the cones' colours
+
+
 class ViewUnavailableError(RuntimeError):
     """The live view was asked for and cannot be given (foxglove-sdk missing, port taken)."""
 
@@ -56,14 +70,20 @@ def map_topic(rule: str | None = None) -> str:
     return '/map' if rule is None else f'/{rule}/map'
 
 
+def plans_topic(rule: str | None = None) -> str:
+    """The channel of the paths planned on a rule's map: ``/plans``, or ``/<rule>/plans``."""
+    return '/plans' if rule is None else f'/{rule}/plans'
+
+
 class View:
     """The channels of the live view, on a WebSocket server (``port``; 0 picks a free port; None:
     no server) and/or in an MCAP file (``mcap``). ``maps``: the fused maps' channels;
-    ``truth``: advertise ``/ground_truth_map``; ``plans``: advertise ``/plans``. ``rate``: the
+    ``truth``: advertise ``/ground_truth_map``; ``plans``: advertise ``/plans`` (True) or these
+    plans channels (e.g. one per rule, :func:`plans_topic`). ``rate``: the
     most updates per second a WebSocket client gets (:meth:`due`)."""
 
     def __init__(self, *, port: int | None = DEFAULT_PORT, host: str = DEFAULT_HOST, mcap: Path | str | None = None,
-                 maps: Sequence[str] = ('/map',), truth: bool = False, plans: bool = False,
+                 maps: Sequence[str] = ('/map',), truth: bool = False, plans: bool | Sequence[str] = False,
                  rate: float = DEFAULT_RATE, name: str = 'sonar-fusion') -> None:
         try:
             import foxglove
@@ -81,7 +101,8 @@ class View:
         self.cones = channels.SceneUpdateChannel('/cones', context=ctx)
         self.robot = channels.PoseInFrameChannel('/robot', context=ctx)
         self.path = channels.PosesInFrameChannel('/robot/path', context=ctx)
-        self.plans = channels.SceneUpdateChannel('/plans', context=ctx) if plans else None
+        plan_topics = [plans_topic()] if plans is True else list(plans or [])
+        self.plans = {t: channels.SceneUpdateChannel(t, context=ctx) for t in plan_topics}
         schema = foxglove.Schema(name=COUNTERS_NAME, encoding='jsonschema',
                                  data=json.dumps(COUNTERS_SCHEMA).encode())
         self.counters = foxglove.Channel('/counters', schema=schema, message_encoding='json', context=ctx)
@@ -222,36 +243,43 @@ class View:
 
     def newest_cones(self, latest: Mapping[bool, Readings], model: SonarModel, t_ns: int, frame: str) -> None:
         """The newest scan's cones (sonar, ``latest[False]``) and beams (laser, ``latest[True]``)."""
-        m = self._fox.messages
-        lines = []
+        lines: list[Line] = []
         for laser, readings in latest.items():
             scan = newest_scan(readings)
             if laser:
                 segments = beam_segments(scan)
                 shown = segments[::max(1, -(-len(segments) // MAX_BEAMS_SHOWN))].reshape(-1, 2)
-                lines.append(m.LinePrimitive(type=m.LinePrimitiveLineType.LineList, thickness=0.01,
-                                             color=m.Color(r=1.0, g=0.3, b=0.1, a=0.6), points=_points(m, shown)))
+                lines.append(Line(shown, BEAM, 0.01, strip=False))
                 continue
             outlines, kinds = cone_outlines(scan, model)
-            for outline, kind in zip(outlines, kinds.tolist(), strict=True):
-                echo = kind == Kind.ECHO
-                color = m.Color(r=0.1, g=0.9, b=0.2, a=0.9) if echo else m.Color(r=0.6, g=0.6, b=0.6, a=0.9)
-                lines.append(m.LinePrimitive(type=m.LinePrimitiveLineType.LineStrip, thickness=0.02, color=color,
-                                             points=_points(m, outline)))
-        entity = m.SceneEntity(timestamp=_stamp(m, t_ns), frame_id=frame, id='newest', lines=lines)
+            lines += [Line(outline, ECHO if kind == Kind.ECHO else NO_ECHO, 0.02)
+                      for outline, kind in zip(outlines, kinds.tolist(), strict=True)]
+        self.cone_lines(lines, t_ns, frame)
+
+    def cone_lines(self, lines: Sequence[Line], t_ns: int, frame: str) -> None:
+        """``/cones``: these lines (the newest cones, e.g. as a mapper node drew them), replacing the last."""
+        m = self._fox.messages
+        kind = m.LinePrimitiveLineType
+        prims = [m.LinePrimitive(type=kind.LineStrip if ln.strip else kind.LineList, thickness=ln.thickness,
+                                 color=m.Color(r=ln.rgba[0], g=ln.rgba[1], b=ln.rgba[2], a=ln.rgba[3]),
+                                 points=_points(m, ln.points))
+                 for ln in lines]
+        entity = m.SceneEntity(timestamp=_stamp(m, t_ns), frame_id=frame, id='newest', lines=prims)
         self._log(self.cones, m.SceneUpdate(entities=[entity]), t_ns)
 
-    def planned(self, paths: Sequence[tuple[np.ndarray, np.ndarray]], t_ns: int, frame: str) -> None:
-        """Planned paths: each ``(points (n, 2), unsafe (n,) bool)``, blue, red at its unsafe points."""
-        if self.plans is None:
-            raise ValueError('this View has no /plans channel (plans=False)')
+    def planned(self, paths: Sequence[tuple[np.ndarray, np.ndarray]], t_ns: int, frame: str, *,
+                topic: str = '/plans') -> None:
+        """Planned paths on ``topic``: each ``(points (n, 2), unsafe (n,) bool)``, blue, red at its
+        unsafe points."""
+        if topic not in self.plans:
+            raise ValueError(f'this View has no {topic} channel (plans: {", ".join(self.plans) or "none"})')
         m = self._fox.messages
         blue, red = m.Color(r=0.1, g=0.43, b=1.0, a=1.0), m.Color(r=1.0, g=0.1, b=0.1, a=1.0)
         lines = [m.LinePrimitive(type=m.LinePrimitiveLineType.LineStrip, thickness=0.05, points=_points(m, pts),
                                  colors=[red if u else blue for u in np.asarray(unsafe, dtype=bool).tolist()])
                  for pts, unsafe in paths]
         entity = m.SceneEntity(timestamp=_stamp(m, t_ns), frame_id=frame, id='plans', lines=lines)
-        self._log(self.plans, m.SceneUpdate(entities=[entity]), t_ns)
+        self._log(self.plans[topic], m.SceneUpdate(entities=[entity]), t_ns)
 
     def counts(self, counters: Mapping[str, int], t_ns: int) -> None:
         """The counters (name -> count)."""
@@ -334,4 +362,5 @@ def _points(m, xy: np.ndarray) -> list:
     return [m.Point3(x=x, y=y, z=0.02) for x, y in np.asarray(xy, dtype=float).tolist()]
 
 
-__all__ = ['DEFAULT_PORT', 'DEFAULT_RATE', 'View', 'ViewUnavailableError', 'map_topic', 'newest_pose']
+__all__ = ['DEFAULT_PORT', 'DEFAULT_RATE', 'Line', 'View', 'ViewUnavailableError', 'map_topic', 'newest_pose',
+           'plans_topic']

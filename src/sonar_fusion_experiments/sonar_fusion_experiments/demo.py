@@ -101,8 +101,9 @@ def main(argv: list[str] | None = None) -> int:
                         help='replay this bag (bag_player, /clock) instead of running the simulator')
     parser.add_argument('--no-offline', action='store_true', help='skip the offline comparison')
     parser.add_argument('--view', action='store_true',
-                        help='serve the four maps, the true map, the robot and the counters to Foxglove on '
-                        'ws://127.0.0.1:PORT; at the end, wait while a client is connected, until Ctrl-C')
+                        help='serve the four maps, the true map, the newest cones, the robot, the counters and the '
+                        'planned paths to Foxglove on ws://127.0.0.1:PORT; at the end, wait while a client is '
+                        'connected, until Ctrl-C')
     parser.add_argument('--view-port', type=int, default=8765, help='the view\'s port (default 8765; 0: a free one)')
     args = parser.parse_args(argv)
     install = _install_dir()
@@ -146,6 +147,8 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     finally:
         suite.stop()
+    for view in views:
+        view.plans(live)             # the paths each planner found on its rule's final map
     _print_table(args, live)
     for view in views:
         try:

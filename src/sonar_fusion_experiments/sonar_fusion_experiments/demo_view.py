@@ -1,13 +1,24 @@
 """The demo's live view (``sonar_fusion_demo --view``): the four mappers' maps, the true map, the
-robot and the counters, forwarded from ROS to one Foxglove WebSocket server
-(:class:`fusion_mapper.view.View`): ``/<rule>/map``, ``/ground_truth_map``, ``/robot``,
-``/robot/path``, ``/counters`` (``<rule>/<counter>``)."""
+newest cones, the robot, the counters and, once planned, each rule's paths, forwarded from ROS to
+one Foxglove WebSocket server (:class:`fusion_mapper.view.View`): ``/<rule>/map``,
+``/ground_truth_map``, ``/cones`` (the first rule's mapper's ``~/cones``: every mapper fuses the
+same readings with the same model), ``/robot``, ``/robot/path``, ``/counters``
+(``<rule>/<counter>``) and ``/<rule>/plans`` (the planner's paths of ``evaluate``, red where
+unsafe)."""
 from __future__ import annotations
 
 import math
+import time
 
-from fusion_mapper.view import View, map_topic
+import numpy as np
+
+from fusion_mapper.view import Line, View, map_topic, plans_topic
 from sonar_fusion_common.ros_messages import MAP_QOS, grid_values
+
+
+def cone_topic(rule: str) -> str:
+    """A demo mapper's ``~/cones`` (node fusion_mapper_node in namespace /<rule>)."""
+    return f'/{rule}/fusion_mapper_node/cones'
 
 
 class DemoView:
@@ -16,13 +27,17 @@ class DemoView:
     def __init__(self, node, rules: tuple[str, ...], port: int) -> None:
         from nav_msgs.msg import OccupancyGrid, Odometry
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-        self.view = View(port=port, maps=[map_topic(r) for r in rules], truth=True)
+        from visualization_msgs.msg import MarkerArray
+        self.view = View(port=port, maps=[map_topic(r) for r in rules], truth=True,
+                         plans=[plans_topic(r) for r in rules])
         self.node = node
+        self.frame = 'odom'
         self.counters: dict[str, int] = {}
         for topic in (map_topic(r) for r in rules):
             node.create_subscription(OccupancyGrid, topic, lambda msg, topic=topic: self._grid(topic, msg), MAP_QOS)
         node.create_subscription(OccupancyGrid, '/ground_truth_map',
                                  lambda msg: self._grid('/ground_truth_map', msg), MAP_QOS)
+        node.create_subscription(MarkerArray, cone_topic(rules[0]), self._cones, MAP_QOS)
         # best effort, the newest only: a viewer must never hold back the simulator's reliable writer
         node.create_subscription(Odometry, '/odom', self._odom, QoSProfile(
             depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT))
@@ -37,7 +52,17 @@ class DemoView:
 
     def _grid(self, topic: str, msg) -> None:
         cells, geometry = grid_values(msg)
+        self.frame = msg.header.frame_id or self.frame
         self.view.grid(topic, cells, geometry, self._now(), msg.header.frame_id or 'odom')
+        self.view.catch_up()
+
+    def _cones(self, msg) -> None:
+        """A mapper's MarkerArray of cones (LINE_STRIP) and beams (LINE_LIST) as /cones."""
+        lines = [Line(np.array([[p.x, p.y] for p in m.points]).reshape(-1, 2), (m.color.r, m.color.g, m.color.b,
+                      m.color.a), m.scale.x, strip=m.type == m.LINE_STRIP)
+                 for m in msg.markers if m.action == m.ADD and m.type in (m.LINE_STRIP, m.LINE_LIST)]
+        frame = next((m.header.frame_id for m in msg.markers if m.header.frame_id), self.frame)
+        self.view.cone_lines(lines, self._now(), frame)
         self.view.catch_up()
 
     def _odom(self, msg) -> None:
@@ -54,6 +79,21 @@ class DemoView:
         """A mapper's counters (from /diagnostics)."""
         self.counters.update({f'{rule}/{k}': v for k, v in values.items()})
         self.view.counts(self.counters, self._now())
+
+    def plans(self, results: dict[str, dict]) -> None:
+        """Each rule's planned paths (a planner's ``evaluate`` JSON: ``paths`` with their ``points``
+        and ``unsafe_points``) on ``/<rule>/plans``."""
+        t = time.time_ns()
+        for rule, doc in results.items():
+            paths = []
+            for path in doc.get('paths') or []:
+                if not path or not path.get('points'):
+                    continue
+                points = np.asarray(path['points'], dtype=float).reshape(-1, 2)
+                unsafe = np.zeros(len(points), dtype=bool)
+                unsafe[np.asarray(path.get('unsafe_points', []), dtype=np.int64)] = True
+                paths.append((points, unsafe))
+            self.view.planned(paths, t, self.frame, topic=plans_topic(rule))
 
     def linger(self) -> None:
         """At the end: serve the last state while a client is connected, until Ctrl-C."""
