@@ -12,7 +12,7 @@ PACKAGES = {
     'sonar_sim': {'sonar_sim_node', 'make_worlds', 'record_bag', 'bag_player', 'bag_recorder'},
     'fusion_mapper': {'fusion_mapper_node', 'bag_to_map', 'merge_evidence'},
     'astar_planner': {'astar_planner_node'},
-    'sonar_fusion_experiments': {'table1', 'make_pairs', 'sonar_fusion_demo', 'fuse_world'},
+    'sonar_fusion_experiments': {'table1', 'make_pairs', 'sonar_fusion_demo', 'fuse_world', 'bag_convergence'},
 }
 
 
@@ -31,7 +31,8 @@ def test_package_xml_and_install_space(package, workspace):
         assert (INSTALL / package / 'lib' / package / exe).exists(), exe
 
 
-@pytest.mark.parametrize('tool', ['bag_to_map', 'merge_evidence', 'fuse_world', 'table1', 'record_bag'])
+@pytest.mark.parametrize('tool', ['bag_to_map', 'merge_evidence', 'fuse_world', 'table1', 'record_bag',
+                                  'bag_convergence'])
 def test_console_scripts_work_from_an_activated_venv(tool):
     """`source .venv/bin/activate` puts only .venv/bin on PATH (no ros_env.sh): the tools are there."""
     import os

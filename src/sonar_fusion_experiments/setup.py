@@ -24,6 +24,7 @@ setup(
     entry_points={
         'console_scripts': [
             'table1 = sonar_fusion_experiments.table1:main',
+            'bag_convergence = sonar_fusion_experiments.bag_convergence:main',
             'make_pairs = sonar_fusion_experiments.pairs:main',
             'fuse_world = sonar_fusion_experiments.fuse_world:main',
             'sonar_fusion_demo = sonar_fusion_experiments.demo:main',
