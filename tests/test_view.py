@@ -266,3 +266,20 @@ def test_a_bag_without_a_true_map_is_viewed_without_one(tmp_path):
     assert summary is not None
     counts = {c.topic: summary.statistics.channel_message_counts.get(c.id, 0) for c in summary.channels.values()}
     assert '/ground_truth_map' not in counts and counts['/map'] >= 5 and counts['/cones'] == counts['/map']
+
+
+def test_the_readme_says_how_to_see_the_map_live_in_three_lines():
+    """The README's three lines: a bag_to_map command line that parses, the default port's address and
+    the layout this file checks against the server."""
+    import shlex
+
+    from fusion_mapper.bag_to_map import build_parser
+    text = (ROOT / 'README.md').read_text().splitlines()
+    command = 'bag_to_map --bag bags/lab --out maps/lab --view'
+    start = next(i for i, t in enumerate(text) if t.strip().startswith(command))
+    first, second, third = (t.strip() for t in text[start:start + 3])
+    args = build_parser().parse_args(shlex.split(first, comments=True)[1:])
+    assert args.view and args.view_port == 8765 and args.bag == ['bags/lab']
+    assert second.endswith(f'ws://127.0.0.1:{args.view_port}')
+    assert (ROOT / third.split()[-1]) == LAYOUT and LAYOUT.exists()
+    assert 'three lines' in text[start - 2]
