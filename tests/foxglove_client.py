@@ -17,9 +17,9 @@ TIMEOUT = 300.0                  # a loaded machine, a cold numba cache: generou
 # server insists on (it refuses a handshake offering only foxglove.websocket.v1); the frames are the same
 SUBPROTOCOLS = ('foxglove.websocket.v1', 'foxglove.sdk.v1')
 GRID_FIELDS = {'frame_id': 2, 'column_count': 4, 'row_stride': 6, 'cell_stride': 7, 'data': 9}
-# SceneUpdate.entities 2; SceneEntity.lines 11; LinePrimitive points 5, color 6, colors 7; Point3 x 1 y 2;
+# SceneUpdate.entities 2; SceneEntity.metadata 6, lines 11; LinePrimitive points 5, color 6, colors 7; Point3 x 1 y 2;
 # Color r 1 g 2 b 3 a 4 (fixed64 doubles)
-SCENE_FIELDS = {'entities': 2, 'lines': 11, 'points': 5, 'color': 6, 'colors': 7}
+SCENE_FIELDS = {'entities': 2, 'metadata': 6, 'lines': 11, 'points': 5, 'color': 6, 'colors': 7}
 
 
 class FoxgloveClient:
@@ -139,6 +139,16 @@ def _rgba(buf: bytes) -> tuple[float, float, float, float]:
     f = protobuf_fields(buf)
     r, g, b, a = (_double(f, k) for k in (1, 2, 3, 4))
     return r, g, b, a
+
+
+def scene_metadata(payload: bytes) -> dict[str, str]:
+    """A foxglove.SceneUpdate's entities' metadata (SceneEntity.metadata 6: KeyValuePair key 1, value 2)."""
+    out = {}
+    for entity in protobuf_fields(payload).get(SCENE_FIELDS['entities'], []):
+        for raw in protobuf_fields(entity).get(SCENE_FIELDS['metadata'], []):
+            f = protobuf_fields(raw)
+            out[f[1][0].decode()] = f.get(2, [b''])[0].decode()
+    return out
 
 
 def scene_lines(payload: bytes) -> list[dict]:

@@ -64,15 +64,16 @@ async def _demo_view_session(tmp_path, wanted: set[str], rules: tuple[str, ...])
     import os
     import signal
 
-    from foxglove_client import TIMEOUT, FoxgloveClient, grid_cells, line, scene_lines
+    from foxglove_client import TIMEOUT, FoxgloveClient, grid_cells, line, scene_lines, scene_metadata
     from test_view_node import free_port
     exe = executable('sonar_fusion_experiments', 'sonar_fusion_demo')
     proc = await asyncio.create_subprocess_exec(
-        str(exe), '--points', '150', '--rate', '100', '--domain', str(next_domain()), '--no-offline', '--view',
+        # 150 points in 7.5 s: time for the planners to plan on the maps as they grow (every 3 s)
+        str(exe), '--points', '150', '--rate', '20', '--domain', str(next_domain()), '--no-offline', '--view',
         '--view-port', str(free_port()), stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
         cwd=tmp_path, start_new_session=True)
     out: list[str] = []
-    got: dict = {'grids': {}, 'counters': {}, 'plans': {}, 'cones': []}
+    got: dict = {'grids': {}, 'counters': {}, 'plans': {}, 'rounds': {}, 'cones': []}
     try:
         url = (await asyncio.wait_for(line(proc, r'^view: (ws://127\.0\.0\.1:\d+) ', out), TIMEOUT)).group(1)
         async with FoxgloveClient(url, wanted) as client:
@@ -94,8 +95,11 @@ async def _demo_view_session(tmp_path, wanted: set[str], rules: tuple[str, ...])
                     got['grids'][topic] = grid_cells(payload)[1]
                 elif topic == '/counters':
                     got['counters'] = json.loads(payload)
-                elif topic.endswith('/plans'):
-                    got['plans'][topic.split('/')[1]] = scene_lines(payload)
+                elif topic.endswith('/plans'):               # the paths planned on the maps so far, then the final
+                    rule, meta = topic.split('/')[1], scene_metadata(payload)
+                    got['rounds'].setdefault(rule, []).append(meta['map'])
+                    if meta['map'] == 'final':
+                        got['plans'][rule] = scene_lines(payload)
                 elif topic == '/cones':
                     got['cones'].append(scene_lines(payload))
             recv.cancel()
@@ -113,9 +117,9 @@ async def _demo_view_session(tmp_path, wanted: set[str], rules: tuple[str, ...])
 
 def test_the_demo_view_serves_the_maps_cones_and_planned_paths(workspace, tmp_path):
     """sonar_fusion_demo --view: a Foxglove client gets /<rule>/map of every rule, the true map, the
-    newest cones, the counters and each rule's planned paths (as many as the table says were found,
-    red points exactly on the paths the table counts unsafe); the demo waits at the end while the
-    client is connected, and Ctrl-C ends it."""
+    newest cones, the counters and each rule's planned paths, while the maps grow and on the final
+    maps (as many as the table says were found, red points exactly on the paths the table counts
+    unsafe); the demo waits at the end while the client is connected, and Ctrl-C ends it."""
     import asyncio
     pytest.importorskip('websockets')
     rules = ('fuzzy_max', 'fuzzy_dombi', 'bayes', 'dempster_shafer')
@@ -136,6 +140,8 @@ def test_the_demo_view_serves_the_maps_cones_and_planned_paths(workspace, tmp_pa
         red = [any(c[0] > 0.5 and c[2] < 0.5 for c in p['colors']) for p in paths]
         assert sum(red) == unsafe, rule                                  # red only on the unsafe paths
     assert sum(int(table[r][8]) for r in rules) > 0          # this run has unsafe paths (Bayes, D-S: 4 each)
+    # paths planned on the maps as they grew (every 3 s while a client watches), then on the final maps
+    assert all(got['rounds'][r][0] == 'so far' and got['rounds'][r][-1] == 'final' for r in rules), got['rounds']
     # the newest cones: the ring's 8 sonars' outlines (apex, arc, apex)
     assert any(len(lines) == 8 and all(len(ln['points']) == 11 for ln in lines) for lines in got['cones'])
     assert (got['grids']['/ground_truth_map'] == 100).sum() > 100           # the true map's walls

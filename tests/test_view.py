@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from foxglove_client import TIMEOUT, FoxgloveClient, grid_cells, line, scene_lines
+from foxglove_client import TIMEOUT, FoxgloveClient, grid_cells, line, scene_lines, scene_metadata
 
 from fusion_mapper.bag_to_map import replay, true_map
 from sonar_fusion_common.geometry import GridGeometry
@@ -188,7 +188,7 @@ def test_a_view_without_a_server_writes_plans_and_poses_to_mcap(tmp_path):
     view = View(port=None, mcap=tmp_path / 'v.mcap', maps=('/bayes/map', '/fuzzy_max/map'), plans=True)
     assert view.url is None and view.watched() and view.due()
     pts = np.array([[0.0, 0.0], [1.0, 0.5], [2.0, 1.0]])
-    view.planned([(pts, np.array([False, True, False]))], 5, 'odom')
+    view.planned([(pts, np.array([False, True, False]))], 5, 'odom', metadata={'map': 'final', 'found': 1})
     view.pose((1.0, 2.0, 0.5), 6, 'odom')
     view.grid('/bayes/map', np.zeros((2, 3), dtype=np.int8), GridGeometry(width=3, height=2, resolution=0.1), 7,
               'odom')
@@ -203,11 +203,13 @@ def test_a_view_without_a_server_writes_plans_and_poses_to_mcap(tmp_path):
         counts = {c.topic: summary.statistics.channel_message_counts.get(c.id, 0) for c in summary.channels.values()}
         schemas = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
         plans = [scene_lines(m.data) for _, _, m in reader.iter_messages(topics=['/plans'])]
+        meta, = [scene_metadata(m.data) for _, _, m in reader.iter_messages(topics=['/plans'])]
     assert schemas['/plans'] == 'foxglove.SceneUpdate' and '/ground_truth_map' not in schemas
     # the path, blue, red at its unsafe point (foxglove_client reads the lines as the SDK wrote them)
     (path,), = plans
     assert np.allclose(path['points'], pts) and path['color'] is None
     assert [c[0] > 0.5 for c in path['colors']] == [False, True, False]
+    assert meta == {'map': 'final', 'found': '1'}
     # an MCAP file holds the channels that carried something
     assert counts == {'/bayes/map': 1, '/robot': 1, '/robot/path': 1, '/plans': 1}
 

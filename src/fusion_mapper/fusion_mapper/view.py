@@ -268,9 +268,9 @@ class View:
         self._log(self.cones, m.SceneUpdate(entities=[entity]), t_ns)
 
     def planned(self, paths: Sequence[tuple[np.ndarray, np.ndarray]], t_ns: int, frame: str, *,
-                topic: str = '/plans') -> None:
+                topic: str = '/plans', metadata: Mapping[str, str] | None = None) -> None:
         """Planned paths on ``topic``: each ``(points (n, 2), unsafe (n,) bool)``, blue, red at its
-        unsafe points."""
+        unsafe points; ``metadata``: the entity's key/value pairs (Foxglove shows them)."""
         if topic not in self.plans:
             raise ValueError(f'this View has no {topic} channel (plans: {", ".join(self.plans) or "none"})')
         m = self._fox.messages
@@ -278,7 +278,8 @@ class View:
         lines = [m.LinePrimitive(type=m.LinePrimitiveLineType.LineStrip, thickness=0.05, points=_points(m, pts),
                                  colors=[red if u else blue for u in np.asarray(unsafe, dtype=bool).tolist()])
                  for pts, unsafe in paths]
-        entity = m.SceneEntity(timestamp=_stamp(m, t_ns), frame_id=frame, id='plans', lines=lines)
+        entity = m.SceneEntity(timestamp=_stamp(m, t_ns), frame_id=frame, id='plans', lines=lines,
+                               metadata=[m.KeyValuePair(key=k, value=str(v)) for k, v in (metadata or {}).items()])
         self._log(self.plans[topic], m.SceneUpdate(entities=[entity]), t_ns)
 
     def counts(self, counters: Mapping[str, int], t_ns: int) -> None:

@@ -210,6 +210,8 @@ def _run_client(args, expected: int, suite: Suite, views: list) -> dict:
         while not (len(fused) == len(RULES) and all(v >= expected for v in fused.values())):
             rclpy.spin_once(node, timeout_sec=0.2)
             suite.check()
+            for view in views:
+                view.replan()         # while a client watches: the planners' paths on the maps so far
             if time.monotonic() - t0 > args.timeout:
                 state = ', '.join(f'{r} {fused.get(r, 0)}/{expected} fused ({dropped.get(r, 0)} dropped, '
                                   f'{expected - fused.get(r, 0)} not fused)' for r in RULES)

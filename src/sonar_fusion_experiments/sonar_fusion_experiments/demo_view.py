@@ -3,10 +3,11 @@ newest cones, the robot, the counters and, once planned, each rule's paths, forw
 one Foxglove WebSocket server (:class:`fusion_mapper.view.View`): ``/<rule>/map``,
 ``/ground_truth_map``, ``/cones`` (the first rule's mapper's ``~/cones``: every mapper fuses the
 same readings with the same model), ``/robot``, ``/robot/path``, ``/counters``
-(``<rule>/<counter>``) and ``/<rule>/plans`` (the planner's paths of ``evaluate``, red where
-unsafe)."""
+(``<rule>/<counter>``) and ``/<rule>/plans`` (the paths of each planner's ``evaluate``, red where
+unsafe: every few seconds on the maps so far while a client watches, and on the final maps)."""
 from __future__ import annotations
 
+import json
 import math
 import time
 
@@ -14,6 +15,8 @@ import numpy as np
 
 from fusion_mapper.view import Line, View, map_topic, plans_topic
 from sonar_fusion_common.ros_messages import MAP_QOS, grid_values
+
+PLAN_PERIOD = 3.0          # s between two rounds of planning on the maps so far, while a client watches
 
 
 def cone_topic(rule: str) -> str:
@@ -27,11 +30,17 @@ class DemoView:
     def __init__(self, node, rules: tuple[str, ...], port: int) -> None:
         from nav_msgs.msg import OccupancyGrid, Odometry
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from std_srvs.srv import Trigger
         from visualization_msgs.msg import MarkerArray
         self.view = View(port=port, maps=[map_topic(r) for r in rules], truth=True,
                          plans=[plans_topic(r) for r in rules])
         self.node = node
+        self.rules = rules
         self.frame = 'odom'
+        # each planner's evaluate, made now: found by the time a client watches
+        self._evaluate = {rule: node.create_client(Trigger, f'/{rule}/evaluate') for rule in rules}
+        self._pending: dict = {}                  # rule -> the evaluate request in flight
+        self._asked = -math.inf
         self.counters: dict[str, int] = {}
         for topic in (map_topic(r) for r in rules):
             node.create_subscription(OccupancyGrid, topic, lambda msg, topic=topic: self._grid(topic, msg), MAP_QOS)
@@ -80,9 +89,28 @@ class DemoView:
         self.counters.update({f'{rule}/{k}': v for k, v in values.items()})
         self.view.counts(self.counters, self._now())
 
-    def plans(self, results: dict[str, dict]) -> None:
+    def replan(self) -> None:
+        """While a client is subscribed, every PLAN_PERIOD seconds: ask each rule's planner to
+        ``evaluate`` its current map (asynchronously; one request at a time per planner) and show the
+        paths of the answers that came (:meth:`plans`)."""
+        from std_srvs.srv import Trigger
+        for rule, future in list(self._pending.items()):
+            if future.done():
+                del self._pending[rule]
+                answer = future.result()
+                if answer is not None and answer.success:
+                    self.plans({rule: json.loads(answer.message)}, final=False)
+        if self._pending or not self.view.clients() or time.monotonic() - self._asked < PLAN_PERIOD:
+            return
+        self._asked = time.monotonic()
+        for rule, client in self._evaluate.items():
+            if client.service_is_ready():
+                self._pending[rule] = client.call_async(Trigger.Request())
+
+    def plans(self, results: dict[str, dict], final: bool = True) -> None:
         """Each rule's planned paths (a planner's ``evaluate`` JSON: ``paths`` with their ``points``
-        and ``unsafe_points``) on ``/<rule>/plans``."""
+        and ``unsafe_points``) on ``/<rule>/plans``; the entity's metadata says on which map
+        (``map``: ``final`` or ``so far``), how many were found and how many are unsafe."""
         t = time.time_ns()
         for rule, doc in results.items():
             paths = []
@@ -93,7 +121,9 @@ class DemoView:
                 unsafe = np.zeros(len(points), dtype=bool)
                 unsafe[np.asarray(path.get('unsafe_points', []), dtype=np.int64)] = True
                 paths.append((points, unsafe))
-            self.view.planned(paths, t, self.frame, topic=plans_topic(rule))
+            self.view.planned(paths, t, self.frame, topic=plans_topic(rule), metadata={
+                'map': 'final' if final else 'so far', 'found': f'{len(paths)}/{doc.get("pairs", "?")}',
+                'unsafe': str(doc.get('unsafe_paths', '?'))})
 
     def linger(self) -> None:
         """At the end: serve the last state while a client is connected, until Ctrl-C."""
