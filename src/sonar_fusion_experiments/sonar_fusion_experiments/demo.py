@@ -101,8 +101,9 @@ def main(argv: list[str] | None = None) -> int:
                         help='replay this bag (bag_player, /clock) instead of running the simulator')
     parser.add_argument('--no-offline', action='store_true', help='skip the offline comparison')
     parser.add_argument('--view', action='store_true',
-                        help='serve the four maps, the true map, the robot and the counters to Foxglove on '
-                        'ws://127.0.0.1:PORT; at the end, wait while a client is connected, until Ctrl-C')
+                        help='serve the four maps, the true map, the newest cones, the robot, the counters and the '
+                        'planned paths to Foxglove on ws://127.0.0.1:PORT; at the end, wait while a client is '
+                        'connected, until Ctrl-C')
     parser.add_argument('--view-port', type=int, default=8765, help='the view\'s port (default 8765; 0: a free one)')
     args = parser.parse_args(argv)
     install = _install_dir()
@@ -146,6 +147,8 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     finally:
         suite.stop()
+    for view in views:
+        view.plans(live)             # the paths each planner found on its rule's final map
     _print_table(args, live)
     for view in views:
         try:
@@ -207,6 +210,8 @@ def _run_client(args, expected: int, suite: Suite, views: list) -> dict:
         while not (len(fused) == len(RULES) and all(v >= expected for v in fused.values())):
             rclpy.spin_once(node, timeout_sec=0.2)
             suite.check()
+            for view in views:
+                view.replan()         # while a client watches: the planners' paths on the maps so far
             if time.monotonic() - t0 > args.timeout:
                 state = ', '.join(f'{r} {fused.get(r, 0)}/{expected} fused ({dropped.get(r, 0)} dropped, '
                                   f'{expected - fused.get(r, 0)} not fused)' for r in RULES)
