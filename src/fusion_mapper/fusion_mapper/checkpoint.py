@@ -29,6 +29,7 @@ from sonar_fusion_common.geometry import GridGeometry, grid_problem
 from sonar_fusion_common.mapio import replacing
 
 from .live import LiveMapper
+from .npz_stream import npz_writer, write_member, write_whole
 
 VERSION = 1
 _PER_TOPIC = ('received', 'fused', 'dropped', 'dropped_by_topic')          # Counter fields of Counters
@@ -76,9 +77,13 @@ def save_checkpoint(live: LiveMapper, path: Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with replacing(path) as tmp:
-        with tmp.open('wb') as fh:
-            np.savez(fh, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8), state=live.grid._state,
-                     count=live.grid.count, visits=live.grid.visits)
+        grid = live.grid      # the state 128 rows at a time: a campus map's is hundreds of MB dense
+        with tmp.open('wb') as fh, npz_writer(fh, compress=False) as zf:
+            write_whole(zf, 'meta', np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8))
+            write_member(zf, 'state', (grid.state_layers, *g.shape), np.float64,
+                         (part._state[k] for k in range(grid.state_layers) for _, part in grid.parts()))
+            write_member(zf, 'count', g.shape, np.int32, (part.count for _, part in grid.parts()))
+            write_member(zf, 'visits', g.shape, np.int32, (part.visits for _, part in grid.parts()))
     return path
 
 

@@ -10,7 +10,6 @@ checkpoint (:mod:`.checkpoint`) is read too: its ``meta`` holds the same rule an
 from __future__ import annotations
 
 import json
-import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -22,6 +21,7 @@ from sonar_fusion_common.mapio import probability_to_occupancy, save_map
 
 from .grids import FusionGrid
 from .merge import Evidence, MergeError, fold
+from .npz_stream import npz_writer, write_member, write_whole
 from .rules import RULES
 
 
@@ -39,40 +39,25 @@ def grid_outputs(grid: FusionGrid, out: Path) -> tuple[Path, Path]:
     npz = out.with_suffix('.npz')
     npz.parent.mkdir(parents=True, exist_ok=True)
     occupancy = np.empty(g.shape, dtype=np.int8)
-    # deflate at level 1: a third of the default's time (7.6 of a campus log's 31 s), files 1.5x larger
-    with zipfile.ZipFile(npz, 'w', compression=zipfile.ZIP_DEFLATED, compresslevel=1, allowZip64=True) as zf:
-        def parts() -> Iterator[tuple[int, FusionGrid]]:
-            return grid.parts()
-
+    with npz_writer(npz, compress=True) as zf:
         def map_rows() -> Iterator[np.ndarray]:
-            for r0, part in parts():
+            for r0, part in grid.parts():
                 probability = part.map()
                 occupancy[r0:r0 + len(probability)] = probability_to_occupancy(probability, ~part.seen())
                 yield probability
         layers = grid.evidence_layers_count()
-        _write_npy(zf, 'state', (layers, *g.shape), np.float64,
-                   (part.evidence_layers(copy=False)[k] for k in range(layers) for _, part in parts()))
-        _write_npy(zf, 'count', g.shape, np.int32, (part.count for _, part in parts()))
-        _write_npy(zf, 'visits', g.shape, np.int32, (part.visits for _, part in parts()))
-        _write_npy(zf, 'map', g.shape, np.float64, map_rows())
-        _write_npy(zf, 'occupancy', g.shape, np.int8, iter([occupancy]))
-        for name, value in (('rule', np.array(grid.rule)),
-                            ('geometry', np.array([g.width, g.height, g.resolution, g.origin_x, g.origin_y],
-                                                  dtype=np.float64)),
-                            ('dombi_lambda', np.array(np.float64(grid.lam)))):
-            _write_npy(zf, name, value.shape, value.dtype, iter([value]))
+        write_member(zf, 'state', (layers, *g.shape), np.float64,
+                     (part.evidence_layers(copy=False)[k] for k in range(layers) for _, part in grid.parts()))
+        write_member(zf, 'count', g.shape, np.int32, (part.count for _, part in grid.parts()))
+        write_member(zf, 'visits', g.shape, np.int32, (part.visits for _, part in grid.parts()))
+        write_member(zf, 'map', g.shape, np.float64, map_rows())
+        write_whole(zf, 'occupancy', occupancy)
+        write_whole(zf, 'rule', np.array(grid.rule))
+        write_whole(zf, 'geometry', np.array([g.width, g.height, g.resolution, g.origin_x, g.origin_y],
+                                             dtype=np.float64))
+        write_whole(zf, 'dombi_lambda', np.array(np.float64(grid.lam)))
     yaml_path = save_map(occupancy, g, out.with_suffix('.yaml'))
     return yaml_path, npz
-
-
-def _write_npy(zf: zipfile.ZipFile, name: str, shape: tuple[int, ...], dtype: type | np.dtype,
-               chunks: Iterator[np.ndarray]) -> None:
-    """One array of an .npz (what np.savez_compressed writes for it), from C-ordered ``chunks``."""
-    with zf.open(name + '.npy', 'w', force_zip64=True) as fh:
-        np.lib.format.write_array_header_1_0(fh, {'descr': np.lib.format.dtype_to_descr(np.dtype(dtype)),
-                                                  'fortran_order': False, 'shape': tuple(shape)})
-        for chunk in chunks:
-            fh.write(np.ascontiguousarray(chunk, dtype=dtype).tobytes())
 
 
 def _geometry(values: object, path: Path) -> GridGeometry:
