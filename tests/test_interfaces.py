@@ -157,3 +157,29 @@ def test_tf_messages_between_two_nodes_of_one_process(ros):
     finally:
         client.executor.remove_node(other)
         other.destroy_node()
+
+
+def test_the_suite_s_own_interfaces_are_built_and_named_by_the_packages_that_use_them():
+    """sonar_fusion_msgs (ros2_ws/interfaces, built by scripts/build_interfaces.sh): the evidence
+    tiles a mapper sends a fleet's merger, and the service that asks for all of them."""
+    from ament_index_python.packages import get_package_share_directory
+    from sonar_fusion_msgs.msg import EvidenceTiles
+    from sonar_fusion_msgs.srv import GetEvidence
+    fields = EvidenceTiles.get_fields_and_field_types()
+    assert {'robot': 'string', 'rule': 'string', 'dombi_lambda': 'double', 'session': 'uint64',
+            'sequence': 'uint64', 'full_state': 'boolean', 'tile_size': 'uint32', 'tile_rows': 'sequence<int32>',
+            'state': 'sequence<double>', 'count': 'sequence<int32>', 'visits': 'sequence<int32>'}.items() \
+        <= fields.items()
+    assert GetEvidence.Response.get_fields_and_field_types()['evidence'] == 'sonar_fusion_msgs/EvidenceTiles'
+    msg = EvidenceTiles(robot='/robot1', sequence=3, full_state=True)
+    msg.state = [0.5, -1.25]
+    assert deserialize_message(serialize_message(msg), EvidenceTiles) == msg
+    share = Path(get_package_share_directory('sonar_fusion_msgs'))
+    assert (share / 'msg' / 'EvidenceTiles.json').exists()
+    import xml.etree.ElementTree as ET
+    root = Path(__file__).resolve().parents[1]
+    xml = ET.parse(root / 'src' / 'fusion_mapper' / 'package.xml').getroot()
+    assert 'sonar_fusion_msgs' in {e.text for e in xml.findall('exec_depend')}
+    own = ET.parse(root / 'ros2_ws' / 'interfaces' / 'sonar_fusion_msgs' / 'package.xml').getroot()
+    assert own.find('export/build_type').text == 'ament_cmake'
+    assert own.findtext('member_of_group') == 'rosidl_interface_packages'
