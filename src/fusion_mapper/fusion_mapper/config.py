@@ -110,6 +110,13 @@ SPEC = (
           'seconds between checkpoints of the evidence into save_dir/<map_name>.checkpoint.npz (written '
           'atomically); 0 = none', lo=0.0, hi=86400.0),
     Param('resume', False, 'reload save_dir/<map_name>.checkpoint.npz at start, if it exists'),
+    Param('publish_evidence', False,
+          "a robot of a fleet: publish the evidence (sonar_fusion_msgs/EvidenceTiles on evidence_topic, the tiles "
+          "changed since the last message; reliable) and serve all of it (<evidence_topic>_state) for "
+          'evidence_merger'),
+    Param('evidence_topic', 'evidence', 'topic of the evidence tiles (publish_evidence)', topic=True),
+    Param('evidence_rate', 2.0, 'evidence messages per second at most (publish_evidence)', lo=0.01, hi=100.0),
+    Param('evidence_tile_size', 32, 'cells on a side of an evidence tile (publish_evidence)', lo=1, hi=4096),
 )
 
 #: The parameters that mean something offline: bag_to_map's flags (``--`` + name with dashes).
@@ -123,7 +130,8 @@ OFFLINE = ('range_topics', 'scan_topics', 'pointcloud_topics', 'pointcloud2_topi
 #: (offline, readings wait for their pose until the bag ends) and re-fusion on a rule change; and the
 #: odom frame's pose (bag_to_map has its own --map-from-odom, one per --bag).
 NODE_ONLY = ('publish_cones', 'publish_rate', 'foxglove_port', 'map_frame', 'sensor_qos', 'pose_timeout',
-             'max_kept_readings', 'save_dir', 'map_name', 'checkpoint_period', 'resume', 'map_from_odom')
+             'max_kept_readings', 'save_dir', 'map_name', 'checkpoint_period', 'resume', 'map_from_odom',
+             'publish_evidence', 'evidence_topic', 'evidence_rate', 'evidence_tile_size')
 BY_NAME = {p.name: p for p in SPEC}
 
 

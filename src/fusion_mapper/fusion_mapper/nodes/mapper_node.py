@@ -39,6 +39,7 @@ from ..grids import warm_up
 from ..intake import Intake
 from ..laser import warm_up_rays
 from ..view import View, ViewUnavailableError
+from .evidence_out import EvidenceSender
 from .inputs import Inputs, rclpy_decode, tf_message_class
 from .markers import cone_markers
 
@@ -97,6 +98,10 @@ class FusionMapperNode(Node):
         self.create_timer(1.0 / p['publish_rate'], self._publish, clock=self._steady)
         self.create_timer(1.0, self._diagnostics, clock=self._steady)
         self._checkpointed = self.live.version
+        self.evidence = EvidenceSender(self, self.live, p['evidence_topic'], p['evidence_tile_size'],
+                                       p['map_frame'] or 'map') if p['publish_evidence'] else None
+        if self.evidence is not None:
+            self.create_timer(1.0 / p['evidence_rate'], self.evidence.tick, clock=self._steady)
         if p['checkpoint_period']:
             self.create_timer(p['checkpoint_period'], self._checkpoint, clock=self._steady)
         view = f'; Foxglove view on {self.view.url}' if self.view is not None else ''
@@ -252,6 +257,8 @@ class FusionMapperNode(Node):
             if topic in self.inputs.best_effort:
                 values.append(KeyValue(key=f'{topic}/dropped_transport',
                                        value=str(self.inputs.gaps.missing.get(topic, 0))))
+        if self.evidence is not None:
+            values += [KeyValue(key=k, value=v) for k, v in self.evidence.counters().items()]
         status.values = values
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
