@@ -12,6 +12,7 @@ from sonar_fusion_common.params import markdown_table
 ROOT = Path(__file__).resolve().parents[1]
 NODES = (('sonar_sim', 'sonar_sim_node', 'sonar_sim.nodes.sim_node'),
          ('fusion_mapper', 'fusion_mapper_node', 'fusion_mapper.nodes.mapper_node'),
+         ('fusion_mapper', 'evidence_merger', 'fusion_mapper.nodes.merger_node'),
          ('astar_planner', 'astar_planner_node', 'astar_planner.nodes.planner_node'))
 
 

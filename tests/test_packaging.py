@@ -10,7 +10,7 @@ from ros_harness import INSTALL, ROOT
 PACKAGES = {
     'sonar_fusion_common': set(),
     'sonar_sim': {'sonar_sim_node', 'make_worlds', 'record_bag', 'bag_player', 'bag_recorder'},
-    'fusion_mapper': {'fusion_mapper_node', 'bag_to_map', 'merge_evidence'},
+    'fusion_mapper': {'fusion_mapper_node', 'bag_to_map', 'merge_evidence', 'evidence_merger'},
     'astar_planner': {'astar_planner_node'},
     'sonar_fusion_experiments': {'table1', 'make_pairs', 'sonar_fusion_demo', 'fuse_world'},
 }

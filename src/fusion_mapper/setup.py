@@ -25,6 +25,7 @@ setup(
             'fusion_mapper_node = fusion_mapper.nodes.mapper_node:main',
             'bag_to_map = fusion_mapper.bag_to_map:cli',
             'merge_evidence = fusion_mapper.merge_evidence:cli',
+            'evidence_merger = fusion_mapper.nodes.merger_node:main',
         ],
     },
 )
