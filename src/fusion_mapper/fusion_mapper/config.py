@@ -116,7 +116,7 @@ SPEC = (
           'evidence_merger'),
     Param('evidence_topic', 'evidence', 'topic of the evidence tiles (publish_evidence)', topic=True),
     Param('evidence_rate', 2.0, 'evidence messages per second at most (publish_evidence)', lo=0.01, hi=100.0),
-    Param('evidence_tile_size', 32, 'cells on a side of an evidence tile (publish_evidence)', lo=1, hi=4096),
+    Param('evidence_tile_size', 16, 'cells on a side of an evidence tile (publish_evidence)', lo=1, hi=4096),
 )
 
 #: The parameters that mean something offline: bag_to_map's flags (``--`` + name with dashes).
