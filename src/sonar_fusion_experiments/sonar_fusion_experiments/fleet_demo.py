@@ -29,10 +29,12 @@ from .echo_models import AXIS_FOV_SCALE
 STARTS = ([5.85, 12.75, 0.0], [16.15, 1.25, 3.14], [14.55, 9.75, 1.57])
 
 
-def _start(suite: Suite, install: Path, args, logdir: Path) -> list[str]:
-    robots = [f'/robot{i + 1}' for i in range(len(STARTS))]
+def start_fleet(suite: Suite, install: Path, args, logdir: Path, starts=STARTS, planner: bool = True) -> list[str]:
+    """Start a simulator and a mapper per start pose (namespaces /robot1, ...), the merger (with
+    the per-robot maps when ``planner``) and (``planner``) a planner on /map; the robots' namespaces."""
+    robots = [f'/robot{i + 1}' for i in range(len(starts))]
     g = _world(args).geometry
-    for ns, start, seed in zip(robots, STARTS, range(1, len(STARTS) + 1), strict=True):
+    for ns, start, seed in zip(robots, starts, range(1, len(starts) + 1), strict=True):
         suite.start(f'sim{ns[1:]}', [_exe(install, 'sonar_sim', 'sonar_sim_node'), '--ros-args', '-r', f'__ns:={ns}',
                                      *_params({'world': args.world, 'num_points': args.points, 'seed': seed,
                                                'rate': args.rate, 'mode': 'wander', 'echo_model': 'axis',
@@ -47,9 +49,10 @@ def _start(suite: Suite, install: Path, args, logdir: Path) -> list[str]:
              'checkpoint_period': 1.0, 'evidence_tile_size': args.tile, 'evidence_rate': args.evidence_rate})
                                         + ['-p', f'map_from_odom:={start}']])
     suite.start('evidence_merger', [_exe(install, 'fusion_mapper', 'evidence_merger'), '--ros-args', *_params(
-        {'robots': robots, 'publish_robot_maps': True, 'save_dir': str(logdir), 'map_name': 'fleet'})])
-    suite.start('planner', [_exe(install, 'astar_planner', 'astar_planner_node'), '--ros-args', *_params(
-        {'world': args.world, 'unknown_fitness_value': 1.0 if args.rule.startswith('fuzzy') else 0.5})])
+        {'robots': robots, 'publish_robot_maps': planner, 'save_dir': str(logdir), 'map_name': 'fleet'})])
+    if planner:
+        suite.start('planner', [_exe(install, 'astar_planner', 'astar_planner_node'), '--ros-args', *_params(
+            {'world': args.world, 'unknown_fitness_value': 1.0 if args.rule.startswith('fuzzy') else 0.5})])
     return robots
 
 
@@ -80,11 +83,11 @@ class Watch:
             kv = {k.key: k.value for k in s.values}
             if s.hardware_id == 'fusion_mapper':
                 self.mappers['/' + s.name.split('/')[1]] = kv
-            elif s.hardware_id == 'evidence_merger' and 'robot' in s.name:
+            elif s.hardware_id == 'evidence_merger':
                 self.merger[s.name.split(': ', 1)[1]] = kv
 
 
-def _spin_until(node, suite: Suite, predicate, timeout: float, what: str) -> None:
+def spin_until(node, suite: Suite, predicate, timeout: float, what: str) -> None:
     import rclpy
     deadline = time.monotonic() + timeout
     while not predicate():
@@ -94,7 +97,7 @@ def _spin_until(node, suite: Suite, predicate, timeout: float, what: str) -> Non
             raise SystemExit(f'fleet_demo: gave up after {timeout:.0f} s waiting for {what}; logs in {suite.logdir}')
 
 
-def _offline_equal(logdir: Path, robots: list[str], saved: str) -> bool:
+def offline_equal(logdir: Path, robots: list[str], saved: str) -> bool:
     from fusion_mapper.evidence_io import load_evidence
     from fusion_mapper.merge import merge, to_grid
     try:
@@ -126,7 +129,7 @@ def _run(args, suite: Suite, robots: list[str], logdir: Path) -> dict:
         watch = Watch(node, robots)
         expected = args.points * 8
         t0 = time.monotonic()
-        _spin_until(node, suite, lambda: len(watch.mappers) == len(robots) and all(
+        spin_until(node, suite, lambda: len(watch.mappers) == len(robots) and all(
             int(m.get('handled', 0)) >= expected for m in watch.mappers.values()), args.timeout,
             'every mapper to handle every reading')
         seconds = time.monotonic() - t0
@@ -135,7 +138,7 @@ def _run(args, suite: Suite, robots: list[str], logdir: Path) -> dict:
         equal = False
         while not equal and time.monotonic() < deadline:
             res = _call(node, save, Trigger.Request())
-            equal = res.success and _offline_equal(logdir, robots, res.message.split()[1])
+            equal = res.success and offline_equal(logdir, robots, res.message.split()[1])
             for _ in range(10):
                 rclpy.spin_once(node, timeout_sec=0.1)
         evaluate = _call(node, node.create_client(Trigger, '/evaluate'), Trigger.Request())
@@ -214,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f'fleet_demo: domain {domain}, logs in {logdir}', flush=True)
     suite = Suite(env, logdir)
     try:
-        robots = _start(suite, install, args, logdir)
+        robots = start_fleet(suite, install, args, logdir)
         out = _run(args, suite, robots, logdir)
     except KeyboardInterrupt:
         print('\nfleet_demo: interrupted; stopping every process it started', file=sys.stderr)

@@ -1,0 +1,103 @@
+#!/usr/bin/env python3
+"""Benchmark a fleet into one merger: N simulated robots x 8 sonars at R Hz, each with its own
+mapper publishing its evidence, one evidence_merger; all separate processes over DDS here.
+
+Run: ``python bench/bench_fleet.py`` after ``source scripts/ros_env.sh`` (``--robots 10 --rate 10
+--seconds 60``). The robots wander the hospital from ten start points. Measured while the readings
+flow (from the first reading every mapper handled to the last): the merger's CPU (user + system
+time of its process over wall time), the lag of its evidence (now - the message's stamp, the
+largest per robot), messages and bytes each robot sent and the merger got, full states asked for;
+then whether the merger's evidence equals merge_evidence of the mappers' final checkpoints
+(lossless and exact) and how long after the last reading it did.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process (s)."""
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--robots', type=int, default=10)
+    parser.add_argument('--rate', type=float, default=10.0, help='sensing instants per second per robot')
+    parser.add_argument('--seconds', type=float, default=60.0, help='how long each robot senses')
+    parser.add_argument('--rule', default='bayes')
+    parser.add_argument('--tile', type=int, default=16)
+    parser.add_argument('--evidence-rate', type=float, default=2.0)
+    args = parser.parse_args()
+    import rclpy
+    from std_srvs.srv import Trigger
+
+    from sonar_fusion_common.world import load_world
+    from sonar_fusion_experiments.demo import Suite, _install_dir
+    from sonar_fusion_experiments.fleet_demo import Watch, offline_equal, spin_until, start_fleet
+    args.world, args.points, args.timeout = 'hospital', int(args.rate * args.seconds), args.seconds * 5 + 300
+    world = load_world('hospital')
+    starts = [[float(x), float(y), 0.0] for x, y in world.pairs[::3][:args.robots, 0]]
+    if len(starts) < args.robots:
+        raise SystemExit(f'bench_fleet: the hospital has {len(starts)} start points')
+    domain = 20 + os.getpid() % 80
+    logdir = Path(tempfile.mkdtemp(prefix='bench_fleet_'))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PYTHONUNBUFFERED='1', ROS_HOME=str(logdir))
+    os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    print(f'bench_fleet: {args.robots} robots x 8 sonars at {args.rate:g} Hz for {args.seconds:g} s, rule {args.rule}, '
+          f'domain {domain}, logs in {logdir}', flush=True)
+    suite = Suite(env, logdir)
+    try:
+        robots = start_fleet(suite, _install_dir(), args, logdir, starts, planner=False)
+        merger = suite.procs[suite.names.index('evidence_merger')].pid
+        rclpy.init()
+        node = rclpy.create_node('bench_fleet')
+        watch = Watch(node, robots)
+        expected = args.points * 8
+        spin_until(node, suite, lambda: len(watch.mappers) == len(robots) and all(
+            int(m.get('handled', 0)) > 0 for m in watch.mappers.values()), 600, 'every mapper to fuse')
+        t0, c0 = time.monotonic(), cpu_seconds(merger)
+        spin_until(node, suite, lambda: all(int(m.get('handled', 0)) >= expected for m in watch.mappers.values()),
+                   args.timeout, 'every mapper to handle every reading')
+        t1, c1 = time.monotonic(), cpu_seconds(merger)
+        save = node.create_client(Trigger, '/evidence_merger/save_map')
+        equal, t2 = False, t1
+        while not equal and time.monotonic() - t1 < 120:
+            future = save.call_async(Trigger.Request())
+            rclpy.spin_until_future_complete(node, future, timeout_sec=60)
+            res = future.result()
+            equal = res is not None and res.success and offline_equal(logdir, robots, res.message.split()[1])
+            t2 = time.monotonic()
+        for _ in range(15):                 # the diagnostics of the end
+            rclpy.spin_once(node, timeout_sec=0.1)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    finally:
+        suite.stop()
+    report(args, robots, watch, t1 - t0, c1 - c0, equal, t2 - t1)
+    return 0 if equal else 1
+
+
+def report(args, robots, watch, seconds: float, cpu: float, equal: bool, settle: float) -> None:
+    print(f'\nreadings flowed {seconds:.1f} s; merger CPU {cpu:.1f} s = {100 * cpu / seconds:.0f} % of a core; '
+          f'merges {watch.merger.get("map", {}).get("merges", "?")} taking '
+          f'{watch.merger.get("map", {}).get("merge_seconds", "?")} s')
+    print(f'{"robot":<9} {"sent msgs":>9} {"got msgs":>9} {"sent kB/s":>10} {"max lag s":>10} {"full states":>12} '
+          f'{"sender CPU s":>13}')
+    for r in robots:
+        m, g = watch.mappers.get(r, {}), watch.merger.get(r, {})
+        print(f'{r:<9} {m.get("evidence/messages", "?"):>9} {g.get("messages", "?"):>9} '
+              f'{int(m.get("evidence/bytes_sent", 0)) / seconds / 1000:>10.1f} {g.get("max_lag_s", "?"):>10} '
+              f'{g.get("gaps_asked", "?"):>12} {m.get("evidence/seconds", "?"):>13}')
+    print(f'merged evidence equal to merge_evidence of the checkpoints (bitwise): {"yes" if equal else "NO"}, '
+          f'{settle:.1f} s after the last reading')
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
