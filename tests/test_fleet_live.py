@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -251,3 +252,30 @@ def test_a_late_robot_and_a_restarted_merger_give_the_offline_merge(ros, tmp_pat
     with np.load(tmp_path / 'offline.npz') as off, np.load(tmp_path / 'merged' / 'fleet.npz') as live:
         assert np.array_equal(off['occupancy'], live['occupancy'])
         assert off['state'].tobytes() == live['state'].tobytes()
+
+
+def readme_commands() -> list[list[str]]:
+    """The `ros2 run` commands of the README's "Several robots", as argument lists."""
+    import shlex
+    text = (Path(__file__).resolve().parents[1] / 'README.md').read_text()
+    section = text.split('## Several robots', 1)[1].split('\n## ', 1)[0]
+    lines = [line.strip() for line in section.splitlines() if line.startswith('    ros2 run ')]
+    return [shlex.split(line) for line in lines]
+
+
+def test_the_readme_s_fleet_commands_run_as_written(ros):
+    """The README's mapper and merger commands, started as written: the merger finds the mapper,
+    asks for its evidence and gets it."""
+    procs, client = ros
+    commands = readme_commands()
+    assert [c[2:4] for c in commands] == [['fusion_mapper', 'fusion_mapper_node'], ['fusion_mapper', 'evidence_merger']]
+    status = merger_status(client)
+    for cmd in commands:
+        log = procs.home / f'{cmd[3]}-{len(procs.procs)}.log'
+        proc = subprocess.Popen([str(executable(cmd[2], cmd[3])), *cmd[4:]], env=procs.env, stdout=log.open('w'),
+                                stderr=subprocess.STDOUT, start_new_session=True, cwd=procs.home)
+        procs.procs.append((proc, log))
+    client.spin_until(lambda: status.get('/robot1', {}).get('full_states') == '1', 120,
+                      lambda: f'the merger to hold robot1\'s evidence ({status})\n' + procs.logs())
+    assert status['/robot2']['messages'] == '0' and status['/robot1']['refused'] == '0'
+    assert 'in an odom frame at (17.5, 12.5, 2) of the map' in procs.procs[0][1].read_text()
