@@ -101,6 +101,10 @@ def test_a_message_that_does_not_fit_is_refused():
     with pytest.raises(MergeError, match='state values'):
         apply(msg, None)
     msg = message(layout, snap, Snapshot.empty('bayes', 0.0, g), full=True)
+    msg.width = msg.height = 200_000
+    with pytest.raises(MergeError, match='larger than max_cells'):
+        apply(msg, None)
+    msg = message(layout, snap, Snapshot.empty('bayes', 0.0, g), full=True)
     msg.layers = 2
     with pytest.raises(MergeError, match='2 evidence layers for bayes'):
         apply(msg, None)

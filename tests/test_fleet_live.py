@@ -63,13 +63,16 @@ class FakeRobot:
         self.sequence = 0
         self.seed = seed
 
-    def step(self, publish: bool = True) -> None:
-        """Fuse a few scans and send (or, publish False, lose) the message of what changed."""
+    def step(self, publish: bool = True, corrupt: bool = False) -> None:
+        """Fuse a few scans and send (or, publish False, lose) the message of what changed (with
+        ``corrupt``, one state value short)."""
         self.seed += 1
         self.grid.fuse(Readings.from_scans(simulate(load_world('lab'), num_points=5, seed=self.seed)))
         snap = Snapshot.of_grid(self.grid)
         self.sequence += 1
         msg = self._message(snap, self.sent, self.sequence == 1)
+        if corrupt:
+            msg.state = msg.state[:-1]
         if publish:
             self.pub.publish(msg)
         self.sent = snap
@@ -136,6 +139,9 @@ def test_a_lost_message_a_robot_that_leaves_and_another_rule(ros, tmp_path, rule
     client.spin_until(lambda: robot.asked > asked, 30, lambda: f'the full state asked for ({status})\n' + procs.logs())
     robot.step()                       # message 4
     client.spin_until(lambda: status.get('/robot1', {}).get('sequence') == '4', 30, lambda: str(status))
+    asked = robot.asked
+    robot.step(corrupt=True)           # message 5 does not fit: refused, and the full state asked for
+    client.spin_until(lambda: robot.asked > asked, 30, lambda: f'the full state asked for ({status})\n' + procs.logs())
     # robot1 leaves; robot3 and robot2 go on
     client.node.destroy_publisher(robot.pub)
     third.step()
@@ -150,11 +156,14 @@ def test_a_lost_message_a_robot_that_leaves_and_another_rule(ros, tmp_path, rule
     with np.load(res.message.split()[1]) as live:
         assert live['state'].tobytes() == state.tobytes()
         assert np.array_equal(live['count'], count) and np.array_equal(live['visits'], visits)
-    assert int(status['/robot1']['gaps_asked']) == 2 and status['/robot1']['refused'] == '0'   # joining, the gap
+    # asked when it joined, after the gap and after the message that did not fit
+    client.spin_until(lambda: status['/robot1']['gaps_asked'] == '3' and status['/robot1']['refused'] == '1', 30,
+                      lambda: str(status))
     assert 'the fleet map is ' + rule in status['/robot2']['_message']
     client.spin_until(lambda: int(status['/robot2']['refused']) >= 2, 30, lambda: str(status))
     log = procs.procs[0][1].read_text()
     assert 'message 3 came after 1 (a gap); asking for its full state' in log
+    assert 'message 5 did not fit; asking for its full state' in log
     assert log.count(f'/robot2: its evidence is {other_rule}, the fleet map is {rule}: evidence of different rules '
                      'does not merge') == 1, log
 

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from sonar_fusion_common.extent import DEFAULT_MAX_CELLS
 from sonar_fusion_common.geometry import GridGeometry
 
 from ..evidence_tiles import Snapshot, TileLayout, check_rule, pack, unpack_into
@@ -57,10 +58,13 @@ def to_message(msg, layout: TileLayout, snap: Snapshot, rows: np.ndarray, cols: 
     return msg
 
 
-def layout_of(msg) -> TileLayout:
-    """The message's grid and tiles; MergeError for a grid or tiling that cannot be."""
+def layout_of(msg, max_cells: int = DEFAULT_MAX_CELLS) -> TileLayout:
+    """The message's grid and tiles; MergeError for a grid or tiling that cannot be, or a grid of
+    more than ``max_cells``."""
     if not (msg.resolution > 0 and np.isfinite(msg.resolution)) or msg.width < 1 or msg.height < 1:
         raise MergeError(f'a grid of {msg.width} x {msg.height} cells of {msg.resolution} m')
+    if msg.width * msg.height > max_cells:
+        raise MergeError(f'a grid of {msg.width} x {msg.height} cells is larger than max_cells ({max_cells})')
     if msg.tile_size < 1:
         raise MergeError(f'tile size {msg.tile_size}')
     values = (msg.origin_x, msg.origin_y, msg.lattice_x, msg.lattice_y)
@@ -74,11 +78,11 @@ def layout_of(msg) -> TileLayout:
     return layout
 
 
-def apply(msg, held: Snapshot | None) -> tuple[Snapshot, int]:
+def apply(msg, held: Snapshot | None, max_cells: int = DEFAULT_MAX_CELLS) -> tuple[Snapshot, int]:
     """The robot's evidence after the message, from what was held of it (None: nothing, or the
     message is a full state) and the number of cells written; MergeError for a message that does
     not fit (another rule or lambda than held, arrays of the wrong size)."""
-    layout = layout_of(msg)
+    layout = layout_of(msg, max_cells)
     lam = float(msg.dombi_lambda) if msg.rule == 'fuzzy_dombi' else 0.0
     if held is None or msg.full_state:
         snap = Snapshot.empty(msg.rule, lam, layout.geometry)
