@@ -3,8 +3,9 @@
 mapper publishing its evidence, one evidence_merger; all separate processes over DDS here.
 
 Run: ``python bench/bench_fleet.py`` after ``source scripts/ros_env.sh`` (``--robots 10 --rate 10
---seconds 60``). The robots wander the hospital from ten start points. Measured while the readings
-flow (from the first reading every mapper handled to the last): the merger's CPU (user + system
+--seconds 60``; ``--laser``: the simulator's 751-beam laser too). The robots wander the hospital
+from ten start points. Measured while the readings flow (from the first reading every mapper
+handled until every simulator is done and every mapper has handled it all): the merger's CPU (user + system
 time of its process over wall time), the lag of its evidence (now - the message's stamp, the
 largest per robot), messages and bytes each robot sent and the merger got, full states asked for;
 then whether the merger's evidence equals merge_evidence of the mappers' final checkpoints
@@ -25,6 +26,31 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
+class Settled:
+    """True once every simulator has published its ~/done and every mapper has handled every
+    reading it received, and nothing more came for 1.5 s (a report and a half)."""
+
+    def __init__(self, node, robots: list[str], watch, points: int):
+        from std_msgs.msg import UInt64
+
+        from sonar_fusion_common.ros_messages import MAP_QOS
+        self.watch, self.points, self.robots = watch, points, robots
+        self.done: set[str] = set()
+        self.since = 0.0
+        self.last: dict = {}
+        for r in robots:
+            node.create_subscription(UInt64, f'{r}/sonar_sim_node/done', lambda m, r=r: self.done.add(r), MAP_QOS)
+
+    def __call__(self) -> bool:
+        now = {r: (m.get('received', ''), m.get('handled', '')) for r, m in self.watch.mappers.items()}
+        ready = len(self.done) == len(self.robots) and all(
+            r in now and now[r][0] == now[r][1] and int(now[r][1] or 0) >= self.points * 8 for r in self.robots)
+        if not ready or now != self.last:
+            self.last, self.since = now, time.monotonic()
+            return False
+        return time.monotonic() - self.since > 1.5
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--robots', type=int, default=10)
@@ -33,6 +59,8 @@ def main() -> int:
     parser.add_argument('--rule', default='bayes')
     parser.add_argument('--tile', type=int, default=16)
     parser.add_argument('--evidence-rate', type=float, default=2.0)
+    parser.add_argument('--laser', action='store_true',
+                        help="each robot has the simulator's laser too (751 beams), its mapper fuses it")
     args = parser.parse_args()
     import rclpy
     from std_srvs.srv import Trigger
@@ -50,8 +78,9 @@ def main() -> int:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1', ROS_HOME=str(logdir))
     os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    print(f'bench_fleet: {args.robots} robots x 8 sonars at {args.rate:g} Hz for {args.seconds:g} s, rule {args.rule}, '
-          f'domain {domain}, logs in {logdir}', flush=True)
+    sensors = '8 sonars and a 751-beam laser' if args.laser else '8 sonars'
+    print(f'bench_fleet: {args.robots} robots x {sensors} at {args.rate:g} Hz for {args.seconds:g} s, '
+          f'rule {args.rule}, domain {domain}, logs in {logdir}', flush=True)
     suite = Suite(env, logdir)
     try:
         robots = start_fleet(suite, _install_dir(), args, logdir, starts, planner=False)
@@ -59,12 +88,11 @@ def main() -> int:
         rclpy.init()
         node = rclpy.create_node('bench_fleet')
         watch = Watch(node, robots)
-        expected = args.points * 8
         spin_until(node, suite, lambda: len(watch.mappers) == len(robots) and all(
             int(m.get('handled', 0)) > 0 for m in watch.mappers.values()), 600, 'every mapper to fuse')
         t0, c0 = time.monotonic(), cpu_seconds(merger)
-        spin_until(node, suite, lambda: all(int(m.get('handled', 0)) >= expected for m in watch.mappers.values()),
-                   args.timeout, 'every mapper to handle every reading')
+        spin_until(node, suite, Settled(node, robots, watch, args.points), args.timeout,
+                   'every simulator to end and every mapper to handle what it received')
         t1, c1 = time.monotonic(), cpu_seconds(merger)
         save = node.create_client(Trigger, '/evidence_merger/save_map')
         equal, t2 = False, t1

@@ -38,7 +38,8 @@ def start_fleet(suite: Suite, install: Path, args, logdir: Path, starts=STARTS, 
         suite.start(f'sim{ns[1:]}', [_exe(install, 'sonar_sim', 'sonar_sim_node'), '--ros-args', '-r', f'__ns:={ns}',
                                      *_params({'world': args.world, 'num_points': args.points, 'seed': seed,
                                                'rate': args.rate, 'mode': 'wander', 'echo_model': 'axis',
-                                               'use_start_pose': True, 'wait_for_subscribers': 1})
+                                               'use_start_pose': True, 'wait_for_subscribers': 1,
+                                               'laser': getattr(args, 'laser', False)})
                                      + ['-p', f'start_pose:={start}']])
         suite.start(f'mapper{ns[1:]}', [_exe(install, 'fusion_mapper', 'fusion_mapper_node'), '--ros-args', '-r',
                                         f'__ns:={ns}', *_params(
@@ -46,7 +47,8 @@ def start_fleet(suite: Suite, install: Path, args, logdir: Path, starts=STARTS, 
              'clear_on_max_reading': False, 'publish_evidence': True, 'publish_cones': False,
              'map_extent': 'fixed', 'width': g.width, 'height': g.height, 'resolution': g.resolution,
              'origin_x': g.origin_x, 'origin_y': g.origin_y, 'save_dir': str(logdir), 'map_name': ns[1:],
-             'checkpoint_period': 1.0, 'evidence_tile_size': args.tile, 'evidence_rate': args.evidence_rate})
+             'checkpoint_period': 1.0, 'evidence_tile_size': args.tile, 'evidence_rate': args.evidence_rate,
+             'scan_topics': ['scan' if getattr(args, 'laser', False) else '']})
                                         + ['-p', f'map_from_odom:={start}']])
     suite.start('evidence_merger', [_exe(install, 'fusion_mapper', 'evidence_merger'), '--ros-args', *_params(
         {'robots': robots, 'publish_robot_maps': planner, 'save_dir': str(logdir), 'map_name': 'fleet'})])
