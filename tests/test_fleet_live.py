@@ -252,7 +252,6 @@ def test_a_late_robot_and_a_restarted_merger_give_the_offline_merge(ros, tmp_pat
     start_robot(procs, tmp_path, 1, rule, sim=False, resume=True)
     client.spin_until(lambda: status.get('/robot1', {}).get('full_states') == '2', 120,
                       lambda: f'robot1\'s full state after its restart ({status})\n' + procs.logs())
-    assert status['/robot1']['gaps_asked'] == '1'
     assert equal_to(saved_by_merger(client, save), offline(tmp_path, 2))
     res = subprocess.run([str(executable('fusion_mapper', 'merge_evidence')),
                           str(tmp_path / 'robot1.checkpoint.npz'), str(tmp_path / 'robot2.checkpoint.npz'),

@@ -117,6 +117,10 @@ SPEC = (
     Param('evidence_topic', 'evidence', 'topic of the evidence tiles (publish_evidence)', topic=True),
     Param('evidence_rate', 2.0, 'evidence messages per second at most (publish_evidence)', lo=0.01, hi=100.0),
     Param('evidence_tile_size', 16, 'cells on a side of an evidence tile (publish_evidence)', lo=1, hi=4096),
+    Param('evidence_heartbeat', 5.0,
+          'an evidence message (empty when nothing changed) at least this often (s), so that a merger notices a '
+          'lost last message or a restarted mapper while the robot is idle; 0 = only when something changed',
+          lo=0.0, hi=3600.0),
 )
 
 #: The parameters that mean something offline: bag_to_map's flags (``--`` + name with dashes).
@@ -131,7 +135,8 @@ OFFLINE = ('range_topics', 'scan_topics', 'pointcloud_topics', 'pointcloud2_topi
 #: odom frame's pose (bag_to_map has its own --map-from-odom, one per --bag).
 NODE_ONLY = ('publish_cones', 'publish_rate', 'foxglove_port', 'map_frame', 'sensor_qos', 'pose_timeout',
              'max_kept_readings', 'save_dir', 'map_name', 'checkpoint_period', 'resume', 'map_from_odom',
-             'publish_evidence', 'evidence_topic', 'evidence_rate', 'evidence_tile_size')
+             'publish_evidence', 'evidence_topic', 'evidence_rate', 'evidence_tile_size',
+             'evidence_heartbeat')
 BY_NAME = {p.name: p for p in SPEC}
 
 

@@ -1,6 +1,8 @@
 """The mapper's evidence for a fleet's merger (``publish_evidence``): sonar_fusion_msgs/EvidenceTiles
 on ``evidence_topic`` at ``evidence_rate``, the tiles changed since the previous message, and the
-service ``<evidence_topic>_state`` (GetEvidence) that answers with all of it.
+service ``<evidence_topic>_state`` (GetEvidence) that answers with all of it. At least every
+``evidence_heartbeat`` seconds a message goes out, empty when nothing changed: a merger sees a lost
+last message, or a restarted mapper, while the robot stands still.
 
 Every run of the node is a session of its own (a random 63-bit id); its first message is a full
 state (so a mapper that restarts from its checkpoint republishes everything it holds), and every
@@ -34,7 +36,7 @@ def evidence_types():
 class EvidenceSender:
     """Publishes a LiveMapper's evidence as tiles; ``tick()`` on the node's timer."""
 
-    def __init__(self, node: Node, live, topic: str, tile_size: int, frame: str):
+    def __init__(self, node: Node, live, topic: str, tile_size: int, frame: str, heartbeat: float = 0.0):
         self.msg_type, srv_type = evidence_types()
         self.node = node
         self.live = live
@@ -51,6 +53,8 @@ class EvidenceSender:
         self.bytes_sent = 0
         self.full_states = 0
         self.seconds = 0.0
+        self.heartbeat = heartbeat
+        self.sent_at = 0.0
 
     def _layout(self, snap: Snapshot) -> TileLayout:
         """The tiles over the snapshot's grid, on the lattice of the first one (a new lattice
@@ -76,7 +80,8 @@ class EvidenceSender:
         old = Snapshot.empty(snap.rule, snap.dombi_lambda, snap.geometry) if full or sent is None \
             else sent.embedded(snap.geometry)
         rows, cols = changed_tiles(layout, snap, old)
-        if len(rows) or full:
+        beat = self.heartbeat > 0 and start - self.sent_at >= self.heartbeat
+        if len(rows) or full or beat:
             self.sequence += 1
             self._publish(layout, snap, rows, cols, full)
             self.sent = snap
@@ -92,6 +97,7 @@ class EvidenceSender:
     def _publish(self, layout: TileLayout, snap: Snapshot, rows: np.ndarray, cols: np.ndarray, full: bool) -> None:
         msg = self._message(layout, snap, rows, cols, full)
         self.pub.publish(msg)
+        self.sent_at = time.perf_counter()
         self.tiles_sent += len(rows)
         self.bytes_sent += message_bytes(msg)
         self.full_states += int(full)
