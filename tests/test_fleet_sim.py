@@ -85,6 +85,10 @@ def test_a_mapper_takes_a_robots_odometry_to_the_map(ros):
                       lambda: 'the map to equal the one-frame map: '
                               f'{int((lab_window(maps[-1]) != expected).sum()) if maps else "no map"} cells differ')
     assert 'in an odom frame at (17.5, 12.5, 2) of the map' in procs.procs[1][1].read_text()
+    # a mapper not told to (publish_evidence is off by default) publishes no evidence: its map's
+    # publisher is known here, and nothing on evidence beside it
+    info = client.node.get_publishers_info_by_topic
+    assert info('/map') and not info('/evidence')
 
 
 
