@@ -117,4 +117,4 @@ def test_every_topic_parameter_of_the_nodes_is_checked(node):
                 bad = ['bad topic!'] if isinstance(param.default, list) else 'bad topic!'
                 assert param.topic_refusal(node, bad).startswith(f'parameter {param.name}: ')
                 assert param.topic_refusal(node, param.default) is None
-    assert len(names) == 5
+    assert len(names) == 6          # the mapper's five inputs and evidence_topic
