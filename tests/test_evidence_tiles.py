@@ -27,10 +27,10 @@ def scans(n: int, seed: int):
     return Readings.from_scans(simulate(load_world('lab'), num_points=n, seed=seed))
 
 
-def message(layout, snap, old, robot='/r1', session=7, sequence=1, full=False):
+def message(layout, snap, old, robot='/r1', session=7, sequence=1, full=False, compress=False):
     """The EvidenceTiles of what changed from ``old`` to ``snap``, as a receiver gets it (CDR)."""
     rows, cols = changed_tiles(layout, snap, old)
-    msg = to_message(EvidenceTiles(), layout, snap, rows, cols, Header(robot, session, sequence, full))
+    msg = to_message(EvidenceTiles(), layout, snap, rows, cols, Header(robot, session, sequence, full), compress)
     return deserialize_message(serialize_message(msg), EvidenceTiles)
 
 
@@ -39,15 +39,17 @@ def same(a: Snapshot, b: Snapshot) -> bool:
         np.array_equal(a.count, b.count) and np.array_equal(a.visits, b.visits)
 
 
+@pytest.mark.parametrize('compress', [False, True])
 @pytest.mark.parametrize('rule', RULES)
-def test_changed_tiles_carry_the_grid_to_a_receiver_bitwise(rule):
+def test_changed_tiles_carry_the_grid_to_a_receiver_bitwise(rule, compress):
     world = load_world('lab')
     grid = make_grid(rule, world.geometry)
     layout = TileLayout(grid.geometry, (grid.geometry.origin_x, grid.geometry.origin_y), TILE)
     empty = Snapshot.empty(rule, 0.0 if rule != 'fuzzy_dombi' else grid.lam, grid.geometry)
     grid.fuse(scans(20, 1))
     first = Snapshot.of_grid(grid)
-    msg1 = message(layout, first, empty, full=True)
+    msg1 = message(layout, first, empty, full=True, compress=compress)
+    assert (len(msg1.packed) > 0) == compress and (len(msg1.state) > 0) != compress
     held, _ = apply(msg1, None)
     assert same(held, first)
     n_tiles = len(msg1.tile_rows)
@@ -55,7 +57,7 @@ def test_changed_tiles_carry_the_grid_to_a_receiver_bitwise(rule):
     assert 0 < n_tiles < total                       # only the tiles the readings reached
     grid.fuse(scans(3, 2))
     second = Snapshot.of_grid(grid)
-    msg2 = message(layout, second, first, sequence=2)
+    msg2 = message(layout, second, first, sequence=2, compress=compress)
     assert 0 < len(msg2.tile_rows) < n_tiles + 10    # a few scans change a few tiles
     held, _ = apply(msg2, held)
     assert same(held, second)
@@ -89,6 +91,27 @@ def test_a_grown_grid_keeps_its_tiles_and_the_lattice():
     assert same(held, grown)
     with pytest.raises(MergeError, match='not on the lattice'):
         TileLayout(bigger, (g.origin_x + 0.25 * g.resolution, g.origin_y), TILE).first()
+
+
+def test_packed_tiles_that_do_not_hold_their_cells_are_refused():
+    g = load_world('lab').geometry
+    snap = Snapshot.empty('bayes', 0.0, g)
+    snap.count[3, 3] = 1
+    layout = TileLayout(g, (g.origin_x, g.origin_y), TILE)
+    msg = message(layout, snap, Snapshot.empty('bayes', 0.0, g), full=True, compress=True)
+    raw_size = len(msg.tile_rows) * TILE * TILE * 16
+    assert 0 < len(msg.packed) < raw_size / 10          # a tile of one reading deflates well
+    good = bytes(msg.packed)
+    msg.packed = good[:-3]
+    with pytest.raises(MergeError, match='packed tiles'):
+        apply(msg, None)
+    import zlib
+    msg.packed = zlib.compress(bytes(raw_size * 2))     # more than the tiles hold: not inflated past them
+    with pytest.raises(MergeError, match='not the 4096 bytes of 256 cells'):
+        apply(msg, None)
+    msg.packed, msg.encoding = good, 7
+    with pytest.raises(MergeError, match='unknown encoding 7'):
+        apply(msg, None)
 
 
 def test_a_message_that_does_not_fit_is_refused():

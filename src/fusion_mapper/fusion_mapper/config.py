@@ -121,6 +121,9 @@ SPEC = (
           'an evidence message (empty when nothing changed) at least this often (s), so that a merger notices a '
           'lost last message or a restarted mapper while the robot is idle; 0 = only when something changed',
           lo=0.0, hi=3600.0),
+    Param('evidence_compression', 'zlib',
+          "zlib (the tiles' values deflated at level 1: about 2.4 times fewer bytes for some ms a message) | none",
+          choices=('zlib', 'none')),
 )
 
 #: The parameters that mean something offline: bag_to_map's flags (``--`` + name with dashes).
@@ -136,7 +139,7 @@ OFFLINE = ('range_topics', 'scan_topics', 'pointcloud_topics', 'pointcloud2_topi
 NODE_ONLY = ('publish_cones', 'publish_rate', 'foxglove_port', 'map_frame', 'sensor_qos', 'pose_timeout',
              'max_kept_readings', 'save_dir', 'map_name', 'checkpoint_period', 'resume', 'map_from_odom',
              'publish_evidence', 'evidence_topic', 'evidence_rate', 'evidence_tile_size',
-             'evidence_heartbeat')
+             'evidence_heartbeat', 'evidence_compression')
 BY_NAME = {p.name: p for p in SPEC}
 
 

@@ -168,6 +168,15 @@ def pack(layout: TileLayout, snap: Snapshot, rows: np.ndarray, cols: np.ndarray
     return np.concatenate(states), np.concatenate(counts), np.concatenate(visits)
 
 
+def cells_of(layout: TileLayout, rows: np.ndarray, cols: np.ndarray) -> int:
+    """How many of the grid's cells the tiles cover (a tile off the grid covers none)."""
+    total = 0
+    for tr, tc in zip(rows.tolist(), cols.tolist(), strict=True):
+        r, c = layout.block(tr, tc)
+        total += max(0, r.stop - r.start) * max(0, c.stop - c.start)
+    return total
+
+
 def unpack_into(layout: TileLayout, snap: Snapshot, rows: np.ndarray, cols: np.ndarray, state: np.ndarray,
                 count: np.ndarray, visits: np.ndarray) -> int:
     """Write packed tiles into ``snap`` (on ``layout.geometry``); the number of cells written.

@@ -35,6 +35,12 @@ int32[] tile_rows
 int32[] tile_cols
 # Per tile, in the order of tile_rows: its clipped block of h x w cells, row-major;
 # state holds layers blocks per tile (layer-major), count and visits one each.
+# ENCODING_RAW: in state, count and visits; ENCODING_ZLIB: packed is the zlib stream of those three
+# arrays' bytes one after the other (little-endian float64, int32, int32), and they are empty.
+uint8 ENCODING_RAW=0
+uint8 ENCODING_ZLIB=1
+uint8 encoding
 float64[] state
 int32[] count
 int32[] visits
+uint8[] packed

@@ -36,7 +36,8 @@ def evidence_types():
 class EvidenceSender:
     """Publishes a LiveMapper's evidence as tiles; ``tick()`` on the node's timer."""
 
-    def __init__(self, node: Node, live, topic: str, tile_size: int, frame: str, heartbeat: float = 0.0):
+    def __init__(self, node: Node, live, topic: str, tile_size: int, frame: str, heartbeat: float = 0.0,
+                 compress: bool = True):
         self.msg_type, srv_type = evidence_types()
         self.node = node
         self.live = live
@@ -54,6 +55,7 @@ class EvidenceSender:
         self.full_states = 0
         self.seconds = 0.0
         self.heartbeat = heartbeat
+        self.compress = compress
         self.sent_at = 0.0
 
     def _layout(self, snap: Snapshot) -> TileLayout:
@@ -89,7 +91,7 @@ class EvidenceSender:
 
     def _message(self, layout: TileLayout, snap: Snapshot, rows: np.ndarray, cols: np.ndarray, full: bool):
         msg = to_message(self.msg_type(), layout, snap, rows, cols,
-                         Header(self.robot, self.session, self.sequence, full))
+                         Header(self.robot, self.session, self.sequence, full), self.compress)
         msg.header.frame_id = self.frame
         msg.header.stamp = self.node.get_clock().now().to_msg()
         return msg

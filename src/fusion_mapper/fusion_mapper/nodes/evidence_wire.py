@@ -3,6 +3,7 @@ the merger share it), and the QoS of the evidence topic."""
 from __future__ import annotations
 
 import array
+import zlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -11,7 +12,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sonar_fusion_common.extent import DEFAULT_MAX_CELLS
 from sonar_fusion_common.geometry import GridGeometry
 
-from ..evidence_tiles import Snapshot, TileLayout, check_rule, pack, unpack_into
+from ..evidence_tiles import Snapshot, TileLayout, cells_of, check_rule, pack, unpack_into
 from ..merge import MergeError
 
 #: Reliable, volatile, the last 64 messages: a reader that falls that far behind loses messages,
@@ -43,8 +44,13 @@ class Header:
     full_state: bool
 
 
-def to_message(msg, layout: TileLayout, snap: Snapshot, rows: np.ndarray, cols: np.ndarray, head: Header):
-    """Fill an EvidenceTiles with the tiles (rows, cols) of ``snap``; returns it."""
+ENCODING_RAW, ENCODING_ZLIB = 0, 1      # EvidenceTiles.ENCODING_*
+
+
+def to_message(msg, layout: TileLayout, snap: Snapshot, rows: np.ndarray, cols: np.ndarray, head: Header,
+               compress: bool = False):
+    """Fill an EvidenceTiles with the tiles (rows, cols) of ``snap`` (``compress``: zlib-packed,
+    level 1); returns it."""
     g = layout.geometry
     msg.robot, msg.session, msg.sequence, msg.full_state = head.robot, head.session, head.sequence, head.full_state
     msg.rule, msg.dombi_lambda = snap.rule, float(snap.dombi_lambda)
@@ -54,8 +60,37 @@ def to_message(msg, layout: TileLayout, snap: Snapshot, rows: np.ndarray, cols: 
     msg.tile_size, msg.layers = int(layout.size), int(snap.state.shape[0])
     state, count, visits = pack(layout, snap, rows, cols)
     msg.tile_rows, msg.tile_cols = _ints(rows), _ints(cols)
-    msg.state, msg.count, msg.visits = _doubles(state), _ints(count), _ints(visits)
+    if compress:
+        raw = state.astype('<f8').tobytes() + count.astype('<i4').tobytes() + visits.astype('<i4').tobytes()
+        msg.encoding = ENCODING_ZLIB
+        msg.packed = array.array('B', zlib.compress(raw, 1))
+    else:
+        msg.encoding = ENCODING_RAW
+        msg.state, msg.count, msg.visits = _doubles(state), _ints(count), _ints(visits)
     return msg
+
+
+def _payload(msg, layout: TileLayout, rows: np.ndarray, cols: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(state, count, visits) of a message, unpacked; MergeError for an unknown encoding or a
+    packed stream that does not hold exactly the tiles' cells (never inflated beyond them)."""
+    if msg.encoding == ENCODING_RAW:
+        return (np.asarray(msg.state, dtype=np.float64), np.asarray(msg.count, dtype=np.int32),
+                np.asarray(msg.visits, dtype=np.int32))
+    if msg.encoding != ENCODING_ZLIB:
+        raise MergeError(f'unknown encoding {msg.encoding} (0 raw, 1 zlib)')
+    cells = cells_of(layout, rows, cols)
+    size = cells * (8 * msg.layers + 8)
+    inflate = zlib.decompressobj()
+    try:
+        raw = inflate.decompress(bytes(msg.packed), size)
+    except zlib.error as exc:
+        raise MergeError(f'packed tiles: {exc}') from None
+    if len(raw) != size or inflate.unconsumed_tail or not inflate.eof:
+        raise MergeError(f'packed tiles: not the {size} bytes of {cells} cells of {msg.layers} layers')
+    n = cells * msg.layers
+    return (np.frombuffer(raw, '<f8', n), np.frombuffer(raw, '<i4', cells, 8 * n),
+            np.frombuffer(raw, '<i4', cells, 8 * n + 4 * cells))
 
 
 def layout_of(msg, max_cells: int = DEFAULT_MAX_CELLS) -> TileLayout:
@@ -93,12 +128,14 @@ def apply(msg, held: Snapshot | None, max_cells: int = DEFAULT_MAX_CELLS) -> tup
         snap = held.embedded(layout.geometry)
         if snap is held:
             snap = Snapshot(held.rule, held.dombi_lambda, held.geometry, held.state, held.count, held.visits)
-    cells = unpack_into(layout, snap, np.asarray(msg.tile_rows, dtype=np.int32),
-                        np.asarray(msg.tile_cols, dtype=np.int32), np.asarray(msg.state, dtype=np.float64),
-                        np.asarray(msg.count, dtype=np.int32), np.asarray(msg.visits, dtype=np.int32))
+    rows, cols = np.asarray(msg.tile_rows, dtype=np.int32), np.asarray(msg.tile_cols, dtype=np.int32)
+    if len(rows) != len(cols):
+        raise MergeError(f'{len(rows)} tile rows but {len(cols)} tile columns')
+    cells = unpack_into(layout, snap, rows, cols, *_payload(msg, layout, rows, cols))
     return snap, cells
 
 
 def message_bytes(msg) -> int:
-    """The payload's size: tile indices, state, count and visits."""
-    return 4 * (len(msg.tile_rows) + len(msg.tile_cols) + len(msg.count) + len(msg.visits)) + 8 * len(msg.state)
+    """The payload's size: tile indices, state, count and visits (or their packed stream)."""
+    return 4 * (len(msg.tile_rows) + len(msg.tile_cols) + len(msg.count) + len(msg.visits)) + 8 * len(msg.state) \
+        + len(msg.packed)

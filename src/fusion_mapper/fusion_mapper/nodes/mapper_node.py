@@ -99,7 +99,8 @@ class FusionMapperNode(Node):
         self.create_timer(1.0, self._diagnostics, clock=self._steady)
         self._checkpointed = self.live.version
         self.evidence = EvidenceSender(self, self.live, p['evidence_topic'], p['evidence_tile_size'],
-                                       p['map_frame'] or 'map', p['evidence_heartbeat']) \
+                                       p['map_frame'] or 'map', p['evidence_heartbeat'],
+                                       p['evidence_compression'] == 'zlib') \
             if p['publish_evidence'] else None
         if self.evidence is not None:
             self.create_timer(1.0 / p['evidence_rate'], self.evidence.tick, clock=self._steady)
