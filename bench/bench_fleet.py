@@ -3,7 +3,8 @@
 mapper publishing its evidence, one evidence_merger; all separate processes over DDS here.
 
 Run: ``python bench/bench_fleet.py`` after ``source scripts/ros_env.sh`` (``--robots 10 --rate 10
---seconds 60``; ``--laser``: the simulator's 751-beam laser too). The robots wander the hospital
+--seconds 60``; ``--laser``: the simulator's 751-beam laser too, ``--laser-beams 1081`` a
+UTM-30LX's). The robots wander the hospital
 from ten start points. Measured while the readings flow (from the first reading every mapper
 handled until every simulator is done and every mapper has handled it all): the merger's CPU (user + system
 time of its process over wall time), the lag of its evidence (now - the message's stamp, the
@@ -61,6 +62,8 @@ def main() -> int:
     parser.add_argument('--evidence-rate', type=float, default=2.0)
     parser.add_argument('--laser', action='store_true',
                         help="each robot has the simulator's laser too (751 beams), its mapper fuses it")
+    parser.add_argument('--laser-beams', type=int, choices=(751, 1081), default=751,
+                        help='with --laser: 751 (a URG, 5.6 m) or 1081 beams (a UTM-30LX, 30 m)')
     args = parser.parse_args()
     import rclpy
     from std_srvs.srv import Trigger
@@ -78,7 +81,7 @@ def main() -> int:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1', ROS_HOME=str(logdir))
     os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    sensors = '8 sonars and a 751-beam laser' if args.laser else '8 sonars'
+    sensors = f'8 sonars and a {args.laser_beams}-beam laser' if args.laser else '8 sonars'
     print(f'bench_fleet: {args.robots} robots x {sensors} at {args.rate:g} Hz for {args.seconds:g} s, '
           f'rule {args.rule}, domain {domain}, logs in {logdir}', flush=True)
     suite = Suite(env, logdir)

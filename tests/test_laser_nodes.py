@@ -81,3 +81,25 @@ def test_the_simulator_publishes_scans_the_mapper_fuses_and_an_unknown_scanner_i
     assert int(counters['/scan/fused']) > 0.9 * 40 * 751
     mapper_log = procs.procs[0][1].read_text()
     assert mapper_log.count('lidar_rear') == 1                       # named once, then only counted
+
+
+def test_the_simulated_laser_can_be_a_utm_30lx(ros):
+    """laser_angle_increment_deg 0.25 and laser_range_max 30: 1,081 beams to 30 m (bench_fleet's
+    laser robots), every range +inf or within it."""
+    procs, client = ros
+    got: list[LaserScan] = []
+    client.node.create_subscription(LaserScan, 'scan', got.append, sensor_qos(True))
+    for i in range(8):                   # the simulator waits for a subscriber on every topic
+        client.node.create_subscription(Range, f'sonar/range_{i}', lambda m: None, sensor_qos(True))
+    client.node.create_subscription(Odometry, 'odom', lambda m: None, sensor_qos(True))
+    procs.start('sonar_sim', 'sonar_sim_node', params={'num_points': 5, 'laser': True, 'wait_for_subscribers': 1,
+                                                        'rate': 20.0, 'world': 'hospital',
+                                                        'laser_angle_increment_deg': 0.25, 'laser_range_max': 30.0})
+    done: list[UInt64] = []
+    client.node.create_subscription(UInt64, '/sonar_sim_node/done', done.append, MAP_QOS)
+    client.spin_until(lambda: done and len(got) == 5, 60, lambda: 'the simulated scans\n' + procs.logs())
+    assert all(len(s.ranges) == 1081 and s.range_max == pytest.approx(30.0) for s in got)
+    assert got[0].angle_increment == pytest.approx(math.radians(0.25))
+    ranges = np.concatenate([np.array(s.ranges) for s in got])
+    assert (np.isposinf(ranges) | ((ranges >= 0.02) & (ranges < 30.0))).all()
+    assert (ranges[np.isfinite(ranges)] > 5.6).any()          # farther than the URG reaches

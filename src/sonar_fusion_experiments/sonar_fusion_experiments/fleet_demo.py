@@ -29,6 +29,14 @@ from .echo_models import AXIS_FOV_SCALE
 STARTS = ([5.85, 12.75, 0.0], [16.15, 1.25, 3.14], [14.55, 9.75, 1.57])
 
 
+def _laser_params(args) -> dict:
+    """The simulated laser's beams: the URG's 751 (5.6 m) unless ``args.laser_beams`` is 1081 (a
+    UTM-30LX: 0.25 degree steps, 30 m)."""
+    if getattr(args, 'laser_beams', 751) == 1081:
+        return {'laser_angle_increment_deg': 0.25, 'laser_range_max': 30.0}
+    return {}
+
+
 def start_fleet(suite: Suite, install: Path, args, logdir: Path, starts=STARTS, planner: bool = True) -> list[str]:
     """Start a simulator and a mapper per start pose (namespaces /robot1, ...), the merger (with
     the per-robot maps when ``planner``) and (``planner``) a planner on /map; the robots' namespaces."""
@@ -39,7 +47,7 @@ def start_fleet(suite: Suite, install: Path, args, logdir: Path, starts=STARTS, 
                                      *_params({'world': args.world, 'num_points': args.points, 'seed': seed,
                                                'rate': args.rate, 'mode': 'wander', 'echo_model': 'axis',
                                                'use_start_pose': True, 'wait_for_subscribers': 1,
-                                               'laser': getattr(args, 'laser', False)})
+                                               'laser': getattr(args, 'laser', False), **_laser_params(args)})
                                      + ['-p', f'start_pose:={start}']])
         suite.start(f'mapper{ns[1:]}', [_exe(install, 'fusion_mapper', 'fusion_mapper_node'), '--ros-args', '-r',
                                         f'__ns:={ns}', *_params(

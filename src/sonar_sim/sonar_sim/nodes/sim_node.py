@@ -68,6 +68,11 @@ PARAMETERS = (
     Param('laser_mount', [_LASER.x, _LASER.y, _LASER.yaw], 'x, y (m), yaw (rad) of laser_link in the base frame',
           size=3),
     Param('laser_range_noise_std', _LASER.range_std, 'std dev of laser range noise (m)', lo=0.0, hi=10.0),
+    Param('laser_angle_increment_deg', math.degrees(_LASER.angle_increment),
+          'angle between the laser\'s beams over its 270 degrees (0.36: a URG, 751 beams; 0.25: a UTM-30LX, 1,081)',
+          lo=0.01, hi=90.0),
+    Param('laser_range_max', _LASER.range_max, 'the laser\'s range_max (m; 5.6 a URG, 30 a UTM-30LX)', lo=0.1,
+          hi=1000.0),
     Param('odom_frame', 'odom', 'frame of odom (and of the world, unless use_start_pose)'),
     Param('use_start_pose', False,
           "a robot of a fleet: start at start_pose, odometry in the robot's own odom frame, (0, 0, 0) at start_pose "
@@ -107,7 +112,9 @@ class SonarSimNode(Node):
         if len(mount) != 3:
             raise SonarFusionError(f'laser_mount must be [x, y, yaw], got {list(mount)}')
         self.laser = Laser(x=float(mount[0]), y=float(mount[1]), yaw=float(mount[2]),
-                           range_std=p['laser_range_noise_std']) if p['laser'] else None
+                           angle_increment=math.radians(p['laser_angle_increment_deg']),
+                           range_max=p['laser_range_max'], range_std=p['laser_range_noise_std']) \
+            if p['laser'] else None
         self.noise = Noise(range_std=p['range_noise_std'], bearing_std=math.radians(p['bearing_noise_std_deg']))
         self.rng = np.random.default_rng(seed + 1_000_003)  # wander/teleop noise; random_points uses seed
         self.scans = simulate(self.world, self.ring, self.num_points, seed, self.noise, self.echo_model) \
