@@ -270,7 +270,8 @@ class FuzzyMaxGrid(FusionGrid):
     def mu_e(self) -> np.ndarray:
         """Membership of every cell in the empty set E (a footprint visit is a reading of
         m_E = FOOTPRINT_M_E: E takes at least that)."""
-        return np.where(self.visits > 0, np.maximum(self._state[0], FOOTPRINT_M_E), self._state[0])
+        e = self._state[0]              # (the state is read from the tiles once)
+        return np.where(self.visits > 0, np.maximum(e, FOOTPRINT_M_E), e)
 
     @property
     def mu_o(self) -> np.ndarray:
@@ -326,7 +327,8 @@ class BayesGrid(FusionGrid):
     def log_odds(self) -> np.ndarray:
         """log(P / (1 - P)) of every cell (a footprint visit adds the log odds of eq. 11's
         P = (1 - FOOTPRINT_M_E) / 2)."""
-        return self._free(self._state[0] + np.log(self._state[1]), _VISIT_LOG_ODDS)
+        state = self._state
+        return self._free(state[0] + np.log(state[1]), _VISIT_LOG_ODDS)
 
     def _map(self) -> np.ndarray:
         return sigmoid(self.log_odds)
@@ -341,7 +343,8 @@ class DempsterShaferGrid(FusionGrid):
     def log_commonalities(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(a, b, c): the sums of log(1 - m_E'), log(1 - m_O') and log m_I' of every cell."""
         with np.errstate(divide='ignore'):
-            a, b, c = (self._state[k] + np.log(self._state[k + 3]) for k in range(3))
+            state = self._state
+            a, b, c = (state[k] + np.log(state[k + 3]) for k in range(3))
         # a footprint visit (m_O' = 0, m_E' = FOOTPRINT_M_E) multiplies 1 - m_E' and m_I' = 1 - m_E'
         return self._free(a, _VISIT_LOG_FREE), b, self._free(c, _VISIT_LOG_FREE)
 

@@ -73,7 +73,8 @@ class Growth:
         that alone would need more than max_cells (or is not finite) is never grown for."""
         g = grid.geometry
         res = g.resolution
-        if self.extent == 'auto' and grid.empty() and misses(g, xmin, xmax, ymin, ymax).all():
+        # (empty() reads every cell's count: asked only when every box misses the grid)
+        if self.extent == 'auto' and misses(g, xmin, xmax, ymin, ymax).all() and grid.empty():
             finite = np.isfinite(xmin) & np.isfinite(ymin) & (np.abs(xmin) / res < 2**40) & \
                 (np.abs(ymin) / res < 2**40)
             if finite.any():

@@ -171,9 +171,8 @@ def fuse_rays(state, count, rule, lam, sx, sy, yaw, r, echo, scan, lattice, k_e,
     ox, oy, res = lattice[:3]
     caps = capacities(r, echo, dr, res)
     runs = chunks(scan, caps, CHUNK_CELLS)
-    before = np.r_[0, np.cumsum(caps)]
-    size = max(int(before[b1] - before[b0]) for b0, b1 in runs)
-    two = threads > 1 and len(runs) > 1 and int(before[-1]) > PIPELINE_CELLS
+    size = max(int(caps[b0:b1].sum()) for b0, b1 in runs)
+    two = threads > 1 and len(runs) > 1 and int(caps.sum()) > PIPELINE_CELLS
     lists = [(np.empty(size, dtype=np.int64), np.empty(size), np.empty(size), np.empty(size, dtype=np.bool_),
               np.empty(size)) for _ in range(2 if two else 1)]
     if two and _helper is None:

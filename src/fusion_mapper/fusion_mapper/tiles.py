@@ -156,16 +156,17 @@ def regrid(tiled: np.ndarray, old: tuple[int, int], new: tuple[int, int], offset
     for layer in np.ndindex(tiled.shape[:-1]):
         src = _blocks(tiled[layer], old)
         dst = _blocks(out[layer], new)
-        if dr % TILE == 0 and dc % TILE == 0:
-            for k in range(0, len(used), _COPY_TILES):          # a few MB of temporaries at a time
-                r, c = tr[k:k + _COPY_TILES], tc[k:k + _COPY_TILES]
+        for k in range(0, len(used), _COPY_TILES):          # a few MB of temporaries at a time
+            r, c = tr[k:k + _COPY_TILES], tc[k:k + _COPY_TILES]
+            if dr % TILE == 0 and dc % TILE == 0:
                 dst[r + dr // TILE, c + dc // TILE] = src[r, c]
-        else:
-            for r, c in zip(tr.tolist(), tc.tolist(), strict=True):   # per tile (a whole tile's cells at once)
-                r0, c0 = r * TILE, c * TILE
-                h, w = min(TILE, old[0] - r0), min(TILE, old[1] - c0)
-                pos = indices(np.arange(r0, r0 + h)[:, None] + dr, np.arange(c0, c0 + w)[None, :] + dc, new)
-                out[layer][pos] = src[r, c, :h, :w]
+                continue
+            # each cell of these tiles at its new position (the padding past the old grid left out)
+            rows = (r * TILE)[:, None, None] + np.arange(TILE)[None, :, None]
+            cols = (c * TILE)[:, None, None] + np.arange(TILE)[None, None, :]
+            real = (rows < old[0]) & (cols < old[1])
+            rows, cols = np.broadcast_arrays(rows, cols)
+            out[layer][indices(rows[real] + dr, cols[real] + dc, new)] = src[r, c][real]
         give_back(tiled[layer])
     return out
 
