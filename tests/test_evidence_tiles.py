@@ -125,8 +125,12 @@ def test_a_message_that_does_not_fit_is_refused():
         apply(msg, None)
     msg = message(layout, snap, Snapshot.empty('bayes', 0.0, g), full=True)
     msg.width = msg.height = 200_000
-    with pytest.raises(MergeError, match='larger than max_cells'):
+    with pytest.raises(MergeError, match='larger than max_extent_cells'):
         apply(msg, None)
+    msg = message(layout, snap, Snapshot.empty('bayes', 0.0, g), full=True)
+    with pytest.raises(MergeError, match=r'tiles of 16 x 16 cells: more than max_cells \(255\)'):
+        apply(msg, None, max_cells=255)
+    assert apply(msg, None, max_cells=256)[0].count[3, 3] == 1
     msg = message(layout, snap, Snapshot.empty('bayes', 0.0, g), full=True)
     msg.layers = 2
     with pytest.raises(MergeError, match='2 evidence layers for bayes'):

@@ -41,7 +41,7 @@ BAD_STARTS = [
     (*M, _p('sensor_ring:=/nonexistent/ring.yaml'), 'ring'),
     (*M, _p('sensor_ring:=bad_ring.yaml'), 'fov'),                    # fov -1 (parse_ring's other refusals: unit tests)
     (*M, _p('map_name:=-'), 'map_name'),
-    (*M, _p('width:=100000', 'height:=100000'), 'max_cells'),
+    (*M, _p('width:=100000', 'height:=100000'), 'max_extent_cells'),
     (*M, _p('origin_x:=1e308'), 'origin_x'),                           # origin + size overflows
     (*M, _p("range_topics:=['bad topic!']"), 'range_topics'),
     (*M, _p("scan_topics:=['/scan', 'a//b']"), 'scan_topics'),

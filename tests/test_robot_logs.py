@@ -23,7 +23,7 @@ def fused_all(log, **options):
     c = live.counters.summary()
     dropped = {k: v for k, v in c.items() if k.startswith('dropped_') and v}
     assert c['received'] == c['handled'] == log.readings and not dropped, c
-    assert c['fused'] == log.readings - c['too_close'] - c['off_map'] > 0
+    assert c['fused'] == log.readings - c['too_close'] - c['off_map'] - c['over_max_cells'] > 0
     return live
 
 
@@ -81,12 +81,20 @@ def test_a_drive_to_minus_30_25_grows_the_map_bitwise_like_a_presized_one(tmp_pa
     assert np.array_equal(window(grown.occupancy(), g, fixed.geometry), fixed.occupancy())
 
 
-def test_max_cells_stops_growth_with_a_warning(tmp_path, capsys):
+def test_max_extent_cells_stops_growth_and_max_cells_refuses_new_tiles_with_warnings(tmp_path, capsys):
     traj = line((0.0, 0.0), (-30.0, 25.0), 60.0)
     log = write_log(tmp_path / 'cap', np.arange(0, 60, 0.5), np.arange(0, 60.01, 0.1), traj)
-    live = fused_all(log, max_cells=300 * 300)
+    live = fused_all(log, max_extent_cells=300 * 300)
     assert live.geometry.width * live.geometry.height <= 300 * 300 and live.counters.clipped > 0
-    assert 'max_cells' in capsys.readouterr().err
+    assert live.counters.over_max_cells == 0
+    err = capsys.readouterr().err
+    assert 'max_extent_cells = 90000' in err and 'refused' not in err
+    # the box grows as it likes; the tiles held stop at 30 (of 1,024 cells)
+    live = fused_all(log, max_cells=30 * 1024)
+    assert live.geometry.width * live.geometry.height > 300 * 300 and live.counters.clipped == 0
+    assert live.counters.over_max_cells > 0 and 0 < live.grid.allocated_cells() <= 30 * 1024
+    err = capsys.readouterr().err
+    assert f'{live.counters.over_max_cells} readings were refused' in err and 'max_cells = 30720' in err
 
 
 def test_a_stationary_rig_of_fixed_rangers_with_a_fixed_pose(tmp_path):

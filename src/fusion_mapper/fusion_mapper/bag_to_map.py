@@ -262,9 +262,12 @@ def _check_result(stream: BagStream, live: LiveMapper, s: Mapping[str, Any], fee
                        f'poses {_span(feed.pose_stamps)} (no_pose {c["dropped_no_pose"]}, '
                        f'stale_pose {c["dropped_stale_pose"]})')
     if live.limit_reached:
-        warn(f'{c["clipped"]} readings reach farther than max_cells = {live.max_cells} lets the map grow (it is '
-             f'{live.geometry.width} x {live.geometry.height} cells); they were clipped at its edge '
-             '(raise --max-cells or coarsen --resolution)')
+        warn(f'{c["clipped"]} readings reach farther than max_extent_cells = {live.max_extent_cells} lets the map '
+             f'grow (it is {live.geometry.width} x {live.geometry.height} cells); they were clipped at its edge '
+             '(raise --max-extent-cells or coarsen --resolution)')
+    if live.budget_reached:
+        warn(f'{c["over_max_cells"]} readings were refused: their cones needed more tiles than max_cells = '
+             f'{live.max_cells} cells lets the map hold (raise --max-cells or coarsen --resolution)')
 
 
 def _span(stamps: list[int]) -> str:
@@ -403,6 +406,7 @@ def _report(live: LiveMapper, label: str = '') -> None:
     dt = time.perf_counter() - IMPORTED          # the rate counts the imports too
     dropped = ', '.join(f'{k[8:]} {v}' for k, v in c.items() if k.startswith('dropped_') and v) or 'none'
     dead = f', {c["dead_points"]} dead cloud points' if c['dead_points'] else ''
+    dead += f', {c["over_max_cells"]} over max_cells' if c['over_max_cells'] else ''
     print(f'{label}{c["fused"]} readings fused of {c["received"]} ({c["too_close"]} too close, '
           f'{c["no_echo_ignored"]} no-echo ignored, {c["off_map"]} off the map{dead}; {c["received"] / dt:.0f} '
           f'readings/s including start-up), dropped: {dropped}')

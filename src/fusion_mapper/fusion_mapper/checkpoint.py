@@ -30,11 +30,13 @@ from sonar_fusion_common.mapio import replacing
 
 from .live import LiveMapper
 from .npz_stream import npz_writer, write_member, write_whole
+from .tile_budget import tiles_for
+from .tiles import TILE_CELLS, dense_used_tiles
 
 VERSION = 1
 _PER_TOPIC = ('received', 'fused', 'dropped', 'dropped_by_topic')          # Counter fields of Counters
-_TOTALS = ('poses', 'no_echo', 'too_close', 'no_echo_ignored', 'off_map', 'dead_points', 'clipped', 'grown',
-           'time_jumps_back')
+_TOTALS = ('poses', 'no_echo', 'too_close', 'no_echo_ignored', 'off_map', 'over_max_cells', 'dead_points', 'clipped',
+           'grown', 'time_jumps_back')
 _REQUIRED = ('received', 'fused', 'poses', 'no_echo', 'too_close')      # in every version-1 checkpoint
 
 
@@ -176,9 +178,13 @@ def _check_fits(live: LiveMapper, meta: dict, state: np.ndarray, count: np.ndarr
                                       'resume it')
     if live.extent == 'fixed' and geometry != mine:
         raise CheckpointMismatchError(f'{path}: the checkpoint\'s grid {geometry} is not the fixed grid {mine}')
-    if geometry.width * geometry.height > live.max_cells:
+    if geometry.width * geometry.height > live.max_extent_cells:
         raise CheckpointMismatchError(f'{path}: the checkpoint\'s grid of {geometry.width} x {geometry.height} '
-                                      f'cells is larger than max_cells = {live.max_cells}')
+                                      f'cells is larger than max_extent_cells = {live.max_extent_cells}')
+    held = dense_used_tiles(np.asarray(count) != 0) * TILE_CELLS
+    if held > tiles_for(live.max_cells) * TILE_CELLS:
+        raise CheckpointMismatchError(f'{path}: the checkpoint\'s evidence lies in tiles of {held} cells, more than '
+                                      f'max_cells = {live.max_cells}')
     layers = live.grid.state_layers
     if state.shape[0] < layers and min(live.grid._ONES, default=0) >= state.shape[0]:
         # a checkpoint from before the rule kept pending products (dempster_shafer's layers 3-5):

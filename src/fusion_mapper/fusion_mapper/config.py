@@ -11,7 +11,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from sonar_fusion_common.extent import DEFAULT_MAX_CELLS
+from sonar_fusion_common.extent import DEFAULT_MAX_CELLS, DEFAULT_MAX_EXTENT_CELLS
 from sonar_fusion_common.geometry import MIN_RESOLUTION, GridGeometry, grid_problem
 from sonar_fusion_common.params import Param, ParameterValueError
 from sonar_fusion_common.ring import SensorRing, load_ring
@@ -65,7 +65,14 @@ SPEC = (
     Param('map_extent', 'auto',
           'auto: the map grows in chunks wherever readings reach (the grid parameters give its start); fixed: '
           'it keeps the grid parameters, readings reaching off it are clipped and counted', choices=EXTENTS),
-    Param('max_cells', DEFAULT_MAX_CELLS, 'largest map (cells) an auto extent grows to', lo=1, hi=2**40),
+    Param('max_cells', DEFAULT_MAX_CELLS,
+          'the most cells the map holds: those of the 32 x 32 tiles its readings reach (its memory, about 32 bytes '
+          'a cell, 64 for dempster_shafer); a reading that would need more is refused and counted (over_max_cells)',
+          lo=1, hi=2**40),
+    Param('max_extent_cells', DEFAULT_MAX_EXTENT_CELLS,
+          'the largest box (width x height cells) an auto extent grows to: the published OccupancyGrid and the '
+          'saved map have this many cells at most; readings reaching beyond are clipped and counted (clipped)',
+          lo=1, hi=2**40),
     Param('map_frame', '', "frame of the map (empty: the pose messages' frame)"),
     Param('sensor_ring', 'sim_ring8', 'ring preset (sim_ring8 | pioneer_p3dx | nomad200) or ring YAML path'),
     Param('k_e', _MODEL.k_e, 'emptiness scale k_E', lo=0.0, hi=1.0),
@@ -129,7 +136,8 @@ SPEC = (
 #: The parameters that mean something offline: bag_to_map's flags (``--`` + name with dashes).
 OFFLINE = ('range_topics', 'scan_topics', 'pointcloud_topics', 'pointcloud2_topics', 'odom_topic', 'pose_source',
            'fixed_pose', 'use_tf', 'base_frame', 'tf_map_frame', 'fusion_rule', 'dombi_lambda', 'width', 'height',
-           'resolution', 'origin_x', 'origin_y', 'map_extent', 'max_cells', 'sensor_ring', 'k_e', 'k_o', 'delta_r',
+           'resolution', 'origin_x', 'origin_y', 'map_extent', 'max_cells', 'max_extent_cells',
+           'sensor_ring', 'k_e', 'k_o', 'delta_r',
            'occupancy_profile', 'visibility_range', 'clear_on_max_reading', 'fov_scale', 'laser_k_e', 'laser_k_o',
            'laser_delta_r', 'laser_beam_width', 'laser_max_range', 'beam_stride', 'neighbour_safe', 'clear_footprint',
            'footprint_radius')
@@ -210,6 +218,7 @@ def make_mapper(s: Mapping[str, Any], *, live: bool, geometry: GridGeometry | No
         geometry if geometry is not None else start_geometry(s), ring, rule=s['fusion_rule'],
         model=model if model is not None else sonar_model(s), dombi_lambda=s['dombi_lambda'],
         neighbour_safe=s['neighbour_safe'], extent=s['map_extent'], max_cells=s['max_cells'],
+        max_extent_cells=s['max_extent_cells'],
         pose_timeout_ns=int(s['pose_timeout'] * 1e9) if live else None,
         scan_hold_ns=500_000_000 if live else None, keep_evidence=keep_evidence,
         fixed_pose=tuple(s['fixed_pose']) if s['pose_source'] == 'fixed' else None,

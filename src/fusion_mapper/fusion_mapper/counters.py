@@ -17,7 +17,8 @@ class Counters:
     Every reading received ends in exactly one of: ``fused`` (it changed the evidence of at least
     one cell), ``too_close`` (-inf or below min_range: nothing to fuse, REP-117),
     ``no_echo_ignored`` (a no-echo reading with clear_on_max_reading off), ``off_map`` (its cone
-    misses a map that may not grow), ``dead_points`` (a cloud point at exactly (0, 0, 0), RosAria's
+    misses a map that may not grow), ``over_max_cells`` (its cone needs tiles beyond what
+    ``max_cells`` lets the map hold: refused whole), ``dead_points`` (a cloud point at exactly (0, 0, 0), RosAria's
     sonar that is not fitted or not fired) or a reading's ``dropped_*`` reason; ``handled`` is their sum,
     ``pending`` what still waits for a pose, so received == handled + pending.
     """
@@ -33,7 +34,8 @@ class Counters:
     dead_points: int = 0        # cloud points at exactly (0, 0, 0): a sonar not fitted or not fired
     time_jumps_back: int = 0    # times the stamps went back beyond the pose horizon (a looped bag, a restart)
     poses: int = 0
-    clipped: int = 0            # fused, but the cone reaches off the map (fixed extent or max_cells)
+    clipped: int = 0            # fused, but the cone reaches off the map (fixed extent or max_extent_cells)
+    over_max_cells: int = 0     # not fused: the cone needs tiles beyond max_cells
     grown: int = 0              # times the map grew
 
     def summary(self) -> dict[str, int]:
@@ -41,9 +43,11 @@ class Counters:
         fused = sum(self.fused.values())
         dropped = sum(self.dropped[r] for r in READING_DROPS)
         out = {'received': sum(self.received.values()), 'fused': fused,
-               'handled': fused + self.too_close + self.no_echo_ignored + self.off_map + self.dead_points + dropped,
+               'handled': fused + self.too_close + self.no_echo_ignored + self.off_map + self.over_max_cells
+               + self.dead_points + dropped,
                'no_echo': self.no_echo, 'too_close': self.too_close, 'no_echo_ignored': self.no_echo_ignored,
-               'off_map': self.off_map, 'dead_points': self.dead_points, 'poses': self.poses,
+               'off_map': self.off_map, 'over_max_cells': self.over_max_cells, 'dead_points': self.dead_points,
+               'poses': self.poses,
                'clipped': self.clipped, 'grown': self.grown, 'time_jumps_back': self.time_jumps_back}
         out['pending'] = out['received'] - out['handled']
         out.update({f'dropped_{r}': self.dropped[r] for r in DROP_REASONS})

@@ -1,9 +1,10 @@
 """The growing grid: how far readings reach, and growing an ``auto`` map to hold them.
 
 ``auto`` grows the grid in whole chunks whenever a reading's cone (or a footprint) reaches
-beyond it, every cell's evidence kept exactly and the origin on the resolution's lattice, up to
-``max_cells``; ``fixed`` keeps the grid. While the grid is still empty and everything misses it,
-it moves to where the readings are (poses may be in any frame, UTM coordinates say).
+beyond it, every cell's evidence kept exactly and the origin on the resolution's lattice, its box
+up to ``max_extent_cells``; ``fixed`` keeps the grid. While the grid is still empty and everything
+misses it, it moves to where the readings are (poses may be in any frame, UTM coordinates say).
+Within the box, the cells held (the tiles reached) stay within ``max_cells`` (:mod:`.tile_budget`).
 """
 from __future__ import annotations
 
@@ -11,13 +12,21 @@ import math
 
 import numpy as np
 
-from sonar_fusion_common.extent import CHUNK_CELLS, can_grow, can_grow_each, cone_bounds, grown
+from sonar_fusion_common.extent import (
+    CHUNK_CELLS,
+    DEFAULT_MAX_EXTENT_CELLS,
+    can_grow,
+    can_grow_each,
+    cone_bounds,
+    grown,
+)
 from sonar_fusion_common.geometry import GridGeometry
 from sonar_fusion_common.readings import Kind, Readings
 
 from .counters import Counters
 from .grids import FusionGrid
 from .sensor_model import SonarModel
+from .tile_budget import TileBudget, capsules
 
 EXTENTS = ('auto', 'fixed')
 
@@ -37,25 +46,35 @@ def misses(g: GridGeometry, xmin, xmax, ymin, ymax) -> np.ndarray:
 
 
 class Growth:
-    """The extent policy of one map (``auto`` or ``fixed``, up to ``max_cells``)."""
+    """The extent policy of one map (``auto`` or ``fixed``, its box up to ``max_extent_cells``)
+    and the budget of the cells it holds (``max_cells``)."""
 
-    def __init__(self, extent: str, max_cells: int):
+    def __init__(self, extent: str, max_cells: int, max_extent_cells: int = DEFAULT_MAX_EXTENT_CELLS):
         if extent not in EXTENTS:
             raise ValueError(f'map_extent must be one of {", ".join(EXTENTS)}, got "{extent}"')
         self.extent = extent
-        self.max_cells = int(max_cells)
-        self.limit_reached = False          # max_cells stopped the growth at least once
+        self.budget = TileBudget(max_cells)
+        self.max_extent_cells = int(max_extent_cells)
+        self.limit_reached = False          # max_extent_cells stopped the growth at least once
+        self.budget_reached = False         # max_cells refused a reading at least once
+
+    @property
+    def max_cells(self) -> int:
+        """The most cells the map holds (in whole tiles)."""
+        return self.budget.max_cells
 
     def fit(self, grid: FusionGrid, readings: Readings, kinds: np.ndarray, model: SonarModel,
-            counters: Counters) -> np.ndarray:
+            counters: Counters) -> tuple[np.ndarray, np.ndarray]:
         """Grow the grid to hold the batch's cones, count the readings whose cones still reach
         off the map (``clipped``); returns which readings change evidence (a cone to fuse that
-        meets the map)."""
+        meets the map) and which are refused: their cones need more tiles than ``max_cells``
+        leaves (not to be fused, counted ``over_max_cells``)."""
         far = reach(readings, kinds, model)
         use = far > 0
         changes = use.copy()
+        refused = np.zeros(len(use), dtype=bool)
         if not use.any():
-            return changes
+            return changes, refused
         res = grid.geometry.resolution
         half = 0.0 * far[use] if model.ray else readings.fov[use] / 2.0 * model.fov_scale     # a ray: no cone
         xmin, xmax, ymin, ymax = cone_bounds(readings.x[use], readings.y[use], readings.yaw[use], half, far[use])
@@ -63,14 +82,33 @@ class Growth:
         xmin, xmax, ymin, ymax = xmin - res, xmax + res, ymin - res, ymax + res
         inside = self.make_room(grid, xmin, xmax, ymin, ymax, counters)
         off = misses(grid.geometry, xmin, xmax, ymin, ymax)
-        changes[np.flatnonzero(use)[off]] = False
-        counters.clipped += int((~inside & ~off).sum())
-        return changes
+        used = np.flatnonzero(use)
+        fits = np.ones(len(used), dtype=bool)
+        fits[~off] = self.admit(grid, readings.x[used[~off]], readings.y[used[~off]], readings.yaw[used[~off]],
+                                half[~off], far[used[~off]])
+        refused[used[~fits]] = True
+        changes[used[off | ~fits]] = False
+        counters.clipped += int((~inside & ~off & fits).sum())
+        counters.over_max_cells += int((~fits).sum())
+        return changes, refused
+
+    def admit(self, grid: FusionGrid, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, half: np.ndarray,
+              far: np.ndarray, radius: float = 0.0) -> np.ndarray:
+        """Which cones (apex, direction, half-angle, reach; widened by ``radius``) fit the budget
+        of ``max_cells``, granted in order."""
+        g = grid.geometry
+        cx, cy = g.origin_x + g.width * g.resolution / 2, g.origin_y + g.height * g.resolution / 2
+        limit = np.hypot(x - cx, y - cy) + math.hypot(g.width, g.height) * g.resolution
+        x0, y0, x1, y1, width = capsules(x, y, yaw, half, far, limit)
+        fits = self.budget.admit(grid, x0, y0, x1, y1, width + radius)
+        if not fits.all():
+            self.budget_reached = True
+        return fits
 
     def make_room(self, grid: FusionGrid, xmin: np.ndarray, xmax: np.ndarray, ymin: np.ndarray, ymax: np.ndarray,
                   counters: Counters) -> np.ndarray:
         """Grow the grid (``auto``) to hold the boxes; which boxes lie wholly on it then. A box
-        that alone would need more than max_cells (or is not finite) is never grown for."""
+        that alone would need more than max_extent_cells (or is not finite) is never grown for."""
         g = grid.geometry
         res = g.resolution
         # (empty() reads every cell's count: asked only when every box misses the grid)
@@ -88,10 +126,10 @@ class Growth:
         if inside.all() or self.extent != 'auto':
             return inside
         out = np.flatnonzero(~inside)
-        fits = out[can_grow_each(g, xmin[out], xmax[out], ymin[out], ymax[out], self.max_cells)]
+        fits = out[can_grow_each(g, xmin[out], xmax[out], ymin[out], ymax[out], self.max_extent_cells)]
         if len(fits):
             box = (float(xmin[fits].min()), float(xmax[fits].max()), float(ymin[fits].min()), float(ymax[fits].max()))
-            if can_grow(g, *box, self.max_cells):
+            if can_grow(g, *box, self.max_extent_cells):
                 grid.grow(grown(g, *box))
                 counters.grown += 1
                 inside[fits] = True

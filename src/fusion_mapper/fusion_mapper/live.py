@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from sonar_fusion_common.extent import DEFAULT_MAX_CELLS, cells, snap_to_lattice
+from sonar_fusion_common.extent import DEFAULT_MAX_CELLS, DEFAULT_MAX_EXTENT_CELLS, cells, snap_to_lattice
 from sonar_fusion_common.geometry import GridGeometry, compose_pairs
 from sonar_fusion_common.mapio import UNKNOWN, probability_to_occupancy
 from sonar_fusion_common.readings import Kind, Readings
@@ -37,8 +37,10 @@ class LiveMapper:
     """Readings in, map out.
 
     ``extent``: ``auto`` grows the grid in whole chunks whenever a reading's cone reaches beyond
-    it (evidence kept exactly, origin on the resolution's lattice), up to ``max_cells``;
-    ``fixed`` keeps ``geometry``. Beams reaching off the map are clipped and counted.
+    it (evidence kept exactly, origin on the resolution's lattice), its box up to
+    ``max_extent_cells``; ``fixed`` keeps ``geometry``. Beams reaching off the map are clipped and
+    counted. ``max_cells``: the most cells the map holds (the tiles its readings reach, rounded up
+    to whole tiles); a reading that would need more is refused and counted (``over_max_cells``).
     ``pose_timeout_ns``: how long (by ``now_ns``) a reading waits for a pose at or after its
     stamp; None waits until the end of the stream (``process(flush=True)``), as offline replay
     does. ``fixed_pose``: a stationary rig's (x, y, yaw); pose messages are then ignored.
@@ -48,15 +50,17 @@ class LiveMapper:
                  model: SonarModel | None = None, dombi_lambda: float = 4.0, neighbour_safe: bool = True,
                  pose_timeout_ns: int | None = 500_000_000, scan_hold_ns: int | None = 500_000_000,
                  pose_horizon_ns: int = POSE_HORIZON_NS, keep_evidence: bool = True, extent: str = 'auto',
-                 max_cells: int = DEFAULT_MAX_CELLS, fixed_pose: tuple[float, float, float] | None = None,
+                 max_cells: int = DEFAULT_MAX_CELLS, max_extent_cells: int = DEFAULT_MAX_EXTENT_CELLS,
+                 fixed_pose: tuple[float, float, float] | None = None,
                  max_kept_readings: int | None = None, laser: SonarModel | None = None,
                  beam_stride: int = 1, laser_beam_width: float | None = None,
                  footprint_radius: float | None = None):
-        self.growth = Growth(extent, max_cells)
+        self.growth = Growth(extent, max_cells, max_extent_cells)
         if extent == 'auto':
             geometry = snap_to_lattice(geometry)
-        if cells(geometry) > max_cells:
-            raise ValueError(f'a {geometry.width} x {geometry.height} grid has more than max_cells = {max_cells} cells')
+        if cells(geometry) > max_extent_cells:
+            raise ValueError(f'a {geometry.width} x {geometry.height} grid has more than max_extent_cells = '
+                             f'{max_extent_cells} cells')
         self.sensors = Sensors(ring)
         self.model = model if model is not None else SonarModel()
         self.laser_model = laser if laser is not None else laser_model()
@@ -98,13 +102,23 @@ class LiveMapper:
 
     @property
     def max_cells(self) -> int:
-        """The largest map an ``auto`` extent grows to."""
+        """The most cells the map holds (its tiles reached)."""
         return self.growth.max_cells
 
     @property
+    def max_extent_cells(self) -> int:
+        """The largest box an ``auto`` extent grows to."""
+        return self.growth.max_extent_cells
+
+    @property
     def limit_reached(self) -> bool:
-        """True once max_cells stopped the map's growth."""
+        """True once max_extent_cells stopped the map's growth."""
         return self.growth.limit_reached
+
+    @property
+    def budget_reached(self) -> bool:
+        """True once max_cells refused a reading (or a footprint's sweep)."""
+        return self.growth.budget_reached
 
     @property
     def geometry(self) -> GridGeometry:
@@ -283,6 +297,11 @@ class LiveMapper:
         xmin, xmax, ymin, ymax = self.footprint.boxes(segments)
         self.growth.make_room(self.grid, xmin, xmax, ymin, ymax, self.counters)
         on = np.flatnonzero(~misses(self.geometry, xmin, xmax, ymin, ymax))
+        x0, y0, x1, y1 = (segments[on, j] for j in range(4))
+        length = np.hypot(x1 - x0, y1 - y0)
+        fits = self.growth.admit(self.grid, x0, y0, np.arctan2(y1 - y0, x1 - x0), np.zeros(len(on)), length,
+                                 self.footprint.radius)
+        on = on[fits]
         for k in range(0, len(on), chunk):
             self.grid.visit(capsule_cells(self.geometry, segments[on[k:k + chunk]], self.footprint.radius))
         self.version += 1
@@ -354,8 +373,11 @@ class LiveMapper:
         """Grow the map for, fuse and count one batch of readings (sonar or laser)."""
         self.latest[laser] = readings            # for views of the latest cones and beams
         kinds = readings.kinds()
-        changes = self.growth.fit(self.grid, readings, kinds, self.laser_model if laser else self.model,
-                                  self.counters)
+        changes, refused = self.growth.fit(self.grid, readings, kinds, self.laser_model if laser else self.model,
+                                           self.counters)
+        if refused.any():                # over max_cells: not fused
+            keep = np.flatnonzero(~refused)
+            readings, kinds, topic_ids, changes = readings.subset(keep), kinds[keep], topic_ids[keep], changes[keep]
         stats = self._fuse_into(self.grid, readings, laser)
         c = self.counters
         c.no_echo += int((changes & (kinds == Kind.NO_ECHO)).sum())

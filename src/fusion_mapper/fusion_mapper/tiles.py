@@ -186,3 +186,12 @@ def give_back(part: np.ndarray) -> None:
     last = (start + part.nbytes) // mmap.PAGESIZE * mmap.PAGESIZE
     if last > first:
         mapping.madvise(mmap.MADV_DONTNEED, first, last - first)
+
+
+def dense_used_tiles(mask: np.ndarray) -> int:
+    """How many tiles of a dense (rows, cols) grid hold a True of ``mask``."""
+    rows, cols = mask.shape
+    tr, tc = tile_counts(mask.shape)
+    padded = np.zeros((tr * TILE, tc * TILE), dtype=bool)
+    padded[:rows, :cols] = mask
+    return int(padded.reshape(tr, TILE, tc, TILE).any(axis=(1, 3)).sum())

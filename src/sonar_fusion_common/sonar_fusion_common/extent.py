@@ -13,7 +13,8 @@ import numpy as np
 from sonar_fusion_common.geometry import GridGeometry
 
 CHUNK_CELLS = 64               # a growing grid's edges sit on multiples of this many cells
-DEFAULT_MAX_CELLS = 16_000_000  # 4000 x 4000 cells: 400 m square at 0.1 m, about 0.7 GB of state
+DEFAULT_MAX_CELLS = 16_000_000  # cells a map holds (tiles reached): 400 m square at 0.1 m, 0.5-1 GB of state
+DEFAULT_MAX_EXTENT_CELLS = 64_000_000  # cells of a map's box: 800 m square at 0.1 m (a 64 MB OccupancyGrid)
 
 
 def cone_bounds(x: np.ndarray, y: np.ndarray, yaw: np.ndarray, half_fov: np.ndarray,

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from sonar_fusion_common.extent import DEFAULT_MAX_CELLS
+from sonar_fusion_common.extent import DEFAULT_MAX_CELLS, DEFAULT_MAX_EXTENT_CELLS
 from sonar_fusion_common.geometry import GridGeometry
 
 from ..evidence_tiles import Snapshot, TileLayout, cells_of, check_rule, pack, unpack_into
@@ -93,13 +93,14 @@ def _payload(msg, layout: TileLayout, rows: np.ndarray, cols: np.ndarray
             np.frombuffer(raw, '<i4', cells, 8 * n + 4 * cells))
 
 
-def layout_of(msg, max_cells: int = DEFAULT_MAX_CELLS) -> TileLayout:
+def layout_of(msg, max_extent_cells: int = DEFAULT_MAX_EXTENT_CELLS) -> TileLayout:
     """The message's grid and tiles; MergeError for a grid or tiling that cannot be, or a grid of
-    more than ``max_cells``."""
+    more than ``max_extent_cells``."""
     if not (msg.resolution > 0 and np.isfinite(msg.resolution)) or msg.width < 1 or msg.height < 1:
         raise MergeError(f'a grid of {msg.width} x {msg.height} cells of {msg.resolution} m')
-    if msg.width * msg.height > max_cells:
-        raise MergeError(f'a grid of {msg.width} x {msg.height} cells is larger than max_cells ({max_cells})')
+    if msg.width * msg.height > max_extent_cells:
+        raise MergeError(f'a grid of {msg.width} x {msg.height} cells is larger than max_extent_cells '
+                         f'({max_extent_cells})')
     if msg.tile_size < 1:
         raise MergeError(f'tile size {msg.tile_size}')
     values = (msg.origin_x, msg.origin_y, msg.lattice_x, msg.lattice_y)
@@ -113,11 +114,13 @@ def layout_of(msg, max_cells: int = DEFAULT_MAX_CELLS) -> TileLayout:
     return layout
 
 
-def apply(msg, held: Snapshot | None, max_cells: int = DEFAULT_MAX_CELLS) -> tuple[Snapshot, int]:
+def apply(msg, held: Snapshot | None, max_cells: int = DEFAULT_MAX_CELLS,
+          max_extent_cells: int = DEFAULT_MAX_EXTENT_CELLS) -> tuple[Snapshot, int]:
     """The robot's evidence after the message, from what was held of it (None: nothing, or the
     message is a full state) and the number of cells written; MergeError for a message that does
-    not fit (another rule or lambda than held, arrays of the wrong size)."""
-    layout = layout_of(msg, max_cells)
+    not fit (another rule or lambda than held, arrays of the wrong size, tiles of more than
+    ``max_cells`` cells, a grid of more than ``max_extent_cells``)."""
+    layout = layout_of(msg, max_extent_cells)
     lam = float(msg.dombi_lambda) if msg.rule == 'fuzzy_dombi' else 0.0
     if held is None or msg.full_state:
         snap = Snapshot.empty(msg.rule, lam, layout.geometry)
@@ -131,6 +134,8 @@ def apply(msg, held: Snapshot | None, max_cells: int = DEFAULT_MAX_CELLS) -> tup
     rows, cols = np.asarray(msg.tile_rows, dtype=np.int32), np.asarray(msg.tile_cols, dtype=np.int32)
     if len(rows) != len(cols):
         raise MergeError(f'{len(rows)} tile rows but {len(cols)} tile columns')
+    if len(rows) * layout.size ** 2 > max_cells:
+        raise MergeError(f'{len(rows)} tiles of {layout.size} x {layout.size} cells: more than max_cells ({max_cells})')
     cells = unpack_into(layout, snap, rows, cols, *_payload(msg, layout, rows, cols))
     return snap, cells
 

@@ -215,10 +215,14 @@ class FusionMapperNode(Node):
         if g != self._geometry:
             self._geometry = g
             self.get_logger().info(f'map grew to {g.width}x{g.height} cells, origin ({g.origin_x:g}, {g.origin_y:g})')
-        if self.live.limit_reached and 'max_cells' not in self._warned:
+        if self.live.limit_reached and 'max_extent_cells' not in self._warned:
+            self._warned.add('max_extent_cells')
+            self.get_logger().warning(f'the map reached max_extent_cells ({self.live.max_extent_cells}): readings '
+                                      f'reaching beyond {g.width}x{g.height} cells are clipped (counted as clipped)')
+        if self.live.budget_reached and 'max_cells' not in self._warned:
             self._warned.add('max_cells')
-            self.get_logger().warning(f'the map reached max_cells ({self.live.max_cells}): readings reaching beyond '
-                                      f'{g.width}x{g.height} cells are clipped (counted as clipped)')
+            self.get_logger().warning(f'the map holds max_cells ({self.live.max_cells}) cells of tiles: readings '
+                                      'that would need more are refused (counted as over_max_cells)')
         frame = self.p['map_frame'] or self.intake.pose_frame or 'odom'
         stamp = self.get_clock().now().to_msg()
         self.map_pub.publish(occupancy_grid(self.live.occupancy(), self.live.geometry, frame, stamp))

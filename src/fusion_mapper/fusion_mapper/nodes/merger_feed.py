@@ -9,7 +9,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
-from sonar_fusion_common.extent import DEFAULT_MAX_CELLS
+from sonar_fusion_common.extent import DEFAULT_MAX_CELLS, DEFAULT_MAX_EXTENT_CELLS
 
 from ..evidence_tiles import Snapshot
 from ..merge import Evidence, MergeError
@@ -24,7 +24,8 @@ class RobotFeed:
     """What the merger holds of one robot, and its counters."""
 
     name: str
-    max_cells: int = DEFAULT_MAX_CELLS  # a robot's grid may have this many cells at most
+    max_cells: int = DEFAULT_MAX_CELLS  # a message may carry tiles of this many cells at most
+    max_extent_cells: int = DEFAULT_MAX_EXTENT_CELLS   # a robot's grid may have this many cells at most
     snap: Snapshot | None = None
     session: int = 0
     expected: int = 0                  # the next sequence number, 0 before the first message
@@ -90,7 +91,7 @@ class RobotFeed:
         return numbers != list(range(evidence.sequence + 1, self.expected))
 
     def _apply(self, msg, full: bool) -> None:
-        snap, cells = apply(msg, None if full else self.snap, self.max_cells)
+        snap, cells = apply(msg, None if full else self.snap, self.max_cells, self.max_extent_cells)
         self.snap = snap
         self.tiles += len(msg.tile_rows)
         self.cells += cells

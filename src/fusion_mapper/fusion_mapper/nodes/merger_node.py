@@ -22,7 +22,7 @@ from nav_msgs.msg import OccupancyGrid
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from sonar_fusion_common.extent import DEFAULT_MAX_CELLS
+from sonar_fusion_common.extent import DEFAULT_MAX_CELLS, DEFAULT_MAX_EXTENT_CELLS
 from sonar_fusion_common.mapio import probability_to_occupancy
 from sonar_fusion_common.params import Param, declare_all
 from sonar_fusion_common.ros_messages import MAP_QOS, occupancy_grid
@@ -48,8 +48,11 @@ PARAMETERS = (
     Param('publish_robot_maps', False, "also publish each robot's map as the merger holds it, on ~<robot>/map"),
     Param('full_state_timeout', 5.0, 'seconds before a full state asked for and not answered is asked again',
           lo=0.1, hi=600.0),
-    Param('max_cells', DEFAULT_MAX_CELLS, "the largest robot's grid taken (cells; as the mappers' max_cells)",
+    Param('max_cells', DEFAULT_MAX_CELLS, "the most cells of tiles one message may carry (as the mappers' max_cells)",
           lo=1, hi=2**40),
+    Param('max_extent_cells', DEFAULT_MAX_EXTENT_CELLS,
+          "the largest robot's grid taken (width x height cells; as the mappers' max_extent_cells); the merger holds "
+          'each robot dense: 16 bytes a cell (bayes) to 32 (dempster_shafer)', lo=1, hi=2**40),
     Param('save_dir', 'maps', 'folder ~/save_map writes into'),
     Param('map_name', 'fleet', 'file name (no folders) ~/save_map writes: .yaml, .pgm, .npz'),
 )
@@ -72,7 +75,7 @@ class EvidenceMergerNode(Node):
             raise ValueError(f'parameter robots: give each robot\'s namespace once (got {p["robots"]})')
         msg_type, self.srv_type = evidence_types()
         self.rule: str | None = p['fusion_rule'] or None
-        self.feeds = {n: RobotFeed(n, p['max_cells']) for n in names}
+        self.feeds = {n: RobotFeed(n, p['max_cells'], p['max_extent_cells']) for n in names}
         self.state_clients = {n: self.create_client(self.srv_type, f'{n}/{p["evidence_topic"]}_state') for n in names}
         for n in names:
             self.create_subscription(msg_type, f'{n}/{p["evidence_topic"]}', self._callback(n), EVIDENCE_QOS)
