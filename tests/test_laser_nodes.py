@@ -103,3 +103,38 @@ def test_the_simulated_laser_can_be_a_utm_30lx(ros):
     ranges = np.concatenate([np.array(s.ranges) for s in got])
     assert (np.isposinf(ranges) | ((ranges >= 0.02) & (ranges < 30.0))).all()
     assert (ranges[np.isfinite(ranges)] > 5.6).any()          # farther than the URG reaches
+
+
+def test_max_cells_bounds_the_tiles_a_live_map_holds(ros, tmp_path):
+    """A mapper with max_cells of 12 tiles, fed a laser bag: it refuses and counts what would need
+    more (over_max_cells, one warning), handles every reading, and the published map's known cells
+    lie in at most 12 tiles of 32 x 32 cells."""
+    from ros_harness import mapper_counters
+    procs, client = ros
+    bag = tmp_path / 'laser_bag'
+    assert record_bag(['--points', '200', '--laser', '--out', str(bag)]) == 0
+    procs.start('fusion_mapper', 'fusion_mapper_node', params={
+        'sensor_qos': 'reliable', 'use_sim_time': True, 'publish_rate': 5.0, 'scan_topics': ['/scan'],
+        'max_cells': 12 * 1024})
+    counters = mapper_counters(client)
+    procs.wait_ready(client)
+    client.spin_until(lambda: client.node.count_subscribers('/scan') > 0, 60, 'the mapper')
+    topics = ','.join(['/odom', '/scan'] + [f'/sonar/range_{i}' for i in range(8)])
+    procs.start('sonar_sim', 'bag_player', '--bag', str(bag), '--rate', '4', '--wait-for', topics, '--linger', '300')
+    total = 200 * 8 + 200 * Laser().beams
+    client.spin_until(lambda: counters.get('handled') == str(total), 120,
+                      lambda: f'every reading and beam handled (counters {counters})\n' + procs.logs())
+    assert int(counters['over_max_cells']) > 0 and int(counters['fused']) > 0
+    assert 0 < int(counters['allocated_cells']) <= 12 * 1024
+    maps: list[OccupancyGrid] = []
+    client.node.create_subscription(OccupancyGrid, 'map', maps.append, MAP_QOS)
+
+    def tiles_known() -> int:
+        values = grid_values(maps[-1])[0]
+        rows, cols = np.nonzero(values >= 0)
+        return len(set(zip((rows // 32).tolist(), (cols // 32).tolist(), strict=True)))
+    client.spin_until(lambda: maps and tiles_known() > 0, 30, 'the map')
+    assert tiles_known() <= 12
+    warned = 'readings that would need more are refused'
+    client.spin_until(lambda: warned in procs.procs[0][1].read_text(), 30, 'the warning')
+    assert procs.procs[0][1].read_text().count(warned) == 1
