@@ -58,13 +58,21 @@ def grant(x0, y0, x1, y1, width, origin_x, origin_y, res, rows, cols, held, n_he
     new = np.empty(trows * tcols, np.int64)
     hi_x, hi_y = origin_x + cols * res, origin_y + rows * res
     for i in range(len(x0)):
+        count = 0
+        if not (math.isfinite(x0[i]) and math.isfinite(y0[i]) and math.isfinite(x1[i]) and math.isfinite(y1[i])
+                and math.isfinite(width[i])):
+            admit[i] = False                # not laid, so not fused (LiveMapper's poses are finite)
+            continue
         w = width[i] + step / 2.0
         t0, t1 = _clip(x0[i], y0[i], x1[i], y1[i], origin_x - w, origin_y - w, hi_x + w, hi_y + w)
-        count = 0
         if t0 <= t1:
             ax, ay = x0[i] + t0 * (x1[i] - x0[i]), y0[i] + t0 * (y1[i] - y0[i])
             bx, by = x0[i] + t1 * (x1[i] - x0[i]), y0[i] + t1 * (y1[i] - y0[i])
             n = int(math.ceil(math.hypot(bx - ax, by - ay) / step)) + 1
+            if w > 8.0 * tile_m:            # a wide cone: one square about the middle holds it all
+                w += math.hypot(bx - ax, by - ay) / 2.0
+                ax, ay = bx, by = (ax + bx) / 2.0, (ay + by) / 2.0
+                n = 1
             for k in range(n):
                 f = k / (n - 1) if n > 1 else 0.0
                 px, py = ax + f * (bx - ax), ay + f * (by - ay)

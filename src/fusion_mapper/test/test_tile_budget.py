@@ -109,19 +109,33 @@ def _oracle_tiles(x0, y0, x1, y1, w, g: GridGeometry) -> set[int]:
     return set(((rows[near] // TILE) * tcols + cols[near] // TILE).tolist())
 
 
+def _grant_one(x0, y0, x1, y1, w, g: GridGeometry) -> tuple[bool, set[int]]:
+    held = np.zeros(-(-g.height // TILE) * -(-g.width // TILE), dtype=np.bool_)
+    admit = np.zeros(1, dtype=np.bool_)
+    grant(np.array([x0]), np.array([y0]), np.array([x1]), np.array([y1]), np.array([w]), g.origin_x,
+          g.origin_y, g.resolution, g.height, g.width, held, 0, len(held), admit)
+    return bool(admit[0]), set(np.flatnonzero(held).tolist())
+
+
+def test_a_cone_wider_than_the_map_takes_every_tile_and_a_non_finite_one_none():
+    g = GridGeometry(width=150, height=110, resolution=0.1, origin_x=-3.0, origin_y=2.0)
+    ok, got = _grant_one(0.0, 5.0, 1e6, 5.0, 1e5, g)                 # a 1e5 m wide cone, 1e6 m long: at once
+    assert ok and got == set(range(5 * 4))
+    assert _grant_one(0.0, 5.0, math.nan, 5.0, 1.0, g) == (False, set())
+    assert _grant_one(math.inf, 5.0, 1.0, 5.0, 1.0, g) == (False, set())
+
+
 def test_the_grant_holds_every_tile_a_capsule_touches():
     g = GridGeometry(width=150, height=110, resolution=0.1, origin_x=-3.0, origin_y=2.0)
     rng = np.random.default_rng(7)
-    for _ in range(200):
+    for k in range(200):
         x0, y0 = rng.uniform(-6, 14), rng.uniform(-1, 15)
         a, far, w = rng.uniform(-math.pi, math.pi), rng.uniform(0, 30), rng.uniform(0, 1.5)
+        w = w if k % 20 else 30.0 * w             # some cones wider than 8 tiles: laid as one square
         x1, y1 = x0 + far * math.cos(a), y0 + far * math.sin(a)
-        held = np.zeros(-(-g.height // TILE) * -(-g.width // TILE), dtype=np.bool_)
-        admit = np.zeros(1, dtype=np.bool_)
-        grant(np.array([x0]), np.array([y0]), np.array([x1]), np.array([y1]), np.array([w]), g.origin_x,
-              g.origin_y, g.resolution, g.height, g.width, held, 0, len(held), admit)
+        ok, got = _grant_one(x0, y0, x1, y1, w, g)
         want = _oracle_tiles(x0, y0, x1, y1, w, g)
-        got = set(np.flatnonzero(held).tolist())
-        assert admit[0] and want <= got, (x0, y0, x1, y1, w)
-        # conservative, not wasteful: at most the tiles within w + a tile's half-width... of the axis
-        assert len(got) <= len(_oracle_tiles(x0, y0, x1, y1, w + TILE * g.resolution, g)) + 1
+        assert ok and want <= got, (x0, y0, x1, y1, w)
+        if w < 8 * TILE * g.resolution:
+            # conservative, not wasteful: no tile farther than a tile's side beyond the capsule
+            assert got <= _oracle_tiles(x0, y0, x1, y1, w + 1.5 * TILE * g.resolution, g), (x0, y0, x1, y1, w)
