@@ -158,8 +158,11 @@ def test_checkpoints_of_another_rule_or_resolution_are_refused_and_kept(tmp_path
         load_checkpoint(fine, path)
     with pytest.raises(CheckpointMismatchError, match='fixed grid'):
         load_checkpoint(fresh(geometry=GridGeometry(width=100, height=64, resolution=0.1), extent='fixed'), path)
-    with pytest.raises(CheckpointMismatchError, match='max_cells'):
+    with pytest.raises(CheckpointMismatchError, match='evidence lies in tiles of .* cells, more than max_cells = 1000'):
         load_checkpoint(fresh(geometry=GridGeometry(width=10, height=10, resolution=0.1), max_cells=1000), path)
+    with pytest.raises(CheckpointMismatchError, match='larger than max_extent_cells = 1000'):
+        load_checkpoint(fresh(geometry=GridGeometry(width=10, height=10, resolution=0.1), max_extent_cells=1000),
+                        path)
     log = Log()
     assert resume_at_start(fine, path, log) is None and not path.exists()
     moved = [p for p in tmp_path.iterdir()]
