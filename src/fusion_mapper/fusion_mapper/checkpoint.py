@@ -29,7 +29,7 @@ from sonar_fusion_common.geometry import GridGeometry, grid_problem
 from sonar_fusion_common.mapio import replacing
 
 from .live import LiveMapper
-from .npz_stream import npz_writer, write_member, write_whole
+from .npz_stream import npz_writer, write_layered, write_member, write_whole
 from .tile_budget import tiles_for
 from .tiles import TILE_CELLS, dense_used_tiles
 
@@ -82,10 +82,10 @@ def save_checkpoint(live: LiveMapper, path: Path) -> Path:
         grid = live.grid      # the state 128 rows at a time: a campus map's is hundreds of MB dense
         with tmp.open('wb') as fh, npz_writer(fh, compress=False) as zf:
             write_whole(zf, 'meta', np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8))
-            write_member(zf, 'state', (grid.state_layers, *g.shape), np.float64,
-                         (part._state[k] for k in range(grid.state_layers) for _, part in grid.parts()))
-            write_member(zf, 'count', g.shape, np.int32, (part.count for _, part in grid.parts()))
-            write_member(zf, 'visits', g.shape, np.int32, (part.visits for _, part in grid.parts()))
+            write_layered(zf, 'state', (grid.state_layers, *g.shape), np.float64,
+                          (part._state for _, part in grid.parts()), path.parent)
+            write_member(zf, 'count', g.shape, np.int32, grid.bands('count'))
+            write_member(zf, 'visits', g.shape, np.int32, grid.bands('visits'))
     return path
 
 

@@ -21,7 +21,7 @@ from sonar_fusion_common.mapio import probability_to_occupancy, save_map
 
 from .grids import FusionGrid
 from .merge import Evidence, MergeError, fold
-from .npz_stream import npz_writer, write_member, write_whole
+from .npz_stream import Spill, npz_writer, write_layered, write_member, write_whole
 from .rules import RULES
 
 
@@ -39,23 +39,28 @@ def grid_outputs(grid: FusionGrid, out: Path) -> tuple[Path, Path]:
     npz = out.with_suffix('.npz')
     npz.parent.mkdir(parents=True, exist_ok=True)
     occupancy = np.empty(g.shape, dtype=np.int8)
-    with npz_writer(npz, compress=True) as zf:
-        def map_rows() -> Iterator[np.ndarray]:
-            for r0, part in grid.parts():
-                probability = part.map()
-                occupancy[r0:r0 + len(probability)] = probability_to_occupancy(probability, ~part.seen())
-                yield probability
-        layers = grid.evidence_layers_count()
-        write_member(zf, 'state', (layers, *g.shape), np.float64,
-                     (part.evidence_layers(copy=False)[k] for k in range(layers) for _, part in grid.parts()))
-        write_member(zf, 'count', g.shape, np.int32, (part.count for _, part in grid.parts()))
-        write_member(zf, 'visits', g.shape, np.int32, (part.visits for _, part in grid.parts()))
-        write_member(zf, 'map', g.shape, np.float64, map_rows())
-        write_whole(zf, 'occupancy', occupancy)
-        write_whole(zf, 'rule', np.array(grid.rule))
-        write_whole(zf, 'geometry', np.array([g.width, g.height, g.resolution, g.origin_x, g.origin_y],
-                                             dtype=np.float64))
-        write_whole(zf, 'dombi_lambda', np.array(np.float64(grid.lam)))
+    layers = grid.evidence_layers_count()
+    probabilities = Spill(npz.parent)      # the map, computed in the state's pass, written after it
+
+    def evidence_bands() -> Iterator[np.ndarray]:
+        for r0, part in grid.parts():
+            probability = part.map()
+            occupancy[r0:r0 + len(probability)] = probability_to_occupancy(probability, ~part.seen())
+            probabilities.add(probability)
+            yield part.evidence_layers(copy=False)
+    try:
+        with npz_writer(npz, compress=True) as zf:
+            write_layered(zf, 'state', (layers, *g.shape), np.float64, evidence_bands(), npz.parent)
+            write_member(zf, 'count', g.shape, np.int32, grid.bands('count'))
+            write_member(zf, 'visits', g.shape, np.int32, grid.bands('visits'))
+            write_member(zf, 'map', g.shape, np.float64, probabilities.chunks(np.float64))
+            write_whole(zf, 'occupancy', occupancy)
+            write_whole(zf, 'rule', np.array(grid.rule))
+            write_whole(zf, 'geometry', np.array([g.width, g.height, g.resolution, g.origin_x, g.origin_y],
+                                                 dtype=np.float64))
+            write_whole(zf, 'dombi_lambda', np.array(np.float64(grid.lam)))
+    finally:
+        probabilities.close()
     yaml_path = save_map(occupancy, g, out.with_suffix('.yaml'))
     return yaml_path, npz
 

@@ -145,6 +145,17 @@ class GridStore:
         np.add.at(self._tvisits, from_flat(cells, self.geometry.shape), 1)
 
 
+    def bands(self, which: str) -> Iterator[np.ndarray]:
+        """The readings' counts (``'count'``) or footprint visits (``'visits'``), dense, MAP_ROWS
+        rows at a time."""
+        if self._band is not None:         # a part is its own only band
+            yield self._band[{'count': 1, 'visits': 2}[which]]
+            return
+        tiled = {'count': self._tcount, 'visits': self._tvisits}[which]
+        shape = self.geometry.shape
+        for r0 in range(0, shape[0], MAP_ROWS):
+            yield to_dense(tiled, shape, r0, min(r0 + MAP_ROWS, shape[0]))
+
     def parts(self) -> Iterator[tuple[int, Self]]:
         """(first row, part) for every MAP_ROWS rows: a part is this grid's rows from there,
         dense, for reading (its map(), seen(), evidence_layers() ...: the grid's rows of them)."""

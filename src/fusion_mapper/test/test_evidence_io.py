@@ -60,3 +60,23 @@ def test_bad_evidence_files_are_named(tmp_path):
     np.savez(tmp_path / 'rule.npz', **{**fields, 'rule': 'voting'})
     with pytest.raises(EvidenceFileError, match='unknown rule "voting"'):
         load_evidence(tmp_path / 'rule.npz')
+
+
+def test_a_layered_member_written_in_one_pass_over_its_bands_reads_back_whole(tmp_path):
+    from fusion_mapper.npz_stream import npz_writer, write_layered
+    rng = np.random.default_rng(3)
+    whole = rng.random((3, 70, 41))
+    bands = [whole[:, r0:r0 + 16] for r0 in range(0, 70, 16)]          # the last band is short
+    seen = []
+
+    def one_pass():
+        for band in bands:
+            seen.append(len(band[0]))
+            yield band
+    (tmp_path / 'out').mkdir()
+    with npz_writer(tmp_path / 'out' / 'x.npz', compress=True) as zf:
+        write_layered(zf, 'state', whole.shape, np.float64, one_pass(), tmp_path / 'out')
+    assert seen == [16, 16, 16, 16, 6]                                   # each band computed once
+    with np.load(tmp_path / 'out' / 'x.npz') as data:
+        assert np.array_equal(data['state'], whole)
+    assert [p.name for p in (tmp_path / 'out').iterdir()] == ['x.npz']  # the layers put aside leave nothing
