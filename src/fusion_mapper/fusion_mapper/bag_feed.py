@@ -1,7 +1,8 @@
 """A bag's messages into the mapper's :class:`~fusion_mapper.intake.Intake`, one at a time or a
 block of MCAP messages at once (the same result), in batches of what is ready: a batch closes
-after BATCH readings (a laser scan counts its beams), however far apart in bag time they are
-(readings wait for their pose as long as the bag goes on; the pose buffer keeps what they need)."""
+after BATCH readings (a laser scan counts its beams over BEAMS_PER_READING), however far apart
+in bag time they are (readings wait for their pose as long as the bag goes on; the pose buffer
+keeps what they need)."""
 from __future__ import annotations
 
 import sys
@@ -19,6 +20,11 @@ from .live import LiveMapper
 from .mcap_bulk import Block, parse_poses, parse_ranges
 
 BATCH = 65536                   # readings (Range readings, laser beams, cloud points) handed to the grid at once
+#: laser beams that count as one reading in a batch (a batch holds up to 262,144 beams): a ray
+#: costs a fraction of a cone, and larger batches grow the map in fewer steps. Measured on the
+#: campus log (bench/laser_logs.py): the map grew 2 times, not 7; peak RSS 372 MB for Bayes (354 at
+#: 1 beam a reading, 435 at 8, 488 at 16) and 507 MB for Dempster-Shafer (538 at 1)
+BEAMS_PER_READING = 4
 MAX_PENDING = 1_000_000         # readings waiting for a pose at once (memory bound)
 TF_TYPES = ('tf2_msgs/msg/TFMessage', 'tf/msg/tfMessage')   # ROS 2 and ROS 1 (tf's old type) /tf messages
 
@@ -47,8 +53,10 @@ def decode(raw: bytes, msgtype: str):
 
 class Batches:
     """Hands the queued readings to the grid every ``size`` readings (the map is the same
-    whatever the size; a callable is asked at each batch, e.g. small while a view is watched);
-    ``on_batch(intake, t)`` is called after each batch is fused."""
+    whatever the size: bitwise for one kind of sensor; with sonar and laser, each batch fuses its
+    sonar first, so the order of the sums, and their last bits, follow the batches); a callable is
+    asked at each batch, e.g. small while a view is watched; ``on_batch(intake, t)`` is called
+    after each batch is fused."""
 
     def __init__(self, live: LiveMapper, intake: Intake, size: int | Callable[[], int] = BATCH,
                  on_batch: Callable[[Intake, int], None] | None = None) -> None:
@@ -166,8 +174,8 @@ class Feed:
         before = sum(self.live.counters.received.values())
         if kind == SCAN:
             intake.scan(topic, m, t, log_ns=t)
-        else:
-            intake.cloud(topic, m, t, log_ns=t, two=kind == CLOUD2)
+            return max(1, -(-(sum(self.live.counters.received.values()) - before) // BEAMS_PER_READING))
+        intake.cloud(topic, m, t, log_ns=t, two=kind == CLOUD2)
         return max(1, sum(self.live.counters.received.values()) - before)
 
     def _readings(self, stamps) -> None:
