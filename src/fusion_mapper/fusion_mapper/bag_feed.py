@@ -23,7 +23,8 @@ BATCH = 65536                   # readings (Range readings, laser beams, cloud p
 #: laser beams that count as one reading in a batch (a batch holds up to 262,144 beams): a ray
 #: costs a fraction of a cone, and larger batches grow the map in fewer steps. Measured on the
 #: campus log (bench/laser_logs.py): the map grew 2 times, not 7; peak RSS 372 MB for Bayes (354 at
-#: 1 beam a reading, 435 at 8, 488 at 16) and 507 MB for Dempster-Shafer (538 at 1)
+#: 1 beam a reading, 435 at 8, 488 at 16) and 507 MB for Dempster-Shafer (538 at 1); the
+#: simulator's dense laser bag 249 MB (191 at 1)
 BEAMS_PER_READING = 4
 MAX_PENDING = 1_000_000         # readings waiting for a pose at once (memory bound)
 TF_TYPES = ('tf2_msgs/msg/TFMessage', 'tf/msg/tfMessage')   # ROS 2 and ROS 1 (tf's old type) /tf messages
