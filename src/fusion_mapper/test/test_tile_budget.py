@@ -19,20 +19,23 @@ RING = parse_ring({'sensors': [{'frame_id': 's0', 'x': 0.1, 'y': 0.0, 'yaw': 0.0
 FOV = math.radians(25)
 
 
-def drive(live: LiveMapper, corners: list[tuple[float, float]], steps: int = 60, seed: int = 0) -> None:
-    """Drive through ``corners``: at each step a pose, two sonar readings and a 181-beam scan
-    with 20 % no returns."""
+def drive(live: LiveMapper, corners: list[tuple[float, float]], steps: int = 60, seed: int = 0,
+          period_ns: int = 100_000_000, blind_every: int = 0) -> None:
+    """Drive through ``corners``: at each step (``period_ns`` apart) a pose, two sonar readings and
+    a 181-beam scan with 20 % no returns (every ``blind_every``-th scan all no returns)."""
     rng = np.random.default_rng(seed)
     t = 0
     for (x0, y0), (x1, y1) in zip(corners, corners[1:], strict=False):
         yaw = math.atan2(y1 - y0, x1 - x0)
         for f in np.linspace(0.0, 1.0, steps, endpoint=False):
-            t += 100_000_000
+            t += period_ns
             live.add_pose(t, (x0 + f * (x1 - x0), y0 + f * (y1 - y0), yaw))
             for frame in ('s0', 's1'):
                 live.add_range('/sonar', frame, t, float(rng.uniform(0.3, 4.0)), FOV, 0.15, 5.0, t)
             ranges = rng.uniform(0.5, 6.0, 181).astype(np.float32)
             ranges[rng.random(181) < 0.2] = np.inf
+            if blind_every and (t // period_ns) % blind_every == 0:
+                ranges[:] = np.inf
             live.add_scan('/scan', 'laser', t, -math.pi / 2, math.pi / 180, ranges, 0.05, 6.0, t)
             live.process(t)
     live.process(t + 1, flush=True)
@@ -80,6 +83,24 @@ def test_max_cells_bounds_the_tiles_written_and_refusals_are_counted(rule):
     granted = np.flatnonzero(live.growth.budget._held)
     assert set(held_tiles(live).tolist()) <= set(granted.tolist())
     assert len(granted) <= tiles_for(limit)
+
+
+def test_the_budget_holds_at_utm_coordinates_with_scans_seconds_apart_and_blind_scans():
+    """Poses at UTM-like coordinates (x 512,345 m, y -4,100,000 m), a scan every 3 s, every third
+    scan all no returns: the same bound, every tile written granted."""
+    x0, y0 = 512_345.7, -4_100_000.3
+    corners = [(x0 + x, y0 + y) for x, y in DRIVE]
+    free = LiveMapper(G, RING, footprint_radius=0.3, pose_timeout_ns=None)
+    drive(free, corners, period_ns=3_000_000_000, blind_every=3)
+    assert free.geometry.origin_x > 512_000 and free.geometry.origin_y < -4_099_000
+    limit = len(held_tiles(free)) * TILE_CELLS // 2
+    live = LiveMapper(G, RING, footprint_radius=0.3, pose_timeout_ns=None, max_cells=limit)
+    drive(live, corners, period_ns=3_000_000_000, blind_every=3)
+    c = live.counters.summary()
+    assert c['received'] == c['handled'] and c['over_max_cells'] > 0
+    assert c['fused'] + c['over_max_cells'] == free.counters.summary()['fused']
+    assert set(held_tiles(live).tolist()) <= set(np.flatnonzero(live.growth.budget._held).tolist())
+    assert 0 < live.grid.allocated_cells() <= tiles_for(limit) * TILE_CELLS
 
 
 def test_a_rule_switch_and_a_reset_keep_the_budget():
