@@ -12,24 +12,18 @@ import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'tests'))
 sys.path.insert(0, str(ROOT / 'scripts'))
 
-from log_figure import drive  # noqa: E402
-from robot_logs import line, posts_along, write_log  # noqa: E402
+from log_figure import drive_log  # noqa: E402
 
 from sonar_fusion_experiments.bag_convergence import main as bag_convergence  # noqa: E402
 
 
 def main(out: Path = ROOT / 'docs' / 'bag_convergence_drive.png') -> Path:
-    posts = np.concatenate([posts_along(line((0.0, 0.0), (16.9, -9.0), 130.0), 130.0, n=40, offset=1.6),
-                            posts_along(line((16.9, -9.0), (30.0, 6.0), 110.0), 110.0, n=36, offset=1.6)])
     with tempfile.TemporaryDirectory() as tmp:
-        log = write_log(Path(tmp) / 'drive', np.arange(0, 240, 0.25), np.arange(0, 240.01, 0.05), drive,
-                        posts=posts, pose_delay=0.3)
+        log = drive_log(Path(tmp))
         assert bag_convergence(['--bag', str(log.path), '--sensor-ring', str(log.ring_yaml), '--every', '400',
                                 '--out', tmp]) == 0
         doc = json.loads((Path(tmp) / 'bag_convergence.json').read_text())

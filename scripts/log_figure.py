@@ -30,12 +30,18 @@ def drive(t: float) -> tuple[float, float, float]:
     return line((0.0, 0.0), (16.9, -9.0), 130.0)(t) if t <= 130.0 else line((16.9, -9.0), (30.0, 6.0), 110.0)(t - 130)
 
 
-def main(out: Path = ROOT / 'docs' / 'robot_log_map.png') -> Path:
+def drive_log(folder: Path):
+    """The log (robot_logs.Log) in ``folder``: a scan every 0.25 s for 240 s, odometry at 20 Hz
+    0.3 s late, the drive between its rows of posts."""
     posts = np.concatenate([posts_along(line((0.0, 0.0), (16.9, -9.0), 130.0), 130.0, n=40, offset=1.6),
                             posts_along(line((16.9, -9.0), (30.0, 6.0), 110.0), 110.0, n=36, offset=1.6)])
+    return write_log(Path(folder) / 'drive', np.arange(0, 240, 0.25), np.arange(0, 240.01, 0.05), drive,
+                     posts=posts, pose_delay=0.3)
+
+
+def main(out: Path = ROOT / 'docs' / 'robot_log_map.png') -> Path:
     with tempfile.TemporaryDirectory() as tmp:
-        log = write_log(Path(tmp) / 'drive', np.arange(0, 240, 0.25), np.arange(0, 240.01, 0.05), drive,
-                        posts=posts, pose_delay=0.3)
+        log = drive_log(Path(tmp))
         live = replay(log.path, ring=str(log.ring_yaml), rule='bayes')
     c = live.counters.summary()
     g = live.geometry

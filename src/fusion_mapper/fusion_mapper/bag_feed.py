@@ -175,9 +175,10 @@ class Feed:
         before = sum(self.live.counters.received.values())
         if kind == SCAN:
             intake.scan(topic, m, t, log_ns=t)
-            return max(1, -(-(sum(self.live.counters.received.values()) - before) // BEAMS_PER_READING))
-        intake.cloud(topic, m, t, log_ns=t, two=kind == CLOUD2)
-        return max(1, sum(self.live.counters.received.values()) - before)
+        else:
+            intake.cloud(topic, m, t, log_ns=t, two=kind == CLOUD2)
+        readings = sum(self.live.counters.received.values()) - before
+        return max(1, -(-readings // BEAMS_PER_READING) if kind == SCAN else readings)
 
     def _readings(self, stamps) -> None:
         self.reading_stamps = _span(self.reading_stamps, stamps)

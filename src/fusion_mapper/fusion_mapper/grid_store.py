@@ -107,18 +107,15 @@ class GridStore:
         """Cells of the tiles that hold evidence (what the grid's memory follows, :mod:`.tiles`)."""
         return len(used_tiles(self._tcount, self._tvisits)) * TILE_CELLS
 
-
     @property
     def state_layers(self) -> int:
         """How many layers the rule's state (:attr:`_state`, a checkpoint's) has."""
         return int(self._tstate.shape[0])
 
-
     def release_scratch(self) -> None:
         """Let go of the per-batch marks (8 bytes a cell) until the next batch makes new ones:
         for a grid that is done fusing and is about to be written out."""
         self._mark_scan = self._mark_owner = None   # type: ignore[assignment]
-
 
     def _ids_for(self, scans: int) -> None:
         """Make room for ``scans`` new scan ids in the 32-bit marks: near the limit every mark is
@@ -128,7 +125,6 @@ class GridStore:
         elif self._scan_base + scans >= _MARK_LIMIT:
             self._mark_scan = self._mark_owner = None   # type: ignore[assignment]
             self._new_marks()
-
 
     def seen(self) -> np.ndarray:
         """True for cells that got evidence from at least one reading or footprint visit."""
@@ -143,7 +139,6 @@ class GridStore:
         """One footprint visit for each flat cell index (repeats count again): evidence m_O = 0,
         m_E = FOOTPRINT_M_E, folded into the map by :meth:`_free` (see :mod:`.footprint`)."""
         np.add.at(self._tvisits, from_flat(cells, self.geometry.shape), 1)
-
 
     def bands(self, which: str) -> Iterator[np.ndarray]:
         """The readings' counts (``'count'``) or footprint visits (``'visits'``), dense, MAP_ROWS
@@ -172,5 +167,3 @@ class GridStore:
             part._band = (self._dense_state(r0, r1), to_dense(self._tcount, shape, r0, r1),
                           to_dense(self._tvisits, shape, r0, r1))
             yield r0, part
-
-

@@ -93,14 +93,20 @@ class Growth:
         return changes, refused
 
     def admit(self, grid: FusionGrid, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, half: np.ndarray,
-              far: np.ndarray, radius: float = 0.0) -> np.ndarray:
-        """Which cones (apex, direction, half-angle, reach; widened by ``radius``) fit the budget
-        of ``max_cells``, granted in order."""
+              far: np.ndarray) -> np.ndarray:
+        """Which cones (apex, direction, half-angle, reach) fit the budget of ``max_cells``,
+        granted in order."""
         g = grid.geometry
         cx, cy = g.origin_x + g.width * g.resolution / 2, g.origin_y + g.height * g.resolution / 2
         limit = np.hypot(x - cx, y - cy) + math.hypot(g.width, g.height) * g.resolution
         x0, y0, x1, y1, width = capsules(x, y, yaw, half, far, limit)
-        fits = self.budget.admit(grid, x0, y0, x1, y1, width + radius)
+        return self.admit_capsules(grid, x0, y0, x1, y1, width)
+
+    def admit_capsules(self, grid: FusionGrid, x0: np.ndarray, y0: np.ndarray, x1: np.ndarray, y1: np.ndarray,
+                       width: np.ndarray | float) -> np.ndarray:
+        """Which capsules (segments and half-widths, e.g. a footprint's sweeps) fit the budget of
+        ``max_cells``, granted in order."""
+        fits = self.budget.admit(grid, x0, y0, x1, y1, np.broadcast_to(width, np.shape(x0)))
         if not fits.all():
             self.budget_reached = True
         return fits

@@ -297,11 +297,9 @@ class LiveMapper:
         xmin, xmax, ymin, ymax = self.footprint.boxes(segments)
         self.growth.make_room(self.grid, xmin, xmax, ymin, ymax, self.counters)
         on = np.flatnonzero(~misses(self.geometry, xmin, xmax, ymin, ymax))
-        x0, y0, x1, y1 = (segments[on, j] for j in range(4))
-        length = np.hypot(x1 - x0, y1 - y0)
-        fits = self.growth.admit(self.grid, x0, y0, np.arctan2(y1 - y0, x1 - x0), np.zeros(len(on)), length,
-                                 self.footprint.radius)
-        on = on[fits]
+        swept = segments[on]
+        on = on[self.growth.admit_capsules(self.grid, swept[:, 0], swept[:, 1], swept[:, 2], swept[:, 3],
+                                           self.footprint.radius)]
         for k in range(0, len(on), chunk):
             self.grid.visit(capsule_cells(self.geometry, segments[on[k:k + chunk]], self.footprint.radius))
         self.version += 1

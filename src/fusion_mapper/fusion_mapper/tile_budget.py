@@ -139,11 +139,6 @@ class TileBudget:
         """True if the held flags are those of the grid's present arrays."""
         return len(self._arrays) == 2 and self._arrays[0]() is grid._tcount and self._arrays[1]() is grid._tvisits
 
-    @property
-    def held_cells(self) -> int | None:
-        """Cells of the tiles held or granted (None while the whole box fits the budget)."""
-        return self._n_held * TILE_CELLS if self._arrays else None
-
 
 def capsules(x: np.ndarray, y: np.ndarray, yaw: np.ndarray, half: np.ndarray, far: np.ndarray,
              limit: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
